@@ -1,0 +1,1 @@
+"""The environments: the PettingZoo game and its single-agent Gymnasium views."""

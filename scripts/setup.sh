@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# Creates .venv and installs the project with its test and render extras.
+# torch is installed first, by exact version, so that pip takes the CPU wheel
+# (any other spelling, or letting torchrl pull torch in, downloads a CUDA build).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PYTHON:-python3}
+if [ ! -x .venv/bin/python ]; then
+  "$PY" -m venv .venv
+fi
+.venv/bin/python -m pip install --quiet --upgrade pip
+.venv/bin/python -c "import torch" 2>/dev/null || .venv/bin/python -m pip install --quiet torch==2.13.0
+.venv/bin/python -m pip install --quiet -e ".[test,render]"
