@@ -1,0 +1,164 @@
+"""The ``dogsheep`` command line: evaluation tables (and, as they land, plots).
+
+``dogsheep evaluate --sheep straight,random,kinematic,tangent --episodes 100000``
+plays every listed sheep against the dog on the canonical protocol and prints
+one table row each; ``--json`` writes the same numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import tempfile
+
+from . import evaluation
+from .params import GameParams
+from .policies import DOG_POLICIES, SHEEP_POLICIES, make_policy
+
+# Named deflection sheep are played with exact deflections unless the user asks
+# otherwise; the action set changes only how actions map to deflections.
+EVAL_DEFAULTS = {"sheep_action": "continuous"}
+
+
+def _add_game_options(parser: argparse.ArgumentParser, defaults: dict):
+    group = parser.add_argument_group("game parameters (docs/rules.md)")
+    for f in dataclasses.fields(GameParams):
+        if not f.init:
+            continue
+        default = defaults.get(f.name, f.default)
+        flag = "--" + f.name.replace("_", "-")
+        if f.type in ("bool", bool):
+            group.add_argument(flag, type=_parse_bool, default=default, metavar="{true,false}")
+        else:
+            kind = {"float": float, "int": int, "str": str}.get(f.type if isinstance(f.type, str) else f.type.__name__, str)
+            group.add_argument(flag, type=kind, default=default)
+
+
+def _parse_bool(text: str) -> bool:
+    low = text.lower()
+    if low in ("true", "1", "yes", "on"):
+        return True
+    if low in ("false", "0", "no", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
+
+
+def _game_params(args) -> GameParams:
+    names = [f.name for f in dataclasses.fields(GameParams) if f.init]
+    return GameParams(**{n: getattr(args, n) for n in names})
+
+
+def _make_sheep(name: str, params: GameParams):
+    """A sheep policy by name, and the parameters it is evaluated under."""
+    if name.startswith("checkpoint:"):
+        from .training.checkpoint import load_policy
+
+        policy = load_policy(name.split(":", 1)[1])
+        return policy, policy.params
+    if name == "oracle":
+        from .analysis.oracle import solve
+
+        return solve(params).policy(), params
+    if name not in SHEEP_POLICIES:
+        raise ValueError(f"unknown sheep {name!r}; known: {sorted(SHEEP_POLICIES) + ['oracle', 'checkpoint:PATH']}")
+    return make_policy(name, params), params
+
+
+def _make_dog(name: str, params: GameParams):
+    if name not in DOG_POLICIES:
+        raise ValueError(f"unknown dog {name!r}; known: {sorted(DOG_POLICIES)}")
+    return make_policy(name, params)
+
+
+def run_evaluate(args) -> dict:
+    params = _game_params(args)
+    rows = {}
+    names = [s for s in args.sheep.split(",") if s]
+    iterator = names
+    if len(names) > 1 and not args.quiet:
+        from tqdm import tqdm
+
+        iterator = tqdm(names, desc="evaluating", unit="policy", file=sys.stderr)
+    for name in iterator:
+        sheep, sheep_params = _make_sheep(name, params)
+        dog = _make_dog(args.dog, sheep_params)
+        rows[name] = evaluation.evaluate(sheep, dog, sheep_params, args.episodes, args.seed)
+        rows[name]["params"] = sheep_params.as_dict()
+    report = {
+        "protocol_version": evaluation.PROTOCOL_VERSION,
+        "dog": args.dog,
+        "episodes": args.episodes,
+        "seed": args.seed,
+        "params": params.as_dict(),
+        "results": rows,
+    }
+    return report
+
+
+def format_table(report: dict) -> str:
+    """The evaluation report as an aligned text table."""
+    head = f"{'sheep':<22} {'escape':>7} {'95% CI':>17} {'return':>8} {'length':>7}  {'M0':>6} {'M1':>6} {'Mr-M1':>6}"
+    lines = [
+        f"dog: {report['dog']}, episodes: {report['episodes']}, seed: {report['seed']}, "
+        f"protocol v{report['protocol_version']}, speed_ratio: {report['params']['speed_ratio']}",
+        head,
+        "-" * len(head),
+    ]
+    for name, r in report["results"].items():
+        regions = [r["by_birth_region"][k]["escape_rate"] for k in ("M0", "M1", "MR_MINUS_M1")]
+        cells = " ".join(f"{v:6.3f}" if v is not None else f"{'-':>6}" for v in regions)
+        lines.append(
+            f"{name:<22} {r['escape_rate']:7.4f} [{r['ci_low']:.4f}, {r['ci_high']:.4f}] "
+            f"{r['mean_return']:8.3f} {r['mean_length']:7.2f}  {cells}"
+        )
+    return "\n".join(lines)
+
+
+def write_json_atomic(path: str, payload: dict):
+    """Write JSON so that a killed process leaves either the old file or the new one."""
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=".json")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(payload, fh, indent=2)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="dogsheep", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    ev = sub.add_parser("evaluate", help="escape rates of sheep policies against a dog")
+    ev.add_argument("--sheep", default="straight,random,kinematic,tangent",
+                    help="comma-separated: named sheep, 'oracle', or 'checkpoint:PATH'")
+    ev.add_argument("--dog", default="scripted", help=f"one of {sorted(DOG_POLICIES)}")
+    ev.add_argument("--episodes", type=int, default=10_000)
+    ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--json", metavar="PATH", help="also write the report as JSON")
+    ev.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_game_options(ev, EVAL_DEFAULTS)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "evaluate":
+            report = run_evaluate(args)
+            print(format_table(report))
+            if args.json:
+                write_json_atomic(args.json, report)
+    except ValueError as err:
+        parser.exit(2, f"dogsheep: error: {err}\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,150 @@
+"""The canonical evaluation plays exactly the PettingZoo game, on a fixed protocol."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from dogsheep_marl import cli, dogsheep_v0, evaluation
+from dogsheep_marl.params import GameParams
+from dogsheep_marl.policies import (
+    KinematicSheep,
+    RandomSheep,
+    ScriptedDog,
+    StraightSheep,
+    TangentSheep,
+)
+
+
+def play_in_pettingzoo(sheep, dog, params, starts):
+    """The reference: one PettingZoo episode per start, agent by agent."""
+    env = dogsheep_v0.parallel_env(**params.as_dict())
+    out = {"outcome": [], "length": [], "sheep_return": [], "birth_region": []}
+    for rs, ts, td in zip(*starts):
+        obs, info = env.reset(options={"sheep_r": rs, "sheep_theta": ts, "dog_theta": td})
+        region, total = info["sheep_0"]["birth_region"], 0.0
+        while env.agents:
+            actions = {"dog_0": dog(obs["dog_0"][None])[0], "sheep_0": sheep(obs["sheep_0"][None])[0]}
+            obs, rewards, _, _, info = env.step(actions)
+            total += rewards["sheep_0"]
+        out["outcome"].append(info["sheep_0"]["outcome"])
+        out["length"].append(info["sheep_0"]["t"])
+        out["sheep_return"].append(total)
+        out["birth_region"].append(region)
+    return {k: np.array(v) for k, v in out.items()}
+
+
+CASES = [
+    ("continuous", "continuous", TangentSheep),
+    ("continuous", "discrete", KinematicSheep),
+    ("discrete", "continuous", StraightSheep),
+    ("discrete", "discrete", TangentSheep),
+    ("attenuated", "continuous", TangentSheep),
+    ("fixed", "discrete", TangentSheep),
+]
+
+
+@pytest.mark.parametrize("sheep_action,dog_action,sheep_cls", CASES)
+def test_batched_play_equals_pettingzoo_episodes(sheep_action, dog_action, sheep_cls):
+    params = GameParams(sheep_action=sheep_action, dog_action=dog_action, speed_ratio=2.5)
+    starts = evaluation.start_states(300, params, seed=7)
+    sheep, dog = sheep_cls(params), ScriptedDog(params)
+    fast = evaluation.play(sheep, dog, params, starts)
+    slow = play_in_pettingzoo(sheep, dog, params, starts)
+    np.testing.assert_array_equal(fast["outcome"], slow["outcome"])
+    np.testing.assert_array_equal(fast["length"], slow["length"])
+    np.testing.assert_array_equal(fast["birth_region"], slow["birth_region"])
+    np.testing.assert_allclose(fast["sheep_return"], slow["sheep_return"], rtol=0, atol=1e-9)
+
+
+def test_start_states_are_a_fixed_prefix_list():
+    params = GameParams()
+    small = evaluation.start_states(50, params, seed=3)
+    large = evaluation.start_states(500, params, seed=3)
+    for a, b in zip(small, large):
+        np.testing.assert_array_equal(a, b[:50])
+    other = evaluation.start_states(50, params, seed=4)
+    assert not np.array_equal(small[0], other[0])
+    rs, ts, td = large
+    assert np.all((rs >= 0) & (rs < params.radius))
+    assert np.all((ts >= -math.pi) & (ts < math.pi)) and np.all((td >= -math.pi) & (td < math.pi))
+
+
+def test_uniform_area_spawn_puts_half_the_sheep_outside_r_over_sqrt2():
+    params = GameParams(sheep_spawn="uniform_area")
+    rs, _, _ = evaluation.start_states(20_000, params, seed=0)
+    # P(rs > R/√2) = 1/2 under uniform area; binomial sd = 0.0035.
+    assert abs(np.mean(rs > params.radius / math.sqrt(2)) - 0.5) < 0.015
+
+
+def test_random_sheep_draws_from_its_own_seeded_stream():
+    params = GameParams(sheep_action="continuous")
+    dog = ScriptedDog(params)
+    first = evaluation.evaluate(RandomSheep(params), dog, params, 2000, seed=5)
+    again = evaluation.evaluate(RandomSheep(params, seed=123), dog, params, 2000, seed=5)
+    assert first == again  # the protocol reseeds the policy from the evaluation seed
+    other = evaluation.evaluate(RandomSheep(params), dog, params, 2000, seed=6)
+    assert other["escape_rate"] != first["escape_rate"]
+
+
+def test_summary_fields_and_protocol_version():
+    params = GameParams(sheep_action="continuous")
+    result = evaluation.evaluate(StraightSheep(params), ScriptedDog(params), params, 3000)
+    assert result["protocol_version"] == evaluation.PROTOCOL_VERSION
+    assert result["ci_low"] <= result["escape_rate"] <= result["ci_high"]
+    assert math.isclose(result["escape_rate"] + result["capture_rate"] + result["truncation_rate"], 1.0)
+    regions = result["by_birth_region"]
+    assert sum(r["episodes"] for r in regions.values()) == 3000
+    # Paper §4.2.2: nothing born in M1 escapes a dog that makes no mistake.
+    assert regions["M1"]["escape_rate"] == 0.0
+
+
+@pytest.mark.parametrize(
+    "k,n,low,high",
+    [(0, 10, 0.0, 0.27753), (5, 10, 0.23659, 0.76341), (81, 100, 0.72221, 0.87485)],
+)
+def test_wilson_interval_matches_hand_computed_values(k, n, low, high):
+    lo, hi = evaluation.wilson_interval(k, n)
+    assert lo == pytest.approx(low, abs=2e-5) and hi == pytest.approx(high, abs=2e-5)
+
+
+def test_policy_returning_bad_actions_is_refused():
+    params = GameParams(sheep_action="continuous")
+
+    def wild_sheep(obs):
+        return np.full((obs.shape[0], 1), 2.0, np.float32)
+
+    with pytest.raises(ValueError, match="sheep policy returned actions outside"):
+        evaluation.evaluate(wild_sheep, ScriptedDog(params), params, 10)
+    with pytest.raises(ValueError, match="n_episodes"):
+        evaluation.start_states(0, params)
+
+
+def test_cli_prints_table_and_writes_json(tmp_path, capsys):
+    out = tmp_path / "sub" / "report.json"
+    assert cli.main(["evaluate", "--episodes", "500", "--speed-ratio", "3", "--json", str(out), "--quiet"]) == 0
+    table = capsys.readouterr().out
+    for name in ("straight", "random", "kinematic", "tangent"):
+        assert name in table
+    report = json.loads(out.read_text())
+    assert report["protocol_version"] == evaluation.PROTOCOL_VERSION
+    assert report["params"]["speed_ratio"] == 3.0
+    assert set(report["results"]) == {"straight", "random", "kinematic", "tangent"}
+    assert [p.name for p in out.parent.iterdir()] == ["report.json"]  # no temporary left
+
+
+@pytest.mark.parametrize(
+    "argv,message",
+    [
+        (["--sheep", "wolf"], "unknown sheep 'wolf'"),
+        (["--dog", "cat"], "unknown dog 'cat'"),
+        (["--speed-ratio", "-1"], "speed_ratio"),
+        (["--episodes", "0"], "n_episodes"),
+    ],
+)
+def test_cli_bad_input_names_what_is_wrong(argv, message, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["evaluate", "--quiet", *argv])
+    assert exit_info.value.code == 2
+    assert message in capsys.readouterr().err
