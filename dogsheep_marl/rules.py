@@ -182,16 +182,15 @@ def global_state(rs, theta_s, theta_d, t, r_birth, p: GameParams, xp):
 
 def observation_bounds(p: GameParams):
     """``(low, high)`` of the observation features: every value that can occur.
-    ``rs/R`` can exceed 1 on the escaping step, by at most ``vs/R``."""
-    inv_eta = 1.0 / p.speed_ratio
-    low = (0.0, -1.0, -1.0, -1.0, 0.0, 0.0, inv_eta)
-    high = (1.0 + p.sheep_speed / p.radius, 1.0, 1.0, 1.0, 1.0, 1.0, inv_eta)
+    ``rs/R`` can exceed 1 on the escaping step, by at most ``vs/R``. The constant
+    ``1/η`` gets the range ``[0, max(1, 1/η)]`` rather than a single point, which
+    Gymnasium's checker warns about on every ``make``."""
+    low = (0.0, -1.0, -1.0, -1.0, 0.0, 0.0, 0.0)
+    high = (1.0 + p.sheep_speed / p.radius, 1.0, 1.0, 1.0, 1.0, 1.0, max(1.0, 1.0 / p.speed_ratio))
     return low, high
 
 
 def state_bounds(p: GameParams):
-    """``(low, high)`` of :func:`global_state`."""
-    inv_eta = 1.0 / p.speed_ratio
-    low = (0.0, -1.0, -1.0, -1.0, -1.0, 0.0, 0.0, inv_eta)
-    high = (1.0 + p.sheep_speed / p.radius, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, inv_eta)
-    return low, high
+    """``(low, high)`` of :func:`global_state`, on the pattern of :func:`observation_bounds`."""
+    (r_lo, *_, t_lo, b_lo, e_lo), (r_hi, *_, t_hi, b_hi, e_hi) = observation_bounds(p)
+    return (r_lo, -1.0, -1.0, -1.0, -1.0, t_lo, b_lo, e_lo), (r_hi, 1.0, 1.0, 1.0, 1.0, t_hi, b_hi, e_hi)
