@@ -1,4 +1,4 @@
-"""The ``dogsheep`` command line: evaluation tables (and, as they land, plots).
+"""The ``dogsheep`` command line: evaluation tables, recordings and plots.
 
 ``dogsheep evaluate --sheep straight,random,kinematic,tangent --episodes 100000``
 plays every listed sheep against the dog on the canonical protocol and prints
@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
-import os
 import sys
-import tempfile
 
 from . import evaluation
+from .atomic import write_json
 from .params import GameParams
+from .rules import Outcome
 from .policies import DOG_POLICIES, SHEEP_POLICIES, make_policy
 
 # Named deflection sheep are played with exact deflections unless the user asks
@@ -117,20 +116,6 @@ def format_table(report: dict) -> str:
     return "\n".join(lines)
 
 
-def write_json_atomic(path: str, payload: dict):
-    """Write JSON so that a killed process leaves either the old file or the new one."""
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=".json")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(payload, fh, indent=2)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dogsheep", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -143,7 +128,24 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--json", metavar="PATH", help="also write the report as JSON")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_game_options(ev, EVAL_DEFAULTS)
+    rec = sub.add_parser("record", help="record one episode of a sheep against a dog as a GIF")
+    rec.add_argument("--sheep", default="tangent", help="a named sheep, 'oracle', or 'checkpoint:PATH'")
+    rec.add_argument("--dog", default="scripted", help=f"one of {sorted(DOG_POLICIES)}")
+    rec.add_argument("--seed", type=int, default=0, help="the episode's start (reset seed)")
+    rec.add_argument("--fps", type=int, default=20)
+    rec.add_argument("--out", default="episode.gif", help="output path, ending in .gif")
+    _add_game_options(rec, EVAL_DEFAULTS)
     return parser
+
+
+def run_record(args) -> str:
+    from .recording import play_frames, save_gif
+
+    sheep, params = _make_sheep(args.sheep, _game_params(args))
+    frames, info = play_frames(sheep, _make_dog(args.dog, params), params, seed=args.seed)
+    save_gif(frames, args.out, fps=args.fps)
+    outcome = Outcome(info["outcome"]).name.lower()
+    return f"wrote {args.out}: {len(frames) - 1} steps, {outcome}"
 
 
 def main(argv=None) -> int:
@@ -154,7 +156,9 @@ def main(argv=None) -> int:
             report = run_evaluate(args)
             print(format_table(report))
             if args.json:
-                write_json_atomic(args.json, report)
+                write_json(args.json, report)
+        elif args.command == "record":
+            print(run_record(args))
     except ValueError as err:
         parser.exit(2, f"dogsheep: error: {err}\n")
     return 0
