@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass, field
+
+import numpy as np
 
 SHEEP_ACTION_SETS = ("attenuated", "fixed", "discrete", "continuous")
 DOG_ACTION_SETS = ("continuous", "discrete")
@@ -16,7 +19,7 @@ def _fail(name: str, value, allowed: str):
 
 
 def _is_real(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+    return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_)) and math.isfinite(x)
 
 
 @dataclass(frozen=True)
@@ -64,8 +67,9 @@ class GameParams:
                 self.dog_size + self.sheep_size,
                 f"the capture distance must be < radius={self.radius}",
             )
-        if not isinstance(self.timeout_reward, bool):
+        if not isinstance(self.timeout_reward, (bool, np.bool_)):
             _fail("timeout_reward", self.timeout_reward, "must be True or False")
+        object.__setattr__(self, "timeout_reward", bool(self.timeout_reward))
         if self.timeout_reward and self.speed_ratio <= 1:
             _fail(
                 "speed_ratio",
@@ -76,8 +80,9 @@ class GameParams:
             _fail("timeout_scale", self.timeout_scale, "must be >= 0")
         for name, lowest in (("max_cycles", 1), ("n_deflections", 2)):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < lowest:
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Integral) or v < lowest:
                 _fail(name, v, f"must be an integer >= {lowest}")
+            object.__setattr__(self, name, int(v))
         if not 0 < self.fixed_deflection <= math.pi / 2:
             _fail("fixed_deflection", self.fixed_deflection, "must be in (0, pi/2]")
         for name, allowed in (

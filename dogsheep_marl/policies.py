@@ -8,8 +8,9 @@ array namespace ``xp``, written once for every backend.
 
 Sheep policies decide a deflection ``δ``; :func:`deflection_to_action` turns it
 into the env's sheep action set: continuous exactly, ``discrete`` to the nearest
-deflection, the two-action sets to the nearer of their two deflections (a policy
-that needs ``δ = 0`` there is refused when it is made).
+deflection, the two-action sets to the nearer of their two deflections. A policy
+that needs ``δ = 0`` is refused when it is made for an action set without it
+(the two-action sets, and ``discrete`` with an even ``n_deflections``).
 """
 
 from __future__ import annotations
@@ -141,10 +142,14 @@ class DeflectionSheep(Policy):
 
     def __init__(self, params: GameParams | None = None):
         super().__init__(params)
-        if self.needs_straight and self.params.sheep_action in ("attenuated", "fixed"):
+        p = self.params
+        if self.needs_straight and (
+            p.sheep_action in ("attenuated", "fixed") or (p.sheep_action == "discrete" and p.n_deflections % 2 == 0)
+        ):
             raise ValueError(
-                f"{type(self).__name__} needs the deflection 0, which sheep_action="
-                f"{self.params.sheep_action!r} cannot express; use 'continuous' or 'discrete'"
+                f"{type(self).__name__} needs the deflection 0, which sheep_action={p.sheep_action!r}"
+                f"{f' with n_deflections={p.n_deflections}' if p.sheep_action == 'discrete' else ''} cannot express;"
+                " use 'continuous' or 'discrete' with an odd n_deflections"
             )
 
     def deflection(self, rs, dtheta, xp):

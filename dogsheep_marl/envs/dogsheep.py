@@ -13,7 +13,7 @@ from .. import rules
 from ..actions import dog_action_checker, dog_action_space, sheep_action_checker, sheep_action_space
 from ..analysis.regions import region
 from ..ops import SCALAR
-from ..params import GameParams
+from ..params import PARAM_NAMES, GameParams
 from ..rules import Outcome
 
 DOG = "dog_0"
@@ -36,6 +36,8 @@ def parse_start(options, radius: float):
     values = []
     for key in START_KEYS:
         v = options[key]
+        if isinstance(v, (bool, np.bool_)):
+            raise ValueError(f"reset option {key}={v!r} must be a real number, not a bool")
         try:
             v = float(v)
         except (TypeError, ValueError):
@@ -112,9 +114,10 @@ class DogSheepEnv(ParallelEnv):
     metadata = {"name": "dogsheep_v0", "render_modes": ["human", "rgb_array"], "render_fps": 20, "is_parallelizable": True}
 
     def __init__(self, render_mode: str | None = None, start=None, **params):
-        unknown = sorted(set(params) - set(GameParams.__dataclass_fields__) - {"sheep_speed"})
+        # The derived fields (sheep_speed, capture_distance, r0) are not keywords.
+        unknown = sorted(set(params) - set(PARAM_NAMES))
         if unknown:
-            raise ValueError(f"unknown parameter(s) {unknown}; allowed: {sorted(GameParams().as_dict())}")
+            raise ValueError(f"unknown parameter(s) {unknown}; allowed: {sorted(PARAM_NAMES)}")
         self.params = GameParams(**params)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"invalid render_mode={render_mode!r}: must be None or one of {self.metadata['render_modes']}")
@@ -164,6 +167,8 @@ class DogSheepEnv(ParallelEnv):
         self.agents = list(AGENTS)
         if self._renderer is not None:
             self._renderer.reset(self)
+        if self.render_mode == "human":
+            self.render()
         obs = self._observation()
         info = self._info()
         return {DOG: obs, SHEEP: obs.copy()}, {DOG: info, SHEEP: dict(info)}
@@ -193,12 +198,12 @@ class DogSheepEnv(ParallelEnv):
             self.agents = []
         if self._renderer is not None:
             self._renderer.record(self)
-            if self.render_mode == "human":
-                self.render()
+        if self.render_mode == "human":
+            self.render()
         reward = float(reward)
         return (
             {DOG: obs, SHEEP: obs.copy()},
-            {DOG: -reward, SHEEP: reward},
+            {DOG: 0.0 - reward, SHEEP: reward},  # 0.0 - r, not -r: no -0.0
             {DOG: terminated, SHEEP: terminated},
             {DOG: truncated, SHEEP: truncated},
             {DOG: info, SHEEP: dict(info)},

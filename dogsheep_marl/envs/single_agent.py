@@ -88,8 +88,6 @@ class OpponentView(gymnasium.Env):
             self.opponent.seed(np.random.SeedSequence(seed).spawn(1)[0])
         observations, infos = self.game.reset(seed=seed, options=options)
         self._opponent_obs = observations[self.opponent_agent]
-        if self.render_mode == "human":
-            self.game.render()
         return observations[self.agent], infos[self.agent]
 
     def step(self, action):
