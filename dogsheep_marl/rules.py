@@ -66,7 +66,9 @@ def sheep_deflection(action, rs, dtheta, p: GameParams, xp):
         return (PI / 2) * action
     if kind == "discrete":
         return -PI / 2 + action * (PI / (p.n_deflections - 1))
-    half = attenuated_deflection(rs, dtheta, p, xp) if kind == "attenuated" else p.fixed_deflection
+    # ``rs * 0.0 +`` gives the fixed angle rs's dtype: torch.where on two
+    # Python floats would round it to float32.
+    half = attenuated_deflection(rs, dtheta, p, xp) if kind == "attenuated" else rs * 0.0 + p.fixed_deflection
     return xp.where(action == 1, half, -half)
 
 
@@ -75,7 +77,8 @@ def dog_arc_fraction(action, p: GameParams, xp):
     counter-clockwise, for a valid dog action."""
     if p.dog_action == "continuous":
         return action
-    return xp.where(action == 1, 1.0, xp.where(action == 2, -1.0, 0.0))
+    # ``action * 0.0`` keeps the action's float dtype (see sheep_deflection).
+    return xp.where(action == 1, 1.0, xp.where(action == 2, -1.0, action * 0.0))
 
 
 def move_sheep(rs, theta_s, delta, p: GameParams, xp):
