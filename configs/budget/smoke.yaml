@@ -1,0 +1,7 @@
+# A quick check that everything runs (not a result).
+train_episodes: 100
+eval_episodes: 200
+eval_every: 50
+periodic_eval_episodes: 200
+checkpoint_every: 50
+log_every: 10

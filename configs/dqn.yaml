@@ -1,0 +1,29 @@
+# The paper's DQN sheep (Xu et al. 2022, §5.2 and §6) against the scripted dog.
+#   python train/dqn.py                      # DQN at speed ratio 2, seed 0
+#   python train/dqn.py model=dqn_t          # DQN-T: no time-out reward
+#   python train/dqn.py model=dqn_a seed=1   # DQN-A: fixed pi/4 turns, no attenuation
+#   python train/dqn.py env.speed_ratio=3 model.lr=3e-4 budget=smoke
+# A killed run continues with the same command plus resume=true.
+defaults:
+  - env: default
+  - model: dqn
+  - collector: single
+  - budget: paper
+  - logger: csv
+  - _self_
+
+seed: 0           # torch, NumPy, Python and (derived) env seeds
+eval_seed: 0      # the canonical evaluation's start states (dogsheep evaluate --seed)
+num_threads: 1    # torch.set_num_threads
+run_dir: runs/${model.name}/eta${env.speed_ratio}/seed${seed}
+resume: false     # continue the checkpoint in run_dir (same config required)
+overwrite: false  # replace the checkpoint and results in run_dir
+
+hydra:
+  run:
+    dir: ${run_dir}
+  sweep:
+    dir: .
+    subdir: ${run_dir}
+  job:
+    chdir: false

@@ -1,0 +1,26 @@
+# @package _global_
+# DDPG (paper §5.3, Algorithm 2): continuous deflections and the time-out reward.
+# Paper values: 3-layer MLPs, replay of 10,000, gamma 0.95, soft updates of both
+# target networks. The rest is not in the paper.
+model:
+  name: ddpg
+  algorithm: ddpg
+  hidden: [64, 64]            # the critic's hidden layers
+  actor_hidden: [64, 64]
+  activation: relu
+  actor_lr: 1.0e-3
+  critic_lr: 1.0e-3
+  batch_size: 64
+  gamma: 0.95
+  tau: 0.01
+  buffer_size: 10000
+  updates_per_frame: 1.0
+  learning_starts: 500
+  max_grad_norm: 10.0
+  reward_scale: 1.0
+  sigma_init: 0.5             # Gaussian action noise (torchrl AdditiveGaussianModule), annealed linearly
+  sigma_end: 0.05
+  noise_annealing_episodes: 1000
+env:
+  sheep_action: continuous
+  timeout_reward: true

@@ -1,0 +1,140 @@
+"""Checkpoints: written atomically, read with clear errors, turned into policies.
+
+A checkpoint is one ``torch.save`` file holding only plain containers, numbers,
+strings and tensors, so it is read with ``torch.load(weights_only=True)`` (no
+code runs on loading). Its keys:
+
+* ``format``, ``version``: what the file is (:data:`FORMAT`, :data:`VERSION`);
+* ``group``: the agent group that learned (``"sheep"``, later ``"dog"``);
+* ``model``, ``params``, ``config``: the model's name, every game parameter and
+  the full resolved training config;
+* ``policy``: the policy network's architecture and weights (enough to act);
+* ``learner``, ``progress``, ``rng``, ``env``, ``logger``: everything a killed
+  run needs to go on exactly (see :mod:`dogsheep_marl.training.loop`).
+
+Files are written to a temporary file in the same directory and moved into
+place with :func:`os.replace`, so a crash leaves the old checkpoint or the new
+one, never half of one.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+
+import torch
+from gymnasium.spaces import Discrete
+
+from .. import evaluation, rules
+from ..actions import dog_action_space, sheep_action_space
+from ..params import GameParams
+from . import models
+from .learned import LEARNED_POLICIES, LearnedPolicy
+
+FORMAT = "dogsheep-marl/training-checkpoint"
+VERSION = 1
+REQUIRED_KEYS = ("format", "version", "group", "model", "params", "config", "policy")
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that is missing, corrupt, of another format, or does not fit."""
+
+
+def atomic_write(path: str, write, mode: str = "wb") -> None:
+    """Write a file through ``write(file)`` so that a crash leaves either the old
+    file or the complete new one."""
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=os.path.basename(path))
+    try:
+        with os.fdopen(fd, mode) as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_json(path: str, payload: dict) -> None:
+    """Write JSON atomically."""
+    atomic_write(path, lambda fh: json.dump(payload, fh, indent=2), mode="w")
+
+
+def save_checkpoint(path: str, payload: dict) -> None:
+    """Write a checkpoint atomically (``payload`` gets its ``format`` and ``version``)."""
+    atomic_write(path, lambda fh: torch.save({"format": FORMAT, "version": VERSION, **payload}, fh))
+
+
+def read_checkpoint(path: str) -> dict:
+    """The checkpoint at ``path``, checked for format, version and required keys."""
+    if not os.path.isfile(path):
+        raise CheckpointError(f"no checkpoint file at {path!r}")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises many kinds for a damaged file
+        raise CheckpointError(f"checkpoint {path!r} is corrupt or not a checkpoint ({type(err).__name__}: {err})") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
+        raise CheckpointError(f"{path!r} is not a dogsheep-marl training checkpoint (format {FORMAT!r})")
+    if ckpt.get("version") != VERSION:
+        raise CheckpointError(f"checkpoint {path!r} has version {ckpt.get('version')!r}; this code reads version {VERSION}")
+    missing = [k for k in REQUIRED_KEYS if k not in ckpt]
+    if missing:
+        raise CheckpointError(f"checkpoint {path!r} lacks {missing}")
+    return ckpt
+
+
+def _expected_actions(group: str, params: GameParams) -> tuple[str, int]:
+    """The algorithm family and action count a policy of ``group`` must have."""
+    space = sheep_action_space(params) if group == "sheep" else dog_action_space(params)
+    if isinstance(space, Discrete):
+        return "dqn", int(space.n)
+    return "ddpg", int(space.shape[-1])
+
+
+def policy_from_checkpoint(ckpt: dict, path: str = "<checkpoint>") -> LearnedPolicy:
+    """The greedy policy of a checkpoint read by :func:`read_checkpoint`."""
+    group = ckpt["group"]
+    if group not in LEARNED_POLICIES:
+        raise CheckpointError(f"checkpoint {path!r} has group {group!r}; known: {sorted(LEARNED_POLICIES)}")
+    try:
+        params = GameParams(**ckpt["params"])
+    except (TypeError, ValueError) as err:
+        raise CheckpointError(f"checkpoint {path!r} has invalid game parameters: {err}") from None
+    policy = ckpt["policy"]
+    arch = policy.get("architecture") if isinstance(policy, dict) else None
+    if not isinstance(arch, dict) or sorted(arch) != sorted(models.ARCHITECTURE_KEYS) or "state_dict" not in policy:
+        raise CheckpointError(f"checkpoint {path!r} has no usable policy (architecture keys {list(models.ARCHITECTURE_KEYS)} and state_dict)")
+    if arch["n_obs"] != rules.N_OBS:
+        raise CheckpointError(f"checkpoint {path!r} expects {arch['n_obs']} observation features; the game has {rules.N_OBS}")
+    family, n_actions = _expected_actions(group, params)
+    if (arch["algorithm"], arch["n_actions"]) != (family, n_actions):
+        raise CheckpointError(
+            f"checkpoint {path!r} holds a {arch['algorithm']} policy with {arch['n_actions']} action(s), but its "
+            f"{group} action set ({params.sheep_action if group == 'sheep' else params.dog_action!r}) needs "
+            f"a {family} policy with {n_actions}"
+        )
+    try:
+        return LEARNED_POLICIES[group].from_state(policy, params)
+    except (RuntimeError, KeyError, ValueError) as err:
+        raise CheckpointError(f"checkpoint {path!r}: the weights do not fit the architecture {arch}: {err}") from None
+
+
+def load_policy(path: str) -> LearnedPolicy:
+    """The greedy policy saved in a checkpoint: a callable observation batch
+    ``(N, 7)`` → actions, with ``.params`` (its game) and ``.agent``."""
+    return policy_from_checkpoint(read_checkpoint(path), path)
+
+
+def evaluate_checkpoint(path: str, n_episodes: int = 10_000, seed: int = 0, dog="scripted") -> dict:
+    """The canonical evaluation (:func:`dogsheep_marl.evaluation.evaluate`) of a
+    checkpoint's sheep against ``dog``, under the game it was trained in."""
+    from .dog import make_dog_policy  # dog.py loads dog checkpoints through this module
+
+    sheep = load_policy(path)
+    if sheep.agent != "sheep":
+        raise CheckpointError(f"checkpoint {path!r} holds a {sheep.agent} policy, not a sheep's")
+    return evaluation.evaluate(sheep, make_dog_policy(dog, sheep.params), sheep.params, n_episodes, seed)

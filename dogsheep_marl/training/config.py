@@ -1,0 +1,270 @@
+"""The training configuration: its keys, checked once before anything is built.
+
+A run is described by one nested mapping (Hydra composes it from ``configs/``;
+tests may pass a plain ``dict``). :func:`resolve_config` resolves it, checks every
+key and returns it read-only together with the :class:`GameParams` it describes.
+A bad value raises :class:`ValueError` naming the key (``model.lr``,
+``env.speed_ratio``, ...), the value and what is allowed.
+
+Sections:
+
+* ``env``: every :class:`GameParams` field, plus ``backend`` (``pettingzoo`` or
+  ``batched``), ``num_envs`` and ``dog`` (the dog's policy: a name from
+  :data:`dogsheep_marl.policies.DOG_POLICIES` or ``checkpoint:PATH``).
+* ``model``: ``name`` and ``algorithm`` (``dqn`` or ``ddpg``) and the learner's
+  hyper-parameters (:data:`COMMON_KEYS` plus those of its algorithm).
+* ``collector``: ``kind`` (``single`` or ``multisync``), ``frames_per_batch``,
+  ``workers``.
+* ``budget``: training and evaluation sizes, counted in episodes (the paper's unit).
+* ``logger``: ``backend`` (``csv``, ``tensorboard`` or ``none``), ``progress_bar``.
+* top level: ``seed``, ``eval_seed``, ``num_threads``, ``run_dir``, ``resume``,
+  ``overwrite``.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+from collections.abc import Mapping
+
+from omegaconf import DictConfig, OmegaConf
+
+from ..params import PARAM_NAMES, GameParams
+from ..policies import DOG_POLICIES
+from .dog import CHECKPOINT_PREFIX
+
+# The paper's five models (§5–6, Table 1): the algorithm and the environment
+# settings that define each. A run named after one of them must use them.
+PAPER_MODELS = {
+    "dqn": {"algorithm": "dqn", "sheep_action": "attenuated", "timeout_reward": True},
+    "dqn_t": {"algorithm": "dqn", "sheep_action": "attenuated", "timeout_reward": False},
+    "dqn_a": {"algorithm": "dqn", "sheep_action": "fixed", "timeout_reward": True},
+    "ddpg": {"algorithm": "ddpg", "sheep_action": "continuous", "timeout_reward": True},
+    "ddpg_t": {"algorithm": "ddpg", "sheep_action": "continuous", "timeout_reward": False},
+}
+# The action sets each algorithm can act in.
+ALGORITHM_ACTIONS = {"dqn": ("attenuated", "fixed", "discrete"), "ddpg": ("continuous",)}
+ACTIVATIONS = ("relu", "tanh", "elu")
+BACKENDS = ("pettingzoo", "batched")
+COLLECTORS = ("single", "multisync")
+LOGGERS = ("csv", "tensorboard", "none")
+
+ENV_KEYS = ("backend", "num_envs", "dog") + PARAM_NAMES
+COMMON_KEYS = (
+    "name", "algorithm", "hidden", "activation", "batch_size", "gamma", "tau",
+    "buffer_size", "updates_per_frame", "learning_starts", "max_grad_norm", "reward_scale",
+)
+ALGORITHM_KEYS = {
+    "dqn": ("lr", "loss", "double_dqn", "eps_init", "eps_end", "eps_annealing_episodes"),
+    "ddpg": ("actor_lr", "critic_lr", "actor_hidden", "sigma_init", "sigma_end", "noise_annealing_episodes"),
+}
+SECTION_KEYS = {
+    "env": ENV_KEYS,
+    "collector": ("kind", "frames_per_batch", "workers"),
+    "budget": ("train_episodes", "eval_episodes", "eval_every", "periodic_eval_episodes",
+               "checkpoint_every", "log_every"),
+    "logger": ("backend", "progress_bar"),
+}
+TOP_KEYS = ("seed", "eval_seed", "num_threads", "run_dir", "resume", "overwrite", "model") + tuple(SECTION_KEYS)
+# Keys that may change between a run and its resumption: how it is watched and
+# how it was started and where it lives, not what it computes.
+RESUMABLE_CHANGES = ("resume", "overwrite", "run_dir", "logger.progress_bar")
+
+
+def _fail(key: str, value, allowed: str):
+    raise ValueError(f"invalid config {key}={value!r}: {allowed}")
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_real(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _check_int(cfg, section: str, key: str, lowest: int):
+    v = cfg[key]
+    if not _is_int(v) or v < lowest:
+        _fail(f"{section}{key}", v, f"must be an integer >= {lowest}")
+
+
+def _check_real(cfg, section: str, key: str, low: float, high: float = math.inf, low_open=False, high_open=False):
+    v = cfg[key]
+    ok = _is_real(v) and (v > low if low_open else v >= low) and (v < high if high_open else v <= high)
+    if not ok:
+        lo = f"({low}" if low_open else f"[{low}"
+        hi = f"{high})" if high_open or high == math.inf else f"{high}]"
+        _fail(f"{section}{key}", v, f"must be a number in {lo}, {hi}")
+
+
+def _check_bool(cfg, section: str, key: str):
+    if not isinstance(cfg[key], bool):
+        _fail(f"{section}{key}", cfg[key], "must be true or false")
+
+
+def _check_choice(cfg, section: str, key: str, allowed):
+    if cfg[key] not in allowed:
+        _fail(f"{section}{key}", cfg[key], f"must be one of {list(allowed)}")
+
+
+def _check_hidden(cfg, section: str, key: str):
+    v = cfg[key]
+    if not isinstance(v, (list, tuple)) or not v or not all(_is_int(n) and n >= 1 for n in v):
+        _fail(f"{section}{key}", v, "must be a non-empty list of layer widths (integers >= 1)")
+
+
+def _check_keys(mapping, allowed, where: str):
+    """Refuse missing and unknown keys, naming them."""
+    prefix = f"{where}." if where else ""
+    unknown = sorted(set(mapping) - set(allowed))
+    if unknown:
+        raise ValueError(f"unknown config key(s) {[prefix + k for k in unknown]}; allowed: {sorted(allowed)}")
+    missing = [k for k in allowed if k not in mapping]
+    if missing:
+        raise ValueError(f"missing config key(s) {[prefix + k for k in missing]}")
+
+
+def game_params(env_cfg: Mapping) -> GameParams:
+    """The :class:`GameParams` of a config's ``env`` section."""
+    try:
+        return GameParams(**{k: env_cfg[k] for k in PARAM_NAMES})
+    except ValueError as err:
+        raise ValueError(f"invalid config env: {err}") from None
+
+
+def _check_env(env) -> GameParams:
+    _check_keys(env, ENV_KEYS, "env")
+    _check_choice(env, "env.", "backend", BACKENDS)
+    _check_int(env, "env.", "num_envs", 1)
+    if env["backend"] == "pettingzoo" and env["num_envs"] != 1:
+        _fail("env.num_envs", env["num_envs"],
+              "must be 1 with env.backend=pettingzoo (use env.backend=batched, or collector.kind=multisync)")
+    dog = env["dog"]
+    is_checkpoint = isinstance(dog, str) and dog.startswith(CHECKPOINT_PREFIX) and len(dog) > len(CHECKPOINT_PREFIX)
+    if not isinstance(dog, str) or not (dog in DOG_POLICIES or is_checkpoint):
+        _fail("env.dog", dog, f"must be one of {sorted(DOG_POLICIES)} or '{CHECKPOINT_PREFIX}PATH'")
+    return game_params(env)
+
+
+def _check_model(model, params: GameParams):
+    if "algorithm" not in model:
+        raise ValueError("missing config key(s) ['model.algorithm']")
+    _check_choice(model, "model.", "algorithm", ALGORITHM_KEYS)
+    algorithm = model["algorithm"]
+    _check_keys(model, COMMON_KEYS + ALGORITHM_KEYS[algorithm], "model")
+    name = model["name"]
+    if not isinstance(name, str) or not name or "/" in name:
+        _fail("model.name", name, "must be a non-empty name without '/'")
+    if name in PAPER_MODELS:
+        for key, want in PAPER_MODELS[name].items():
+            got = algorithm if key == "algorithm" else getattr(params, key)
+            if got != want:
+                where = "model.algorithm" if key == "algorithm" else f"env.{key}"
+                _fail(where, got, f"the paper's model {name!r} uses {key}={want!r}; pick the model that has "
+                      f"{key}={got!r} or give the run a model.name of its own")
+    if params.sheep_action not in ALGORITHM_ACTIONS[algorithm]:
+        _fail("env.sheep_action", params.sheep_action,
+              f"model.algorithm={algorithm!r} needs one of {list(ALGORITHM_ACTIONS[algorithm])}")
+    m = "model."
+    _check_hidden(model, m, "hidden")
+    _check_choice(model, m, "activation", ACTIVATIONS)
+    _check_int(model, m, "batch_size", 1)
+    _check_real(model, m, "gamma", 0.0, 1.0, low_open=True)
+    _check_real(model, m, "tau", 0.0, 1.0, low_open=True)
+    _check_int(model, m, "buffer_size", 1)
+    if model["buffer_size"] < model["batch_size"]:
+        _fail("model.buffer_size", model["buffer_size"], f"must be >= model.batch_size={model['batch_size']}")
+    _check_real(model, m, "updates_per_frame", 0.0, low_open=True)
+    _check_int(model, m, "learning_starts", 0)
+    if model["max_grad_norm"] is not None:
+        _check_real(model, m, "max_grad_norm", 0.0, low_open=True)
+    _check_real(model, m, "reward_scale", 0.0, low_open=True)
+    if algorithm == "dqn":
+        _check_real(model, m, "lr", 0.0, low_open=True)
+        _check_choice(model, m, "loss", ("l2", "smooth_l1", "l1"))
+        _check_bool(model, m, "double_dqn")
+        _check_real(model, m, "eps_init", 0.0, 1.0)
+        _check_real(model, m, "eps_end", 0.0, model["eps_init"])
+        _check_int(model, m, "eps_annealing_episodes", 1)
+    else:
+        _check_real(model, m, "actor_lr", 0.0, low_open=True)
+        _check_real(model, m, "critic_lr", 0.0, low_open=True)
+        _check_hidden(model, m, "actor_hidden")
+        _check_real(model, m, "sigma_init", 0.0)
+        _check_real(model, m, "sigma_end", 0.0, model["sigma_init"])
+        _check_int(model, m, "noise_annealing_episodes", 1)
+
+
+def _check_sections(cfg):
+    col = cfg["collector"]
+    _check_keys(col, SECTION_KEYS["collector"], "collector")
+    _check_choice(col, "collector.", "kind", COLLECTORS)
+    _check_int(col, "collector.", "frames_per_batch", 1)
+    _check_int(col, "collector.", "workers", 1)
+    games = cfg["env"]["num_envs"] * (col["workers"] if col["kind"] == "multisync" else 1)
+    if col["frames_per_batch"] % games:
+        _fail("collector.frames_per_batch", col["frames_per_batch"],
+              f"must be a multiple of the number of games stepped at once ({games}: env.num_envs"
+              + (" times collector.workers)" if col["kind"] == "multisync" else ")"))
+    budget = cfg["budget"]
+    _check_keys(budget, SECTION_KEYS["budget"], "budget")
+    for key in ("train_episodes", "eval_episodes", "periodic_eval_episodes", "log_every"):
+        _check_int(budget, "budget.", key, 1)
+    for key in ("eval_every", "checkpoint_every"):  # 0 turns them off
+        _check_int(budget, "budget.", key, 0)
+    log = cfg["logger"]
+    _check_keys(log, SECTION_KEYS["logger"], "logger")
+    _check_choice(log, "logger.", "backend", LOGGERS)
+    _check_bool(log, "logger.", "progress_bar")
+    if log["backend"] == "tensorboard" and importlib.util.find_spec("tensorboard") is None:
+        _fail("logger.backend", "tensorboard", "needs the tensorboard package (pip install tensorboard); or use csv")
+
+
+def resolve_config(cfg) -> tuple[DictConfig, GameParams]:
+    """Resolve and check a run's config; returns it read-only with its game parameters."""
+    if isinstance(cfg, DictConfig):
+        plain = OmegaConf.to_container(cfg, resolve=True)
+    elif isinstance(cfg, Mapping):
+        plain = OmegaConf.to_container(OmegaConf.create(dict(cfg)), resolve=True)
+    else:
+        raise ValueError(f"config must be a mapping, got {type(cfg).__name__}")
+    plain.pop("hydra", None)
+    _check_keys(plain, TOP_KEYS, "")
+    for key in ("seed", "eval_seed"):
+        _check_int(plain, "", key, 0)
+    _check_int(plain, "", "num_threads", 1)
+    for key in ("resume", "overwrite"):
+        _check_bool(plain, "", key)
+    if plain["resume"] and plain["overwrite"]:
+        _fail("overwrite", True, "cannot be combined with resume=true")
+    if not isinstance(plain["run_dir"], str) or not plain["run_dir"]:
+        _fail("run_dir", plain["run_dir"], "must be a non-empty path")
+    for section in ("env", "model", *SECTION_KEYS):
+        if not isinstance(plain[section], Mapping):
+            _fail(section, plain[section], "must be a mapping")
+    params = _check_env(plain["env"])
+    _check_model(plain["model"], params)
+    _check_sections(plain)
+    resolved = OmegaConf.create(plain)
+    OmegaConf.set_readonly(resolved, True)
+    return resolved, params
+
+
+def config_differences(saved: Mapping, current: Mapping) -> list[tuple[str, object, object]]:
+    """``(dotted key, saved value, current value)`` for every key whose value
+    differs between two resolved configs, ignoring :data:`RESUMABLE_CHANGES`."""
+
+    def flat(m, prefix=""):
+        out = {}
+        for k, v in m.items():
+            if isinstance(v, Mapping):
+                out.update(flat(v, f"{prefix}{k}."))
+            else:
+                out[f"{prefix}{k}"] = v
+        return out
+
+    a, b = flat(saved), flat(current)
+    keys = sorted((set(a) | set(b)) - set(RESUMABLE_CHANGES))
+    absent = "<absent>"
+    return [(k, a.get(k, absent), b.get(k, absent)) for k in keys if a.get(k, absent) != b.get(k, absent)]

@@ -1,0 +1,376 @@
+"""The training run: collect, learn, evaluate, checkpoint, resume, grade.
+
+One :class:`TrainingRun` trains the sheep group's learner against a fixed dog
+(scripted by default) in the TorchRL env of :mod:`.envs`:
+
+1. A TorchRL ``Collector`` (or ``MultiSyncCollector``) acts with the sheep
+   learner's exploring policy followed by the dog's module, ``frames_per_batch``
+   frames at a time.
+2. The budget is counted in finished episodes (the paper's unit): the frames up
+   to the episode that completes ``budget.train_episodes`` are used, those after
+   it are dropped, so every run trains on exactly that many episodes.
+3. Each batch goes into the learner's replay buffer, exploration is annealed by
+   the episodes it finished, and the learner takes ``updates_per_frame``
+   gradient steps per frame.
+4. Every ``eval_every`` episodes the greedy sheep is evaluated by the canonical
+   protocol; every ``log_every`` episodes scalars go to the logger; every
+   ``checkpoint_every`` episodes, and at the end, a checkpoint is written
+   atomically.
+5. At the end, the final greedy sheep is graded (:mod:`.results`) and the run
+   directory gets ``results.json``, ``learning_curve.png`` and ``checkpoint.pt``.
+
+**Resuming** (``resume=true``) restores everything a checkpoint holds: networks,
+target networks, optimisers, exploration, replay buffer, the torch, NumPy and
+Python random states, the game in progress with the env's generator, the
+collector's carried observation, counters, evaluation history and log rows. With
+the single collector a resumed run is identical to an uninterrupted one. A
+``MultiSyncCollector`` keeps its games in worker processes, which cannot be
+snapshot: resuming it restarts the games in progress (from fresh seeds).
+
+**Run directory.** A directory holding a checkpoint is never overwritten by
+accident: without ``resume=true`` or ``overwrite=true`` the run refuses to start,
+and ``resume=true`` refuses a checkpoint made with a different config.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import shutil
+import time
+import zlib
+from collections import deque
+
+import numpy as np
+import torch
+from omegaconf import OmegaConf
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictSequential
+from torchrl.collectors import Collector, MultiSyncCollector
+from tqdm import tqdm
+
+from .. import evaluation
+from ..rules import Outcome
+from . import results as grading
+from .checkpoint import read_checkpoint, save_checkpoint, write_json
+from .config import config_differences, resolve_config
+from .dog import dog_module
+from .envs import game_state, make_env, restore_game_state
+from .learned import LearnedSheep
+from .learners import make_learner
+from .logs import make_logger, restore_logger
+from .plot import learning_curve
+
+GROUP = "sheep"
+CHECKPOINT = "checkpoint.pt"
+RESULTS = "results.json"
+CURVE = "learning_curve.png"
+RECENT = 100  # training episodes in the progress bar's escape rate
+OWNED = (CHECKPOINT, RESULTS, CURVE, "logs")  # what overwrite=true removes
+
+
+def derive_seed(seed: int, stream: str) -> int:
+    """A seed for one random stream of a run, independent of the others."""
+    return int(np.random.SeedSequence([seed, zlib.crc32(stream.encode())]).generate_state(1)[0])
+
+
+def seed_everything(seed: int) -> None:
+    """Seed torch (weights, ε-greedy and noise draws, replay sampling), NumPy and Python."""
+    torch.manual_seed(seed)
+    np.random.seed(seed)
+    random.seed(seed)
+
+
+def _rng_state() -> dict:
+    np_state = np.random.get_state(legacy=False)
+    np_state["state"] = {"key": np_state["state"]["key"].tolist(), "pos": int(np_state["state"]["pos"])}
+    return {"torch": torch.get_rng_state(), "numpy": np_state, "python": random.getstate()}
+
+
+def _set_rng_state(state: dict) -> None:
+    torch.set_rng_state(state["torch"])
+    np_state = dict(state["numpy"])
+    np_state["state"] = {"key": np.array(np_state["state"]["key"], np.uint32), "pos": np_state["state"]["pos"]}
+    np.random.set_state(np_state)
+    random.setstate(state["python"])
+
+
+class Progress:
+    """Counters and histories of a run (all saved in its checkpoints)."""
+
+    def __init__(self):
+        self.episodes = 0
+        self.frames = 0
+        self.escapes = 0
+        self.recent = deque(maxlen=RECENT)  # 1 per escaped recent training episode, else 0
+        self.wall_seconds = 0.0
+        self.history = {"train": [], "eval": []}
+        self.losses: dict[str, list[float]] = {}  # since the last log row
+        self.finished = False
+
+    def record(self, outcomes: torch.Tensor, frames: int) -> None:
+        escaped = (outcomes == int(Outcome.ESCAPED)).tolist()
+        self.episodes += len(escaped)
+        self.escapes += sum(escaped)
+        self.recent.extend(int(e) for e in escaped)
+        self.frames += frames
+
+    @property
+    def recent_escape_rate(self) -> float:
+        return sum(self.recent) / len(self.recent) if self.recent else float("nan")
+
+    def state_dict(self) -> dict:
+        state = {k: v for k, v in vars(self).items() if k != "recent"}
+        state["recent"] = list(self.recent)
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        for key, value in state.items():
+            setattr(self, key, deque(value, maxlen=RECENT) if key == "recent" else value)
+
+
+def _crossed(before: int, after: int, every: int) -> bool:
+    """Whether a multiple of ``every`` lies in ``(before, after]`` (never for ``every = 0``)."""
+    return every > 0 and after // every > before // every
+
+
+class TrainingRun:
+    """A configured training run; :meth:`run` trains (or resumes) and grades it."""
+
+    def __init__(self, cfg):
+        self.cfg, self.params = resolve_config(cfg)
+        self.plain_cfg = OmegaConf.to_container(self.cfg)
+        torch.set_num_threads(self.cfg.num_threads)
+        self.run_dir = os.path.abspath(self.cfg.run_dir)
+        self.checkpoint_path = os.path.join(self.run_dir, CHECKPOINT)
+        saved = self._prepare_run_dir()
+        seed_everything(self.cfg.seed)
+        env_cfg = self.cfg.env
+        self.env = make_env(self.params, env_cfg.backend, env_cfg.num_envs, derive_seed(self.cfg.seed, "env"))
+        self.learner = make_learner(self.cfg.model, GROUP, self.env)
+        self.dog = dog_module(env_cfg.dog, self.params, self.env)
+        self.dog_policy = self.dog.module.policy
+        self.policy = TensorDictSequential(self.learner.explore_policy, self.dog)
+        self.progress = Progress()
+        self.logger = make_logger(self.cfg.logger.backend, self.run_dir)
+        self.collector = self._make_collector()
+        if saved is not None:
+            self._restore(saved)
+
+    # -- set-up -----------------------------------------------------------------------------
+    def _prepare_run_dir(self) -> dict | None:
+        """The checkpoint to resume from, if any, after refusing any run that
+        would overwrite a checkpoint it was not asked to."""
+        exists = os.path.isfile(self.checkpoint_path)
+        if exists and self.cfg.overwrite:
+            for name in OWNED:
+                path = os.path.join(self.run_dir, name)
+                if os.path.isdir(path):
+                    shutil.rmtree(path)
+                elif os.path.exists(path):
+                    os.unlink(path)
+            return None
+        if exists and not self.cfg.resume:
+            raise ValueError(f"invalid config resume=False: run_dir {self.run_dir!r} already holds a checkpoint; "
+                             "pass resume=true to continue it, overwrite=true to start again, or another run_dir")
+        os.makedirs(self.run_dir, exist_ok=True)
+        if not exists:
+            return None
+        saved = read_checkpoint(self.checkpoint_path)
+        changed = config_differences(saved["config"], self.plain_cfg)
+        if changed:
+            details = ", ".join(f"{key}: {old!r} -> {new!r}" for key, old, new in changed)
+            raise ValueError(f"cannot resume {self.checkpoint_path!r}: it was made with a different config ({details}); "
+                             "use another run_dir for a different config")
+        return saved
+
+    def _make_collector(self):
+        col = self.cfg.collector
+        if col.kind == "single":
+            return Collector(self.env, self.policy, frames_per_batch=col.frames_per_batch, total_frames=-1,
+                             track_traj_ids=False, auto_register_policy_transforms=False)
+        # Each worker builds its own env; their seeds follow from the run's.
+        params, env_cfg, base = self.params, self.cfg.env, derive_seed(self.cfg.seed, "env")
+
+        def env_maker(i):
+            return lambda: make_env(params, env_cfg.backend, env_cfg.num_envs, base + i)
+
+        return MultiSyncCollector([env_maker(i) for i in range(col.workers)], self.policy,
+                                  frames_per_batch=col.frames_per_batch, total_frames=-1, cat_results="stack",
+                                  num_threads=self.cfg.num_threads, num_sub_threads=1,
+                                  auto_register_policy_transforms=False)
+
+    # -- checkpoints ------------------------------------------------------------------------
+    def _checkpoint(self) -> None:
+        env_state = None
+        if isinstance(self.collector, Collector):
+            env_state = {"game": game_state(self.env), "carrier": self.collector._carrier.to_dict()}
+        save_checkpoint(self.checkpoint_path, {
+            "group": GROUP,
+            "model": self.cfg.model.name,
+            "params": self.params.as_dict(),
+            "config": self.plain_cfg,
+            "policy": self.learner.policy_state(),
+            "learner": self.learner.state_dict(),
+            "progress": self.progress.state_dict(),
+            "rng": _rng_state(),
+            "env": env_state,
+            "logger": None if self.logger is None else self.logger.state_dict(),
+        })
+
+    def _restore(self, saved: dict) -> None:
+        self.learner.load_state_dict(saved["learner"])
+        self.progress.load_state_dict(saved["progress"])
+        _set_rng_state(saved["rng"])
+        if saved["env"] is not None and isinstance(self.collector, Collector):
+            restore_game_state(self.env, saved["env"]["game"])
+            # The collector carries the last observation between batches; TorchRL
+            # does not save it, so it is put back by hand.
+            self.collector._carrier.update_(saved["env"]["carrier"])
+        elif isinstance(self.collector, MultiSyncCollector):
+            self.collector.set_seed(derive_seed(self.cfg.seed, f"env-resumed-{self.progress.episodes}"))
+        restore_logger(self.logger, saved["logger"], self.cfg.logger.backend, self.run_dir)
+
+    # -- one batch --------------------------------------------------------------------------
+    @staticmethod
+    def _time_major(data: TensorDictBase) -> TensorDictBase:
+        """A batch as a flat sequence of frames in the order they happened
+        (TorchRL puts a batched env's dimension before time)."""
+        if data.ndim > 1:
+            data = data.transpose(0, data.ndim - 1)
+        return data.reshape(-1)
+
+    def _within_budget(self, data: TensorDictBase) -> TensorDictBase:
+        """The frames up to the one that finishes the last episode of the budget."""
+        remaining = self.cfg.budget.train_episodes - self.progress.episodes
+        ends = data["next", "done"].reshape(-1).cumsum(0)
+        if int(ends[-1]) <= remaining:
+            return data
+        last = int((ends >= remaining).nonzero()[0])
+        return data[: last + 1]
+
+    def _learn_from(self, data: TensorDictBase) -> dict | None:
+        finished = data["next", "done"].reshape(-1)
+        outcomes = data["next", GROUP, "info", "outcome"].reshape(-1)[finished]
+        self.learner.add(data)
+        self.progress.record(outcomes, data.numel())
+        self.learner.exploration_step(int(finished.sum()))
+        return self.learner.learn(data.numel())
+
+    def evaluate_now(self, n_episodes: int) -> dict:
+        """The canonical evaluation of the current greedy sheep."""
+        sheep = LearnedSheep(self.learner.policy_network, self.learner.architecture(), self.params)
+        return evaluation.evaluate(sheep, self.dog_policy, self.params, n_episodes, self.cfg.eval_seed)
+
+    def _periodic(self, before: int, losses: dict | None) -> None:
+        """The evaluation and log rows due after a batch that began at ``before`` episodes."""
+        p, budget = self.progress, self.cfg.budget
+        for name, value in (losses or {}).items():
+            p.losses.setdefault(name, []).append(value)
+        if _crossed(before, p.episodes, budget.eval_every):
+            ev = self.evaluate_now(budget.periodic_eval_episodes)
+            p.history["eval"].append({"episodes": p.episodes, "frames": p.frames,
+                                      **{k: ev[k] for k in ("escape_rate", "ci_low", "ci_high", "mean_return")}})
+            if self.logger is not None:
+                self.logger.log_scalar("eval/escape_rate", ev["escape_rate"], step=p.episodes)
+                self.logger.log_scalar("eval/mean_return", ev["mean_return"], step=p.episodes)
+        if _crossed(before, p.episodes, budget.log_every):
+            row = {"episodes": p.episodes, "escape_rate": p.recent_escape_rate}
+            p.history["train"].append(row)
+            if self.logger is not None:
+                scalars = {"train/escape_rate": p.recent_escape_rate, "train/frames": p.frames,
+                           "train/exploration": self.learner.exploration_level, "train/updates": self.learner.updates}
+                scalars.update({f"train/{k}": sum(v) / len(v) for k, v in p.losses.items() if v})
+                for name, value in scalars.items():
+                    self.logger.log_scalar(name, value, step=p.episodes)
+            p.losses = {}
+
+    # -- the run ----------------------------------------------------------------------------
+    def train(self) -> None:
+        """Collect and learn until the budget's episodes have finished."""
+        p, budget = self.progress, self.cfg.budget
+        bar = tqdm(total=budget.train_episodes, initial=p.episodes, unit="ep", dynamic_ncols=True,
+                   disable=not self.cfg.logger.progress_bar, desc=self.cfg.model.name)
+        start = time.perf_counter()
+        try:
+            for data in self.collector:
+                data = self._within_budget(self._time_major(data))
+                before = p.episodes
+                losses = self._learn_from(data)
+                self.collector.update_policy_weights_()
+                self._periodic(before, losses)
+                done = p.episodes >= budget.train_episodes
+                p.wall_seconds += time.perf_counter() - start
+                start = time.perf_counter()
+                if done or _crossed(before, p.episodes, budget.checkpoint_every):
+                    p.finished = done
+                    self._checkpoint()
+                bar.update(p.episodes - before)
+                last_eval = p.history["eval"][-1]["escape_rate"] if p.history["eval"] else float("nan")
+                bar.set_postfix(escape=f"{p.recent_escape_rate:.2f}", eval=f"{last_eval:.2f}",
+                                explore=f"{self.learner.exploration_level:.3f}", refresh=False)
+                if done:
+                    break
+        finally:
+            bar.close()
+            self.collector.shutdown()
+
+    def grade(self) -> dict:
+        """Grade the final greedy sheep and write ``results.json`` and the learning curve."""
+        start = time.perf_counter()
+        p, cfg = self.progress, self.cfg
+        sheep = LearnedSheep(self.learner.policy_network, self.learner.architecture(), self.params)
+        graded = grading.grade(sheep, self.dog_policy, self.params, cfg.budget.eval_episodes, cfg.eval_seed,
+                               against_scripted_dog=cfg.env.dog == "scripted")
+        results = {
+            "model": cfg.model.name,
+            "algorithm": cfg.model.algorithm,
+            "speed_ratio": self.params.speed_ratio,
+            "seed": cfg.seed,
+            "train_episodes": p.episodes,
+            "train_frames": p.frames,
+            "train_escape_rate": p.escapes / p.episodes if p.episodes else None,
+            "updates": self.learner.updates,
+            "wall_seconds": p.wall_seconds + time.perf_counter() - start,
+            "train_wall_seconds": p.wall_seconds,
+            **graded,
+            "dog": cfg.env.dog,
+            "params": self.params.as_dict(),
+            "config": self.plain_cfg,
+            "learning_curve": p.history,
+            "run_dir": self.run_dir,
+            "checkpoint": self.checkpoint_path,
+            "provenance": grading.provenance(),
+        }
+        learning_curve(os.path.join(self.run_dir, CURVE), p.history, results["oracle_escape_rate"],
+                       results["oracle_same_starts"], results["baselines"]["straight"],
+                       f"{cfg.model.name} at speed ratio {self.params.speed_ratio:g}, seed {cfg.seed}")
+        write_json(os.path.join(self.run_dir, RESULTS), results)
+        if self.logger is not None:
+            self.logger.log_scalar("final/escape_rate", graded["eval"]["escape_rate"], step=p.episodes)
+        return results
+
+    def run(self) -> dict:
+        """Train (unless the checkpoint is of a finished run) and grade."""
+        if not self.progress.finished:
+            self.train()
+        else:
+            self.collector.shutdown()
+        return self.grade()
+
+
+def train(cfg) -> dict:
+    """Run the training a config describes and return its results (also written
+    to ``results.json`` in the run directory)."""
+    return TrainingRun(cfg).run()
+
+
+def main(cfg) -> dict:
+    """What the entry scripts run: train, print the graded summary, and turn a
+    bad config or checkpoint into a one-line error instead of a traceback."""
+    try:
+        results = train(cfg)
+    except ValueError as err:
+        raise SystemExit(f"error: {err}") from None
+    print(grading.summary(results))
+    return results

@@ -1,0 +1,69 @@
+"""The networks: the paper's 3-layer MLP (§6) as a Q-network (DQN), an actor and a critic (DDPG).
+
+The *policy network* of a learner is the one that decides actions: the
+Q-network for DQN (act by ``argmax``), the actor for DDPG (act by its output).
+Its *architecture* (a small dict saved in every checkpoint) is all that is needed
+to rebuild it, so a checkpoint can be turned into a policy without the config.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+from torchrl.modules import MLP
+
+ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU}
+ARCHITECTURE_KEYS = ("algorithm", "n_obs", "n_actions", "hidden", "activation")
+
+
+def mlp(in_features: int, out_features: int, hidden, activation: str) -> MLP:
+    """A multilayer perceptron; ``hidden`` of two widths makes the paper's three layers."""
+    return MLP(
+        in_features=in_features,
+        out_features=out_features,
+        num_cells=list(hidden),
+        activation_class=ACTIVATIONS[activation],
+    )
+
+
+def q_network(n_obs: int, n_actions: int, hidden, activation: str) -> nn.Module:
+    """DQN: observation → one Q-value per action."""
+    return mlp(n_obs, n_actions, hidden, activation)
+
+
+def actor_network(n_obs: int, n_actions: int, hidden, activation: str) -> nn.Module:
+    """DDPG's actor: observation → an action in (−1, 1), the continuous action space."""
+    return nn.Sequential(mlp(n_obs, n_actions, hidden, activation), nn.Tanh())
+
+
+def critic_network(n_obs: int, n_actions: int, hidden, activation: str) -> nn.Module:
+    """DDPG's critic: (observation, action) → Q (the MLP concatenates its inputs)."""
+    return mlp(n_obs + n_actions, 1, hidden, activation)
+
+
+def architecture(model_cfg, n_obs: int, n_actions: int) -> dict:
+    """The record that rebuilds a learner's policy network (see :func:`policy_network`)."""
+    algorithm = model_cfg["algorithm"]
+    hidden = model_cfg["hidden"] if algorithm == "dqn" else model_cfg["actor_hidden"]
+    return {
+        "algorithm": algorithm,
+        "n_obs": int(n_obs),
+        "n_actions": int(n_actions),
+        "hidden": [int(h) for h in hidden],
+        "activation": model_cfg["activation"],
+    }
+
+
+def policy_network(arch: dict) -> nn.Module:
+    """The untrained policy network of an :func:`architecture` record."""
+    build = {"dqn": q_network, "ddpg": actor_network}[arch["algorithm"]]
+    return build(arch["n_obs"], arch["n_actions"], arch["hidden"], arch["activation"])
+
+
+def greedy_action(arch: dict, net: nn.Module, obs: torch.Tensor) -> torch.Tensor:
+    """The action the policy network takes without exploration: ``argmax`` of the
+    Q-values (int64, shape ``[N]``) or the actor's output (float32, ``[N, 1]``)."""
+    out = net(obs)
+    if arch["algorithm"] == "dqn":
+        return out.argmax(-1)
+    return out

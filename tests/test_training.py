@@ -1,0 +1,312 @@
+"""Training with TorchRL (dogsheep_marl.training): configs, learning, checkpoints, resume.
+
+Runs are tiny (tens of episodes) so the whole file stays well under a minute on
+two shared cores; they show the machinery works, not the paper's results.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from dogsheep_marl import evaluation
+from dogsheep_marl.params import GameParams
+from dogsheep_marl.policies import RandomSheep, ScriptedDog
+from dogsheep_marl.training import (
+    PAPER_MODELS,
+    CheckpointError,
+    LearnedSheep,
+    TrainingRun,
+    dog_module,
+    evaluate_checkpoint,
+    load_policy,
+    make_env,
+    resolve_config,
+    train,
+)
+from dogsheep_marl.training.checkpoint import atomic_write, read_checkpoint, save_checkpoint
+
+torch.set_num_threads(1)
+CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
+# A tiny run: 30 episodes (a few hundred frames), evaluations and checkpoints every 10.
+TINY = [
+    "logger=none", "logger.progress_bar=false",
+    "budget.train_episodes=30", "budget.eval_episodes=100", "budget.eval_every=10",
+    "budget.periodic_eval_episodes=50", "budget.checkpoint_every=10", "budget.log_every=5",
+    "model.learning_starts=50", "model.updates_per_frame=0.5", "model.hidden=[16,16]", "model.batch_size=16",
+]
+
+
+def config(primary: str = "dqn", overrides=()):
+    with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
+        return compose(config_name=primary, overrides=list(overrides))
+
+
+def tiny(run_dir, primary: str = "dqn", *extra):
+    return config(primary, [f"run_dir={run_dir}", *TINY, *extra])
+
+
+def weights(path) -> dict:
+    return read_checkpoint(str(path))["policy"]["state_dict"]
+
+
+# -- configs ----------------------------------------------------------------------------------
+@pytest.mark.parametrize("model", sorted(PAPER_MODELS))
+def test_each_paper_model_has_a_config_with_the_papers_defaults(model):
+    primary = PAPER_MODELS[model]["algorithm"]
+    cfg, params = resolve_config(config(primary, [f"model={model}"]))
+    assert cfg.model.name == model and cfg.model.algorithm == primary
+    assert params.sheep_action == PAPER_MODELS[model]["sheep_action"]
+    assert params.timeout_reward == PAPER_MODELS[model]["timeout_reward"]
+    assert params == GameParams(sheep_action=params.sheep_action, timeout_reward=params.timeout_reward)
+    assert (cfg.model.gamma, cfg.model.buffer_size, len(cfg.model.hidden)) == (0.95, 10_000, 2)
+    assert (cfg.budget.train_episodes, cfg.budget.eval_episodes) == (1500, 500)
+    if primary == "dqn":
+        assert (cfg.model.eps_init, cfg.model.eps_end) == (0.9, 0.01)
+    assert cfg.num_threads == 1
+
+
+@pytest.mark.parametrize(
+    ("overrides", "key"),
+    [
+        (["model.lr=-0.001"], "model.lr"),
+        (["model.gamma=1.5"], "model.gamma"),
+        (["model.hidden=[]"], "model.hidden"),
+        (["model.algorithm=ppo"], "model.algorithm"),
+        (["budget.train_episodes=-5"], "budget.train_episodes"),
+        (["env.speed_ratio=0"], "speed_ratio"),
+        (["env.radius=-1"], "radius"),
+        (["env.backend=gym"], "env.backend"),
+        (["env.num_envs=2"], "env.num_envs"),  # the pettingzoo backend runs one game
+        (["env=batched", "env.num_envs=3"], "collector.frames_per_batch"),
+        (["env.dog=cat"], "env.dog"),
+        (["env.timeout_reward=false"], "env.timeout_reward"),  # contradicts model=dqn
+        (["env.sheep_action=continuous"], "env.sheep_action"),  # DQN cannot act in it
+        (["logger.backend=paper"], "logger.backend"),
+        (["seed=-1"], "seed"),
+        (["resume=true", "overwrite=true"], "overwrite"),
+    ],
+)
+def test_a_bad_config_value_is_refused_naming_its_key(overrides, key):
+    with pytest.raises(ValueError, match=key.replace(".", r"\.")):
+        resolve_config(config("dqn", overrides))
+
+
+def test_unknown_and_missing_keys_are_named():
+    cfg = dict(config("dqn"))
+    with pytest.raises(ValueError, match=r"unknown config key.*'learning_rate'"):
+        resolve_config({**cfg, "learning_rate": 1})
+    model = dict(cfg["model"])
+    del model["tau"]
+    with pytest.raises(ValueError, match=r"missing config key.*model\.tau"):
+        resolve_config({**cfg, "model": model})
+
+
+# -- the dog's module -------------------------------------------------------------------------
+def test_dog_module_writes_the_scripted_dogs_actions():
+    params = GameParams()
+    env = make_env(params, seed=3)
+    td = dog_module("scripted", params, env)(env.reset())
+    obs = td["dog", "observation"].numpy()
+    np.testing.assert_array_equal(td["dog", "action"].numpy(), ScriptedDog(params)(obs))
+    action = td["dog", "action"]
+    assert action.shape == env.full_action_spec["dog", "action"].shape
+    assert action.stride() == torch.empty(action.shape).stride()  # no stride-0 views of NumPy arrays
+
+
+# -- learning ---------------------------------------------------------------------------------
+def test_a_tiny_dqn_run_learns_to_beat_the_random_sheep_and_its_untrained_self(tmp_path):
+    """DQN-A (fixed pi/4 turns) at speed ratio 2: its untrained network acts like
+    a constant turn (about 0.6), the random sheep escapes about half the time,
+    turning away from the dog about 0.83. 100 episodes must beat both clearly."""
+    overrides = ["model=dqn_a", "budget.train_episodes=100", "budget.eval_episodes=500", "budget.eval_every=0",
+                 "budget.checkpoint_every=0", "model.eps_annealing_episodes=60", "model.updates_per_frame=1",
+                 "model.lr=3e-3", "model.learning_starts=100", "model.hidden=[32,32]", "model.batch_size=32"]
+    run = TrainingRun(tiny(tmp_path, "dqn", *overrides))
+    params, dog = run.params, run.dog_policy
+    untrained = LearnedSheep(run.learner.policy_network, run.learner.architecture(), params)
+    before = evaluation.evaluate(untrained, dog, params, 500, 0)["escape_rate"]
+    results = run.run()
+    continuous = params.replace(sheep_action="continuous")
+    random_rate = evaluation.evaluate(RandomSheep(continuous), ScriptedDog(continuous), continuous, 500, 0)["escape_rate"]
+    trained = results["eval"]["escape_rate"]
+    assert results["baselines"]["random"] == random_rate
+    assert trained > random_rate + 0.1
+    assert trained > before + 0.05
+
+
+def test_results_json_holds_the_graded_result_and_its_provenance(tmp_path):
+    results = train(tiny(tmp_path, "ddpg"))
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved == json.loads(json.dumps(results))
+    for key in ("model", "speed_ratio", "seed", "train_episodes", "train_frames", "wall_seconds",
+                "oracle_escape_rate", "fraction_of_oracle", "baselines", "provenance", "config", "params"):
+        assert key in saved
+    assert saved["train_episodes"] == 30
+    assert set(saved["eval"]) >= {"episodes", "escape_rate", "ci_low", "ci_high", "mean_return"}
+    assert set(saved["baselines"]) == {"straight", "random"}
+    assert saved["params"] == GameParams(sheep_action="continuous").as_dict()
+    assert saved["provenance"]["packages"]["torchrl"].startswith("0.14")
+    assert saved["fraction_of_oracle"] == pytest.approx(saved["eval"]["escape_rate"] / saved["oracle_escape_rate"])
+    assert [r["episodes"] for r in saved["learning_curve"]["eval"]] == [10, 20, 30]
+    assert (tmp_path / "learning_curve.png").stat().st_size > 0
+    policy = load_policy(str(tmp_path / "checkpoint.pt"))
+    actions = policy(np.zeros((5, 7), np.float32))
+    assert actions.shape == (5, 1) and actions.dtype == np.float32 and np.all(np.abs(actions) <= 1)
+
+
+# -- determinism and resuming -----------------------------------------------------------------
+SAME = ("train_episodes", "train_frames", "updates", "eval", "learning_curve")
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """A finished tiny DQN run with CSV logs: its directory and results."""
+    run_dir = tmp_path_factory.mktemp("reference")
+    return run_dir, train(tiny(run_dir, "dqn", "logger=csv", "logger.progress_bar=false"))
+
+
+def _killed_after_first_checkpoint(monkeypatch, cfg, log_extra_row=False):
+    """Run ``cfg`` until its first checkpoint is written, then die (as a kill would)."""
+
+    class Killed(Exception):
+        pass
+
+    original = TrainingRun._checkpoint
+
+    def checkpoint_then_die(self):
+        original(self)
+        if log_extra_row:  # logged after the checkpoint: the resumed run must not keep it
+            self.logger.log_scalar("train/escape_rate", -1.0, step=999)
+        raise Killed
+
+    monkeypatch.setattr(TrainingRun, "_checkpoint", checkpoint_then_die)
+    with pytest.raises(Killed):
+        train(cfg)
+    monkeypatch.setattr(TrainingRun, "_checkpoint", original)
+
+
+def test_the_same_seed_and_config_give_the_same_results(tmp_path, reference):
+    ref_dir, ref = reference
+    again = train(tiny(tmp_path, "dqn", "logger=csv", "logger.progress_bar=false"))
+    assert {k: again[k] for k in SAME} == {k: ref[k] for k in SAME}
+    other_seed = train(tiny(tmp_path / "seed1", "dqn", "seed=1"))
+    assert other_seed["learning_curve"] != ref["learning_curve"]
+
+
+def test_a_resumed_run_equals_an_uninterrupted_one(tmp_path, monkeypatch, reference):
+    ref_dir, ref = reference
+    logged = ["logger=csv", "logger.progress_bar=false"]
+    _killed_after_first_checkpoint(monkeypatch, tiny(tmp_path, "dqn", *logged), log_extra_row=True)
+    assert read_checkpoint(str(tmp_path / "checkpoint.pt"))["progress"]["episodes"] == 10
+    resumed = train(tiny(tmp_path, "dqn", *logged, "resume=true"))
+    assert {k: resumed[k] for k in SAME} == {k: ref[k] for k in SAME}
+    ref_weights = weights(ref_dir / "checkpoint.pt")
+    for name, tensor in weights(tmp_path / "checkpoint.pt").items():
+        assert torch.equal(tensor, ref_weights[name])
+    ref_logs = sorted((ref_dir / "logs").rglob("*.csv"))
+    assert ref_logs
+    assert sorted(p.relative_to(tmp_path) for p in (tmp_path / "logs").rglob("*.csv")) == [p.relative_to(ref_dir) for p in ref_logs]
+    for path in ref_logs:
+        assert (tmp_path / path.relative_to(ref_dir)).read_text() == path.read_text(), path
+
+
+def test_the_batched_backend_resumes_exactly_too(tmp_path, monkeypatch):
+    # One step of both games per batch: also the case that once crashed torch's stack (dog.py).
+    batched = ["env=batched", "env.num_envs=2", "collector.frames_per_batch=2"]
+    whole = train(tiny(tmp_path / "whole", "dqn", *batched))
+    assert whole["train_episodes"] == 30  # the budget is exact even when games end together
+    _killed_after_first_checkpoint(monkeypatch, tiny(tmp_path / "cut", "dqn", *batched))
+    resumed = train(tiny(tmp_path / "cut", "dqn", *batched, "resume=true"))
+    assert {k: resumed[k] for k in SAME} == {k: whole[k] for k in SAME}
+
+
+def test_a_run_directory_with_a_checkpoint_is_never_overwritten_by_accident(tmp_path, reference):
+    ref_dir, ref = reference
+    run_dir = tmp_path / "copy"
+    shutil.copytree(ref_dir, run_dir)
+    before = (run_dir / "checkpoint.pt").read_bytes()
+    with pytest.raises(ValueError, match="resume=true"):
+        TrainingRun(tiny(run_dir, "dqn", "logger=csv"))
+    with pytest.raises(ValueError, match=r"model\.lr"):
+        TrainingRun(tiny(run_dir, "dqn", "logger=csv", "model.lr=0.01", "resume=true"))
+    assert (run_dir / "checkpoint.pt").read_bytes() == before
+    # A finished run, resumed, is graded again identically.
+    again = TrainingRun(tiny(run_dir, "dqn", "logger=csv", "resume=true")).run()
+    assert again["eval"] == ref["eval"]
+
+
+# -- checkpoints as policies ------------------------------------------------------------------
+def test_a_checkpoint_evaluates_like_a_named_policy(reference):
+    ref_dir, ref = reference
+    path = str(ref_dir / "checkpoint.pt")
+    sheep = load_policy(path)
+    assert sheep.agent == "sheep" and sheep.params == GameParams()
+    direct = evaluation.evaluate(sheep, ScriptedDog(sheep.params), sheep.params, 100, 0)
+    assert evaluate_checkpoint(path, 100, 0) == direct
+    assert direct["escape_rate"] == ref["eval"]["escape_rate"]  # the run's own final evaluation
+    actions = sheep(np.random.default_rng(0).random((6, 7), dtype=np.float32))
+    assert actions.dtype == np.int64 and actions.shape == (6,)
+
+
+def test_a_corrupt_or_foreign_file_is_refused_clearly(tmp_path, reference):
+    path = reference[0] / "checkpoint.pt"
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"not a checkpoint at all")
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(path.read_bytes()[:5000])
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"weights": torch.zeros(3)}, foreign)
+    for bad, message in ((garbage, "corrupt"), (truncated, "corrupt"), (foreign, "not a dogsheep-marl"),
+                         (tmp_path / "missing.pt", "no checkpoint")):
+        with pytest.raises(CheckpointError, match=message):
+            load_policy(str(bad))
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda c: c["params"].update(sheep_action="continuous"), "needs a ddpg policy"),
+        (lambda c: c["params"].update(speed_ratio=-2.0), "invalid game parameters"),
+        (lambda c: c["policy"]["architecture"].update(n_obs=9), "observation features"),
+        (lambda c: c["policy"]["architecture"].update(hidden=[8, 8]), "do not fit"),
+        (lambda c: c.update(version=99), "version"),
+        (lambda c: c.update(group="cat"), "group"),
+    ],
+)
+def test_a_mismatched_checkpoint_is_refused_clearly(tmp_path, reference, change, message):
+    path = reference[0] / "checkpoint.pt"
+    ckpt = torch.load(path, weights_only=True)
+    change(ckpt)
+    bad = tmp_path / "bad.pt"
+    torch.save(ckpt, bad)
+    with pytest.raises(CheckpointError, match=message):
+        load_policy(str(bad))
+
+
+def test_a_sheep_checkpoint_is_not_accepted_as_the_dog(tmp_path, reference):
+    path = reference[0] / "checkpoint.pt"
+    with pytest.raises(CheckpointError, match="not a dog's"):
+        TrainingRun(tiny(tmp_path, "dqn", f"env.dog=checkpoint:{path}"))
+
+
+def test_writes_are_atomic(tmp_path):
+    target = tmp_path / "checkpoint.pt"
+    save_checkpoint(str(target), {"group": "sheep"})
+    before = target.read_bytes()
+
+    def fail_halfway(fh):
+        fh.write(b"half")
+        raise OSError("disk full")
+
+    with pytest.raises(OSError):
+        atomic_write(str(target), fail_halfway)
+    assert target.read_bytes() == before
+    assert os.listdir(tmp_path) == ["checkpoint.pt"]

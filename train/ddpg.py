@@ -1,0 +1,20 @@
+"""Train the paper's DDPG sheep (or DDPG-T) against the scripted dog and grade it.
+
+    python train/ddpg.py [model=ddpg|ddpg_t] [seed=N] [env.speed_ratio=X] [key=value ...]
+
+The config is ``configs/ddpg.yaml``; the run directory gets ``results.json``,
+``checkpoint.pt``, ``learning_curve.png`` and CSV logs.
+"""
+
+import hydra
+
+from dogsheep_marl.training import main
+
+
+@hydra.main(config_path="../configs", config_name="ddpg", version_base="1.3")
+def run(cfg):
+    main(cfg)
+
+
+if __name__ == "__main__":
+    run()
