@@ -84,7 +84,7 @@ def run_evaluate(args) -> dict:
     for name in iterator:
         sheep, sheep_params = _make_sheep(name, params)
         dog = _make_dog(args.dog, sheep_params)
-        rows[name] = evaluation.evaluate(sheep, dog, sheep_params, args.episodes, args.seed)
+        rows[name] = evaluation.evaluate(sheep, dog, sheep_params, args.episodes, args.seed, args.backend)
         rows[name]["params"] = sheep_params.as_dict()
     report = {
         "protocol_version": evaluation.PROTOCOL_VERSION,
@@ -125,6 +125,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--dog", default="scripted", help=f"one of {sorted(DOG_POLICIES)}")
     ev.add_argument("--episodes", type=int, default=10_000)
     ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--backend", choices=evaluation.BACKENDS, default="numpy",
+                    help="numpy (default, fastest here) or batched (the TorchRL env)")
     ev.add_argument("--json", metavar="PATH", help="also write the report as JSON")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_game_options(ev, EVAL_DEFAULTS)

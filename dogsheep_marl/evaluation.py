@@ -9,9 +9,16 @@ Protocol (versioned by :data:`PROTOCOL_VERSION`, recorded in every result):
   larger one.
 * A stochastic policy draws from its own generator, seeded with ``seed + 1``
   before the run (policies with a ``seed(int)`` method), never from the starts'.
-* Episodes are played by the rules of :mod:`dogsheep_marl.rules` on NumPy
-  arrays, all at once; a differential test proves this identical to the
-  PettingZoo env.
+* Episodes are played all at once, by the rules of :mod:`dogsheep_marl.rules`:
+  on NumPy arrays (``backend="numpy"``, the default: the episodes still running
+  are compacted every step) or in the batched TorchRL env
+  (``backend="batched"``, :class:`~dogsheep_marl.envs.batched.BatchedDogSheepEnv`,
+  whose policies get torch tensors). Differential tests prove both identical to
+  the PettingZoo env. The batched env steps every game until the last one ends
+  (the ended ones held by the ``_step`` mask), so there a policy is asked for all
+  ``N`` actions each step: a stochastic policy then consumes its stream
+  differently, and the result is a different sample of the same distribution.
+  On this CPU the NumPy backend was 2-5× faster at N = 100,000.
 """
 
 from __future__ import annotations
@@ -55,13 +62,21 @@ def _as_numbers(agent: str, actions, n: int, continuous: bool, n_discrete: int):
     return a.astype(np.float64)
 
 
-def play(sheep, dog, params: GameParams, starts):
+BACKENDS = ("numpy", "batched")
+
+
+def play(sheep, dog, params: GameParams, starts, backend: str = "numpy"):
     """Play one episode from each start ``(rs, θs, θd)``, all at once.
 
     ``sheep`` and ``dog`` are policies: observation batch ``(N, 7)`` →
-    action batch. Returns a dict of arrays: ``outcome`` (:class:`Outcome`
-    codes), ``length`` (steps), ``sheep_return``, ``birth_region``.
+    action batch. ``backend`` is one of :data:`BACKENDS`. Returns a dict of
+    NumPy arrays: ``outcome`` (:class:`Outcome` codes), ``length`` (steps),
+    ``sheep_return``, ``birth_region``.
     """
+    if backend == "batched":
+        return _play_batched(sheep, dog, params, starts)
+    if backend != "numpy":
+        raise ValueError(f"invalid backend={backend!r}: must be one of {list(BACKENDS)}")
     p = params
     rs, ts, td = (np.array(x, np.float64) for x in starts)
     n = rs.shape[0]
@@ -91,6 +106,41 @@ def play(sheep, dog, params: GameParams, starts):
             keep = ~done
             idx, rs, ts, td, t, r_birth = idx[keep], rs[keep], ts[keep], td[keep], t[keep], r_birth[keep]
     return {"outcome": code_out, "length": length, "sheep_return": ret, "birth_region": birth}
+
+
+def _play_batched(sheep, dog, params: GameParams, starts):
+    """:func:`play` in the batched TorchRL env, its ``_step`` mask holding the
+    games that have ended."""
+    import torch
+    from tensordict import TensorDict
+
+    from .envs.batched import BatchedDogSheepEnv
+
+    n = len(starts[0])
+    env = BatchedDogSheepEnv(n, **params.as_dict())
+    keys = ("sheep_r", "sheep_theta", "dog_theta")
+    out = env.reset(options={k: torch.as_tensor(np.asarray(v, np.float64)) for k, v in zip(keys, starts)})
+    birth = out["sheep", "info", "birth_region"].reshape(n).long()
+    sheep_return = torch.zeros(n, dtype=torch.float64)
+    running = torch.ones(n, dtype=torch.bool)
+    shapes = {"sheep": env.full_action_spec["sheep", "action"].shape, "dog": env.full_action_spec["dog", "action"].shape}
+    while running.any():
+        obs = out["sheep", "observation"].reshape(n, rules.N_OBS)
+        actions = {
+            group: torch.as_tensor(np.asarray(a) if not isinstance(a, torch.Tensor) else a).reshape(shapes[group])
+            for group, a in (("sheep", sheep(obs)), ("dog", dog(obs)))
+        }
+        step_in = TensorDict({g: {"action": a} for g, a in actions.items()}, batch_size=[n])
+        step_in["_step"] = running.clone()
+        out = env.step(step_in)["next"]
+        sheep_return += out["sheep", "reward"].reshape(n).double() * running
+        running = ~out["done"].reshape(n)
+    return {
+        "outcome": env.last_outcome.numpy().astype(np.int64),
+        "length": env.t.numpy().astype(np.int64),
+        "sheep_return": sheep_return.numpy(),
+        "birth_region": birth.numpy(),
+    }
 
 
 def wilson_interval(successes: int, n: int, z: float = Z95):
@@ -132,13 +182,13 @@ def summarize(episodes: dict) -> dict:
     }
 
 
-def evaluate(sheep, dog, params: GameParams, n_episodes: int = 10_000, seed: int = 0) -> dict:
+def evaluate(sheep, dog, params: GameParams, n_episodes: int = 10_000, seed: int = 0, backend: str = "numpy") -> dict:
     """Play the protocol's first ``n_episodes`` starts and summarise them."""
     starts = start_states(n_episodes, params, seed)
     for policy in (sheep, dog):
         if hasattr(policy, "seed"):
             policy.seed(seed + 1)
-    result = summarize(play(sheep, dog, params, starts))
+    result = summarize(play(sheep, dog, params, starts, backend))
     result["protocol_version"] = PROTOCOL_VERSION
     result["seed"] = seed
     return result

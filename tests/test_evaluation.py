@@ -58,6 +58,25 @@ def test_batched_play_equals_pettingzoo_episodes(sheep_action, dog_action, sheep
     np.testing.assert_allclose(fast["sheep_return"], slow["sheep_return"], rtol=0, atol=1e-9)
 
 
+@pytest.mark.parametrize("sheep_action,dog_action,sheep_cls", CASES[::2])
+def test_batched_torchrl_backend_equals_numpy_backend(sheep_action, dog_action, sheep_cls):
+    params = GameParams(sheep_action=sheep_action, dog_action=dog_action, speed_ratio=2.5)
+    starts = evaluation.start_states(2000, params, seed=11)
+    sheep, dog = sheep_cls(params), ScriptedDog(params)
+    fast = evaluation.play(sheep, dog, params, starts, backend="numpy")
+    torchrl = evaluation.play(sheep, dog, params, starts, backend="batched")
+    for key in ("outcome", "length", "birth_region"):
+        np.testing.assert_array_equal(fast[key], torchrl[key])
+    # The TorchRL env's rewards are float32, as PettingZooWrapper's are.
+    np.testing.assert_allclose(fast["sheep_return"], torchrl["sheep_return"], rtol=0, atol=1e-4)
+
+
+def test_unknown_backend_is_refused():
+    params = GameParams(sheep_action="continuous")
+    with pytest.raises(ValueError, match="backend='jax'"):
+        evaluation.play(StraightSheep(params), ScriptedDog(params), params, evaluation.start_states(3, params), "jax")
+
+
 def test_start_states_are_a_fixed_prefix_list():
     params = GameParams()
     small = evaluation.start_states(50, params, seed=3)
