@@ -5,12 +5,17 @@ strings and tensors, so it is read with ``torch.load(weights_only=True)`` (no
 code runs on loading). Its keys:
 
 * ``format``, ``version``: what the file is (:data:`FORMAT`, :data:`VERSION`);
-* ``group``: the agent group that learned (``"sheep"``, later ``"dog"``);
+* ``group``: the agent group that learned (``"sheep"`` or ``"dog"``);
 * ``model``, ``params``, ``config``: the model's name, every game parameter and
   the full resolved training config;
 * ``policy``: the policy network's architecture and weights (enough to act);
 * ``learner``, ``progress``, ``rng``, ``env``, ``logger``: everything a killed
   run needs to go on exactly (see :mod:`dogsheep_marl.training.loop`).
+
+A checkpoint's networks can also start another run's learner of the same
+architecture (:func:`start_from_checkpoint`: a sheep trained against the scripted
+dog as the starting sheep of self-play, or a self-play sheep as the starting
+sheep of a scripted-dog training).
 
 Files are written to a temporary file in the same directory and moved into
 place with :func:`os.replace`, so a crash leaves the old checkpoint or the new
@@ -106,10 +111,17 @@ def policy_from_checkpoint(ckpt: dict, path: str = "<checkpoint>") -> LearnedPol
         raise CheckpointError(f"checkpoint {path!r} has invalid game parameters: {err}") from None
     policy = ckpt["policy"]
     arch = policy.get("architecture") if isinstance(policy, dict) else None
-    if not isinstance(arch, dict) or sorted(arch) != sorted(models.ARCHITECTURE_KEYS) or "state_dict" not in policy:
-        raise CheckpointError(f"checkpoint {path!r} has no usable policy (architecture keys {list(models.ARCHITECTURE_KEYS)} and state_dict)")
+    required, optional = set(models.ARCHITECTURE_KEYS), set(models.OPTIONAL_ARCHITECTURE_KEYS)
+    if not isinstance(arch, dict) or not required <= set(arch) <= required | optional or "state_dict" not in policy:
+        raise CheckpointError(f"checkpoint {path!r} has no usable policy (architecture keys {list(models.ARCHITECTURE_KEYS)}, "
+                              f"optionally {list(models.OPTIONAL_ARCHITECTURE_KEYS)}, and state_dict)")
     if arch["n_obs"] != rules.N_OBS:
         raise CheckpointError(f"checkpoint {path!r} expects {arch['n_obs']} observation features; the game has {rules.N_OBS}")
+    features = arch.get("features")
+    if features is not None and (not isinstance(features, list) or not features
+                                 or not all(isinstance(f, int) and 0 <= f < rules.N_OBS for f in features)):
+        raise CheckpointError(f"checkpoint {path!r} has invalid features {features!r}: a list of observation columns "
+                              f"in [0, {rules.N_OBS - 1}]")
     family, n_actions = _expected_actions(group, params)
     if (arch["algorithm"], arch["n_actions"]) != (family, n_actions):
         raise CheckpointError(
@@ -127,6 +139,29 @@ def load_policy(path: str) -> LearnedPolicy:
     """The greedy policy saved in a checkpoint: a callable observation batch
     ``(N, 7)`` → actions, with ``.params`` (its game) and ``.agent``."""
     return policy_from_checkpoint(read_checkpoint(path), path)
+
+
+def start_from_checkpoint(learner, path: str, params: GameParams) -> None:
+    """Give ``learner`` the networks (and target networks) of the checkpoint at
+    ``path``, which must hold the same group's learner, of the same
+    architecture, trained in the same game ``params``. Only the networks are
+    taken: optimisers, exploration and replay start afresh."""
+    ckpt = read_checkpoint(path)
+    if ckpt["group"] != learner.group:
+        raise CheckpointError(f"checkpoint {path!r} holds a {ckpt['group']} learner, not a {learner.group}'s")
+    if ckpt["params"] != params.as_dict():
+        raise CheckpointError(f"checkpoint {path!r} was trained with other game parameters: "
+                              f"{ckpt['params']} instead of {params.as_dict()}")
+    saved, wanted = ckpt["policy"].get("architecture"), learner.architecture()
+    if saved != wanted:
+        raise CheckpointError(f"checkpoint {path!r} holds the architecture {saved}; this learner's model is {wanted}")
+    state = ckpt.get("learner")
+    if not isinstance(state, dict) or "loss" not in state:
+        raise CheckpointError(f"checkpoint {path!r} holds no learner state to start from")
+    try:
+        learner.loss.load_state_dict(state["loss"])
+    except (RuntimeError, KeyError) as err:
+        raise CheckpointError(f"checkpoint {path!r}: its networks do not fit this learner: {err}") from None
 
 
 def evaluate_checkpoint(path: str, n_episodes: int = 10_000, seed: int = 0, dog="scripted") -> dict:

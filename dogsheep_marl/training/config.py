@@ -18,7 +18,10 @@ Sections:
 * ``budget``: training and evaluation sizes, counted in episodes (the paper's unit).
 * ``logger``: ``backend`` (``csv``, ``tensorboard`` or ``none``), ``progress_bar``.
 * top level: ``seed``, ``eval_seed``, ``num_threads``, ``run_dir``, ``resume``,
-  ``overwrite``.
+  ``overwrite``, and optionally ``init``: a checkpoint whose networks the
+  sheep's learner starts from (see
+  :func:`~dogsheep_marl.training.checkpoint.start_from_checkpoint`; on the
+  command line ``+init=PATH``). ``init: null`` is the same as no ``init``.
 """
 
 from __future__ import annotations
@@ -147,26 +150,19 @@ def _check_env(env) -> GameParams:
     return game_params(env)
 
 
-def _check_model(model, params: GameParams):
+def check_learner_config(model, where: str = "model", extra_keys=()) -> None:
+    """Check a learner's section (``where``: its key, e.g. ``model``): its
+    algorithm, name and hyper-parameters; ``extra_keys`` are allowed besides
+    (and checked by the caller)."""
     if "algorithm" not in model:
-        raise ValueError("missing config key(s) ['model.algorithm']")
-    _check_choice(model, "model.", "algorithm", ALGORITHM_KEYS)
+        raise ValueError(f"missing config key(s) ['{where}.algorithm']")
+    m = f"{where}."
+    _check_choice(model, m, "algorithm", ALGORITHM_KEYS)
     algorithm = model["algorithm"]
-    _check_keys(model, COMMON_KEYS + ALGORITHM_KEYS[algorithm], "model")
+    _check_keys(model, COMMON_KEYS + ALGORITHM_KEYS[algorithm] + tuple(extra_keys), where)
     name = model["name"]
     if not isinstance(name, str) or not name or "/" in name:
-        _fail("model.name", name, "must be a non-empty name without '/'")
-    if name in PAPER_MODELS:
-        for key, want in PAPER_MODELS[name].items():
-            got = algorithm if key == "algorithm" else getattr(params, key)
-            if got != want:
-                where = "model.algorithm" if key == "algorithm" else f"env.{key}"
-                _fail(where, got, f"the paper's model {name!r} uses {key}={want!r}; pick the model that has "
-                      f"{key}={got!r} or give the run a model.name of its own")
-    if params.sheep_action not in ALGORITHM_ACTIONS[algorithm]:
-        _fail("env.sheep_action", params.sheep_action,
-              f"model.algorithm={algorithm!r} needs one of {list(ALGORITHM_ACTIONS[algorithm])}")
-    m = "model."
+        _fail(f"{where}.name", name, "must be a non-empty name without '/'")
     _check_hidden(model, m, "hidden")
     _check_choice(model, m, "activation", ACTIVATIONS)
     _check_int(model, m, "batch_size", 1)
@@ -174,7 +170,7 @@ def _check_model(model, params: GameParams):
     _check_real(model, m, "tau", 0.0, 1.0, low_open=True)
     _check_int(model, m, "buffer_size", 1)
     if model["buffer_size"] < model["batch_size"]:
-        _fail("model.buffer_size", model["buffer_size"], f"must be >= model.batch_size={model['batch_size']}")
+        _fail(f"{where}.buffer_size", model["buffer_size"], f"must be >= {where}.batch_size={model['batch_size']}")
     _check_real(model, m, "updates_per_frame", 0.0, low_open=True)
     _check_int(model, m, "learning_starts", 0)
     if model["max_grad_norm"] is not None:
@@ -194,6 +190,21 @@ def _check_model(model, params: GameParams):
         _check_real(model, m, "sigma_init", 0.0)
         _check_real(model, m, "sigma_end", 0.0, model["sigma_init"])
         _check_int(model, m, "noise_annealing_episodes", 1)
+
+
+def _check_model(model, params: GameParams):
+    check_learner_config(model)
+    algorithm, name = model["algorithm"], model["name"]
+    if name in PAPER_MODELS:
+        for key, want in PAPER_MODELS[name].items():
+            got = algorithm if key == "algorithm" else getattr(params, key)
+            if got != want:
+                where = "model.algorithm" if key == "algorithm" else f"env.{key}"
+                _fail(where, got, f"the paper's model {name!r} uses {key}={want!r}; pick the model that has "
+                      f"{key}={got!r} or give the run a model.name of its own")
+    if params.sheep_action not in ALGORITHM_ACTIONS[algorithm]:
+        _fail("env.sheep_action", params.sheep_action,
+              f"model.algorithm={algorithm!r} needs one of {list(ALGORITHM_ACTIONS[algorithm])}")
 
 
 def _check_sections(cfg):
@@ -230,6 +241,7 @@ def resolve_config(cfg) -> tuple[DictConfig, GameParams]:
     else:
         raise ValueError(f"config must be a mapping, got {type(cfg).__name__}")
     plain.pop("hydra", None)
+    init = plain.pop("init", None)
     _check_keys(plain, TOP_KEYS, "")
     for key in ("seed", "eval_seed"):
         _check_int(plain, "", key, 0)
@@ -246,6 +258,10 @@ def resolve_config(cfg) -> tuple[DictConfig, GameParams]:
     params = _check_env(plain["env"])
     _check_model(plain["model"], params)
     _check_sections(plain)
+    if init is not None:
+        if not isinstance(init, str) or not init:
+            _fail("init", init, "must be a checkpoint's path (or null)")
+        plain["init"] = init
     resolved = OmegaConf.create(plain)
     OmegaConf.set_readonly(resolved, True)
     return resolved, params

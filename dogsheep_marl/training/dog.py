@@ -66,9 +66,14 @@ def make_dog_policy(dog, params: GameParams):
     raise ValueError(f"invalid dog={dog!r}: must be one of {sorted(DOG_POLICIES)}, 'checkpoint:PATH' or a callable")
 
 
+def policy_module(policy, group: str, env) -> TensorDictModule:
+    """A policy callable as a TensorDictModule ``(group, "observation") → (group, "action")``."""
+    spec = env.full_action_spec_unbatched[group, "action"]
+    group_shape = env.full_action_spec_unbatched[group].shape  # (number of agents in the group,)
+    module = CallablePolicy(policy, spec.shape[len(group_shape):], spec.dtype)
+    return TensorDictModule(module, in_keys=[(group, "observation")], out_keys=[(group, "action")])
+
+
 def dog_module(dog, params: GameParams, env) -> TensorDictModule:
     """The dog policy as a TensorDictModule ``("dog", "observation") → ("dog", "action")``."""
-    spec = env.full_action_spec_unbatched["dog", "action"]
-    group_shape = env.full_action_spec_unbatched["dog"].shape  # (number of dogs,)
-    module = CallablePolicy(make_dog_policy(dog, params), spec.shape[len(group_shape):], spec.dtype)
-    return TensorDictModule(module, in_keys=[("dog", "observation")], out_keys=[("dog", "action")])
+    return policy_module(make_dog_policy(dog, params), "dog", env)

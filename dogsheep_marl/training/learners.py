@@ -7,6 +7,14 @@ soft target updates and a replay buffer of the group's own transitions
 (``(group, "observation")``, ``(group, "action")``, ``("next", group, ...)``), so
 the sheep learns today and a dog can learn with the same machinery (self-play).
 
+A learner can be *frozen* (:meth:`GroupLearner.freeze`), as the side that does
+not train in a phase of self-play is: it then stores nothing, anneals nothing and
+takes no gradient step, so its parameters and optimiser states stay exactly as
+they were. Its policy network reads the observation columns of the model
+config's ``observation`` key (:func:`models.features_of`; DDPG's critic always
+reads them all: the value depends on the time features through eq. 20 even when
+the policy does not).
+
 Exploration is annealed per finished *episode* (the paper's unit): ε linearly
 from ``eps_init`` to ``eps_end`` for DQN (the paper: 0.9 → 0.01), the standard
 deviation of Gaussian action noise from ``sigma_init`` to ``sigma_end`` for DDPG.
@@ -34,7 +42,7 @@ class GroupLearner:
     Attributes: ``group``, ``policy`` (greedy, writes ``(group, "action")``),
     ``exploration`` (the TorchRL exploration module), ``explore_policy``
     (``policy`` followed by ``exploration``),
-    ``buffer``, ``updates`` (gradient steps taken so far).
+    ``buffer``, ``updates`` (gradient steps taken so far), ``frozen``.
     """
 
     algorithm = ""
@@ -50,6 +58,7 @@ class GroupLearner:
             storage=LazyTensorStorage(model_cfg["buffer_size"]), batch_size=model_cfg["batch_size"]
         )
         self.updates = 0
+        self.frozen = False
         self._update_credit = 0.0  # fractional updates owed under updates_per_frame
         self._frames_seen = 0
         self.keys = [(group, k) for k in TRANSITION_KEYS] + [("next", group, k) for k in NEXT_KEYS]
@@ -65,10 +74,15 @@ class GroupLearner:
     def _optimise(self, batch: TensorDictBase) -> dict:
         raise NotImplementedError
 
+    def freeze(self, frozen: bool = True):
+        """Stop (or restart) learning: while frozen, :meth:`add`,
+        :meth:`exploration_step` and :meth:`learn` change nothing."""
+        self.frozen = bool(frozen)
+
     # -- acting -----------------------------------------------------------------------------
     def exploration_step(self, episodes: int):
         """Anneal the exploration by ``episodes`` finished episodes."""
-        if episodes:
+        if episodes and not self.frozen:
             self.exploration.step(episodes)
 
     @property
@@ -82,6 +96,8 @@ class GroupLearner:
     # -- learning ---------------------------------------------------------------------------
     def add(self, data: TensorDictBase):
         """Store the group's transitions of a batch of frames (batch shape ``[T]``)."""
+        if self.frozen:
+            return
         transitions = data.select(*self.keys).clone()
         reward_key = ("next", self.group, "reward")
         transitions.set(reward_key, transitions.get(reward_key) * self.cfg["reward_scale"])
@@ -92,7 +108,7 @@ class GroupLearner:
         """Take ``updates_per_frame`` gradient steps per new frame (fractions carry
         over) once ``learning_starts`` frames are stored; returns the mean losses,
         or ``None`` if no step was taken."""
-        if self._frames_seen < max(self.cfg["learning_starts"], self.cfg["batch_size"]):
+        if self.frozen or self._frames_seen < max(self.cfg["learning_starts"], self.cfg["batch_size"]):
             return None
         self._update_credit += new_frames * self.cfg["updates_per_frame"]
         n = int(self._update_credit)
@@ -160,7 +176,8 @@ class DQNLearner(GroupLearner):
 
     def _build(self):
         g, c = self.group, self.cfg
-        self.policy_network = models.q_network(self.n_obs, self.n_actions, c["hidden"], c["activation"])
+        self.policy_network = models.reading(models.features_of(c), models.q_network, self.n_obs,
+                                             self.n_actions, c["hidden"], c["activation"])
         self.policy = TensorDictSequential(
             TensorDictModule(self.policy_network, in_keys=[(g, "observation")], out_keys=[(g, "action_value")]),
             QValueModule(
@@ -223,7 +240,8 @@ class DDPGLearner(GroupLearner):
 
     def _build(self):
         g, c = self.group, self.cfg
-        self.policy_network = models.actor_network(self.n_obs, self.n_actions, c["actor_hidden"], c["activation"])
+        self.policy_network = models.reading(models.features_of(c), models.actor_network, self.n_obs,
+                                             self.n_actions, c["actor_hidden"], c["activation"])
         self.policy = TensorDictModule(self.policy_network, in_keys=[(g, "observation")], out_keys=[(g, "action")])
         critic = TensorDictModule(
             models.critic_network(self.n_obs, self.n_actions, c["hidden"], c["activation"]),

@@ -30,10 +30,14 @@ snapshot: resuming it restarts the games in progress (from fresh seeds).
 **Run directory.** A directory holding a checkpoint is never overwritten by
 accident: without ``resume=true`` or ``overwrite=true`` the run refuses to start,
 and ``resume=true`` refuses a checkpoint made with a different config.
+:func:`train` skips a *finished* run instead (its ``results.json`` made with the
+same config; ``overwrite=true`` trains it again), so rerunning a command or a
+killed sweep redoes nothing that is done.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import random
 import shutil
@@ -52,7 +56,7 @@ from tqdm import tqdm
 from .. import evaluation
 from ..rules import Outcome
 from . import results as grading
-from .checkpoint import read_checkpoint, save_checkpoint, write_json
+from .checkpoint import read_checkpoint, save_checkpoint, start_from_checkpoint, write_json
 from .config import config_differences, resolve_config
 from .dog import dog_module
 from .envs import game_state, make_env, restore_game_state
@@ -134,6 +138,16 @@ def _crossed(before: int, after: int, every: int) -> bool:
     return every > 0 and after // every > before // every
 
 
+def frames_within_budget(data: TensorDictBase, remaining: int) -> TensorDictBase:
+    """The frames of a time-major batch up to the one that finishes the
+    ``remaining``-th episode (all of them if fewer finish)."""
+    ends = data["next", "done"].reshape(-1).cumsum(0)
+    if int(ends[-1]) <= remaining:
+        return data
+    last = int((ends >= remaining).nonzero()[0])
+    return data[: last + 1]
+
+
 class TrainingRun:
     """A configured training run; :meth:`run` trains (or resumes) and grades it."""
 
@@ -148,6 +162,8 @@ class TrainingRun:
         env_cfg = self.cfg.env
         self.env = make_env(self.params, env_cfg.backend, env_cfg.num_envs, derive_seed(self.cfg.seed, "env"))
         self.learner = make_learner(self.cfg.model, GROUP, self.env)
+        if saved is None and self.cfg.get("init") is not None:
+            start_from_checkpoint(self.learner, self.cfg.init, self.params)
         self.dog = dog_module(env_cfg.dog, self.params, self.env)
         self.dog_policy = self.dog.module.policy
         self.policy = TensorDictSequential(self.learner.explore_policy, self.dog)
@@ -241,13 +257,7 @@ class TrainingRun:
         return data.reshape(-1)
 
     def _within_budget(self, data: TensorDictBase) -> TensorDictBase:
-        """The frames up to the one that finishes the last episode of the budget."""
-        remaining = self.cfg.budget.train_episodes - self.progress.episodes
-        ends = data["next", "done"].reshape(-1).cumsum(0)
-        if int(ends[-1]) <= remaining:
-            return data
-        last = int((ends >= remaining).nonzero()[0])
-        return data[: last + 1]
+        return frames_within_budget(data, self.cfg.budget.train_episodes - self.progress.episodes)
 
     def _learn_from(self, data: TensorDictBase) -> dict | None:
         finished = data["next", "done"].reshape(-1)
@@ -359,9 +369,30 @@ class TrainingRun:
         return self.grade()
 
 
+def finished_results(cfg) -> dict | None:
+    """The saved results of the run a resolved config describes, if its run
+    directory holds a ``results.json`` made with the same config (ignoring
+    :data:`~.config.RESUMABLE_CHANGES`), else ``None``."""
+    path = os.path.join(os.path.abspath(cfg.run_dir), RESULTS)
+    if not os.path.isfile(path):
+        return None
+    with open(path) as fh:
+        saved = json.load(fh)
+    same = not config_differences(saved.get("config", {}), OmegaConf.to_container(cfg))
+    return saved if same else None
+
+
 def train(cfg) -> dict:
     """Run the training a config describes and return its results (also written
-    to ``results.json`` in the run directory)."""
+    to ``results.json`` in the run directory). A finished run with the same
+    config is not trained again (unless ``overwrite=true``): its saved results
+    are returned."""
+    resolved, _ = resolve_config(cfg)
+    done = None if resolved.overwrite else finished_results(resolved)
+    if done is not None:
+        print(f"{resolved.run_dir}: already finished with this config (results.json); skipping it "
+              "(overwrite=true trains it again)")
+        return done
     return TrainingRun(cfg).run()
 
 

@@ -4,6 +4,11 @@ The *policy network* of a learner is the one that decides actions: the
 Q-network for DQN (act by ``argmax``), the actor for DDPG (act by its output).
 Its *architecture* (a small dict saved in every checkpoint) is all that is needed
 to rebuild it, so a checkpoint can be turned into a policy without the config.
+
+A policy network may read only some of the observation's features (a model
+config's ``observation`` key, see :data:`OBSERVATION_FEATURES`): it still takes
+the whole observation and selects its columns first, so it plugs in wherever a
+policy does, and its architecture records the columns under ``features``.
 """
 
 from __future__ import annotations
@@ -14,6 +19,12 @@ from torchrl.modules import MLP
 
 ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU}
 ARCHITECTURE_KEYS = ("algorithm", "n_obs", "n_actions", "hidden", "activation")
+OPTIONAL_ARCHITECTURE_KEYS = ("features",)
+# The observation columns a policy network reads (spec, *Observations*:
+# ``[rs/R, sin Δθ, cos Δθ, Δθ/π, t/max_cycles, r_birth/R, 1/η]``). "relative":
+# only the relative state (rs, Δθ), so the policy is a function dog(rs, Δθ) and
+# the oracle's best response to it is exact.
+OBSERVATION_FEATURES = {"full": None, "relative": (0, 1, 2, 3)}
 
 
 def mlp(in_features: int, out_features: int, hidden, activation: str) -> MLP:
@@ -24,6 +35,33 @@ def mlp(in_features: int, out_features: int, hidden, activation: str) -> MLP:
         num_cells=list(hidden),
         activation_class=ACTIVATIONS[activation],
     )
+
+
+class ObservationFeatures(nn.Module):
+    """The columns ``features`` of an observation batch ``[..., n_obs]``."""
+
+    def __init__(self, features):
+        super().__init__()
+        self.features = [int(f) for f in features]
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return obs[..., self.features]
+
+    def extra_repr(self) -> str:
+        return f"features={self.features}"
+
+
+def reading(features, build, n_obs: int, *args) -> nn.Module:
+    """``build(n_inputs, *args)``, fed only the observation columns ``features``
+    (all ``n_obs`` of them for ``None``)."""
+    if features is None:
+        return build(n_obs, *args)
+    return nn.Sequential(ObservationFeatures(features), build(len(features), *args))
+
+
+def features_of(model_cfg):
+    """The observation columns a model config's policy network reads (``None``: all)."""
+    return OBSERVATION_FEATURES[model_cfg.get("observation", "full")]
 
 
 def q_network(n_obs: int, n_actions: int, hidden, activation: str) -> nn.Module:
@@ -45,19 +83,23 @@ def architecture(model_cfg, n_obs: int, n_actions: int) -> dict:
     """The record that rebuilds a learner's policy network (see :func:`policy_network`)."""
     algorithm = model_cfg["algorithm"]
     hidden = model_cfg["hidden"] if algorithm == "dqn" else model_cfg["actor_hidden"]
-    return {
+    arch = {
         "algorithm": algorithm,
         "n_obs": int(n_obs),
         "n_actions": int(n_actions),
         "hidden": [int(h) for h in hidden],
         "activation": model_cfg["activation"],
     }
+    features = features_of(model_cfg)
+    if features is not None:
+        arch["features"] = list(features)
+    return arch
 
 
 def policy_network(arch: dict) -> nn.Module:
     """The untrained policy network of an :func:`architecture` record."""
     build = {"dqn": q_network, "ddpg": actor_network}[arch["algorithm"]]
-    return build(arch["n_obs"], arch["n_actions"], arch["hidden"], arch["activation"])
+    return reading(arch.get("features"), build, arch["n_obs"], arch["n_actions"], arch["hidden"], arch["activation"])
 
 
 def greedy_action(arch: dict, net: nn.Module, obs: torch.Tensor) -> torch.Tensor:

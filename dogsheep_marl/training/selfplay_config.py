@@ -1,0 +1,112 @@
+"""The self-play configuration: the training config's sections plus the dog's learner and the schedule.
+
+A self-play run is described by the sections of :mod:`.config` (``env``,
+``model``, ``collector``, ``budget``, ``logger`` and the top-level keys), read
+the same way, plus:
+
+* ``model``: the *sheep's* learner, as in the scripted-dog training;
+* ``dog_model``: the *dog's* learner: the same keys (``dqn`` needs
+  ``env.dog_action=discrete``, ``ddpg`` needs ``continuous``) and
+  ``observation``: ``full`` or ``relative`` (the policy reads only the
+  ``(rs, Δθ)`` features, :data:`.models.OBSERVATION_FEATURES`);
+* ``selfplay``: the schedule and the opponent pool (:data:`SELFPLAY_KEYS`).
+
+``env.dog`` names the *reference* dog the learned one is graded beside (the
+scripted dog of eq. 11 by default). Self-play runs in one process
+(``collector.kind=single``, any ``env.backend``) and does not resume.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from omegaconf import DictConfig, OmegaConf
+
+from ..params import GameParams
+from .config import (
+    _check_choice,
+    _check_int,
+    _check_keys,
+    _check_real,
+    _fail,
+    check_learner_config,
+    resolve_config,
+)
+from .models import OBSERVATION_FEATURES
+
+SIDES = ("dog", "sheep")
+SCHEDULES = ("simultaneous", "alternating")
+# The dog's action set each algorithm can act in.
+DOG_ACTIONS = {"dqn": "discrete", "ddpg": "continuous"}
+SELFPLAY_KEYS = (
+    "schedule",                # simultaneous: both sides learn at once; alternating: one side per phase
+    "phase_episodes",          # alternating: episodes per phase
+    "first",                   # alternating: the side that trains in the first phase
+    "pool_size",               # past policies kept per side (0: no pool)
+    "pool_every",              # episodes between snapshots added to the pools
+    "pool_probability",        # chance that a learning side meets a past opponent instead of the current one
+    "opponent_every",          # episodes between draws of the opponents
+    "dog_init",                # null or a checkpoint the dog's learner starts from
+    "sheep_init",              # null or a checkpoint the sheep's learner starts from
+    "best_response_episodes",  # training episodes of the sheep trained against a dog that reads more than (rs, Δθ)
+)
+
+
+def _check_init(section: Mapping, key: str):
+    value = section[key]
+    if value is not None and (not isinstance(value, str) or not value):
+        _fail(f"selfplay.{key}", value, "must be a checkpoint's path or null")
+
+
+def _check_selfplay(section: Mapping):
+    _check_keys(section, SELFPLAY_KEYS, "selfplay")
+    s = "selfplay."
+    _check_choice(section, s, "schedule", SCHEDULES)
+    _check_int(section, s, "phase_episodes", 1)
+    _check_choice(section, s, "first", SIDES)
+    _check_int(section, s, "pool_size", 0)
+    _check_int(section, s, "pool_every", 1)
+    _check_real(section, s, "pool_probability", 0.0, 1.0)
+    _check_int(section, s, "opponent_every", 1)
+    _check_init(section, "dog_init")
+    _check_init(section, "sheep_init")
+    _check_int(section, s, "best_response_episodes", 1)
+
+
+def _check_dog_model(model: Mapping, params: GameParams):
+    check_learner_config(model, "dog_model", extra_keys=("observation",))
+    _check_choice(model, "dog_model.", "observation", OBSERVATION_FEATURES)
+    want = DOG_ACTIONS[model["algorithm"]]
+    if params.dog_action != want:
+        _fail("env.dog_action", params.dog_action, f"dog_model.algorithm={model['algorithm']!r} needs {want!r}")
+
+
+def resolve_selfplay_config(cfg) -> tuple[DictConfig, GameParams]:
+    """Resolve and check a self-play config; returns it read-only with its game
+    parameters. A bad value raises ``ValueError`` naming its key."""
+    if isinstance(cfg, DictConfig):
+        plain = OmegaConf.to_container(cfg, resolve=True)
+    elif isinstance(cfg, Mapping):
+        plain = OmegaConf.to_container(OmegaConf.create(dict(cfg)), resolve=True)
+    else:
+        raise ValueError(f"config must be a mapping, got {type(cfg).__name__}")
+    plain.pop("hydra", None)
+    for key in ("dog_model", "selfplay"):
+        if key not in plain:
+            raise ValueError(f"missing config key(s) [{key!r}]")
+        if not isinstance(plain[key], Mapping):
+            _fail(key, plain[key], "must be a mapping")
+    dog_model, selfplay = plain.pop("dog_model"), plain.pop("selfplay")
+    if "init" in plain:
+        _fail("init", plain["init"], "is not a self-play key: use selfplay.sheep_init (and selfplay.dog_init)")
+    training, params = resolve_config(plain)
+    if training.resume:
+        _fail("resume", True, "self-play runs do not resume; use overwrite=true or another run_dir")
+    if training.collector.kind != "single":
+        _fail("collector.kind", training.collector.kind,
+              "self-play needs 'single' (it swaps opponents in-process); use env.backend=batched for parallel games")
+    _check_dog_model(dog_model, params)
+    _check_selfplay(selfplay)
+    resolved = OmegaConf.create({**OmegaConf.to_container(training), "dog_model": dog_model, "selfplay": selfplay})
+    OmegaConf.set_readonly(resolved, True)
+    return resolved, params

@@ -1,0 +1,57 @@
+"""The self-play curve: both learned policies' grades against training episodes."""
+
+from __future__ import annotations
+
+from .grading import NAMED_SHEEP, SHEEP_TARGET_FRACTION, conceded
+from .plot import atomic_write, plt
+
+
+def selfplay_curve(path: str, history: dict, results: dict, title: str) -> None:
+    """Write a PNG of two panels. Left, the dog: the escapes it concedes to its
+    best response and to each named sheep at every periodic grading, with the
+    reference dog's (dashed) beside them. Right, the sheep: its greedy escape
+    rate against the scripted dog (95% interval), with the oracle's escape
+    probability and the target fraction of it."""
+    fig, (ax_dog, ax_sheep) = plt.subplots(1, 2, figsize=(11, 4.2), dpi=120)
+    rows = history["eval"]
+    x = [r["episodes"] for r in rows]
+    reference = results["reference_dog"]
+    best_ref = conceded(reference)
+    best = [r["dog_best_response"] for r in rows]
+    if rows and all(b is not None for b in best):
+        ax_dog.plot(x, best, "o-", color="k", ms=3, label="best response (oracle)")
+    final_best = conceded(results["dog"])
+    if final_best is not None:
+        ax_dog.plot([results["train_episodes"]], [final_best], "*", color="k", ms=9,
+                    label=f"final best response: {results['dog']['best_response']['method']}")
+    if best_ref is not None:
+        ax_dog.axhline(best_ref, color="k", ls="--", lw=1, label=f"{reference['dog']} dog vs its oracle {best_ref:.3f}")
+    for i, name in enumerate(NAMED_SHEEP):
+        colour = f"C{i}"
+        if rows:
+            ax_dog.plot(x, [r["dog_against_named_sheep"][name] for r in rows], "-", color=colour, lw=1, label=f"{name} sheep")
+        ax_dog.axhline(reference["against_named_sheep"][name], color=colour, ls="--", lw=0.8)
+    ax_dog.set_title("learned dog: escapes conceded (dashed: reference dog)", fontsize=9)
+    ax_dog.set_ylabel("escape rate")
+
+    sheep = results["sheep"]
+    if rows:
+        ax_sheep.fill_between(x, [r["sheep_ci_low"] for r in rows], [r["sheep_ci_high"] for r in rows],
+                              color="C0", alpha=0.2, lw=0)
+        ax_sheep.plot(x, [r["sheep_escape_rate"] for r in rows], "o-", color="C0", ms=3,
+                      label="greedy sheep vs scripted dog (95% CI)")
+    oracle = sheep["oracle_escape_rate"]
+    ax_sheep.axhline(oracle, color="C2", ls="--", label=f"oracle {oracle:.3f}")
+    ax_sheep.axhline(SHEEP_TARGET_FRACTION * oracle, color="C2", ls=":", lw=1,
+                     label=f"{100 * SHEEP_TARGET_FRACTION:.0f}% of the oracle")
+    ax_sheep.axhline(sheep["baselines"]["straight"], color="C3", ls=":", label="straight sheep")
+    ax_sheep.set_title("learned sheep against the scripted dog", fontsize=9)
+    for ax in (ax_dog, ax_sheep):
+        ax.set_xlabel("training episodes")
+        ax.set_ylim(0, 1)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="lower right", fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    atomic_write(path, lambda fh: fig.savefig(fh, format="png"))
+    plt.close(fig)

@@ -1,0 +1,262 @@
+"""Self-play (dogsheep_marl.training.selfplay): both sides learn, freezing, pools, checkpoints, configs.
+
+Runs are tiny (at most two hundred short episodes) so the file stays well under a minute
+on two shared cores; they show the machinery works, not the issue's results.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from dogsheep_marl import evaluation
+from dogsheep_marl.policies import RandomSheep
+from dogsheep_marl.training import CheckpointError, LearnedDog, TrainingRun, evaluate_checkpoint, load_policy
+from dogsheep_marl.training.checkpoint import read_checkpoint, start_from_checkpoint
+from dogsheep_marl.training.grading import reads_relative_state_only
+from dogsheep_marl.training.selfplay import SelfPlayRun, summary
+from dogsheep_marl.training.selfplay_config import resolve_selfplay_config
+
+torch.set_num_threads(1)
+CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
+QUIET = ["logger=none", "logger.progress_bar=false"]
+# At speed ratio 5 the scripted dog catches a random sheep 80% of the time and a
+# random dog 6%: chasing is worth learning. A dog twice the default speed halves
+# the episodes and gives the oracle's DP a quarter of the layers.
+GAME = ["env=batched", "env.num_envs=10", "env.speed_ratio=5", "env.dog_speed=32"]
+SMALL = ["model.hidden=[32,32]", "dog_model.hidden=[32,32]", "model.learning_starts=100", "dog_model.learning_starts=100"]
+TINY = [
+    *QUIET, *GAME, *SMALL,
+    "budget.train_episodes=200", "budget.eval_every=100", "budget.eval_episodes=100", "budget.periodic_eval_episodes=50",
+    "budget.checkpoint_every=100", "selfplay.pool_every=50", "selfplay.opponent_every=20", "selfplay.pool_probability=0.2",
+    "model.updates_per_frame=0.1", "model.eps_annealing_episodes=40",
+    "dog_model.updates_per_frame=0.5", "dog_model.lr=3e-3", "dog_model.gamma=0.9",
+    "dog_model.eps_init=0.5", "dog_model.eps_annealing_episodes=40",
+]
+
+
+def config(primary: str, overrides=()):
+    with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
+        return compose(config_name=primary, overrides=list(overrides))
+
+
+def network_weights(learner) -> list[torch.Tensor]:
+    return [p.detach().clone() for p in learner.policy_network.parameters()]
+
+
+def changed(before, learner) -> bool:
+    return any(not torch.equal(a, b) for a, b in zip(before, learner.policy_network.parameters(), strict=True))
+
+
+class RandomDog:
+    """A dog drawing stay, +1 or −1 uniformly every step (the comparison the issue names)."""
+
+    def __init__(self):
+        self.rng = np.random.default_rng(0)
+
+    def seed(self, seed: int):
+        self.rng = np.random.default_rng(seed)
+
+    def __call__(self, obs):
+        return self.rng.integers(0, 3, len(obs))
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("selfplay")
+    run = SelfPlayRun(config("selfplay", [f"run_dir={run_dir}", *TINY]))
+    before = {side: network_weights(run.learners[side]) for side in ("dog", "sheep")}
+    results = run.run()
+    return run, before, results
+
+
+# -- learning ---------------------------------------------------------------------------------
+def test_both_sides_learn_and_the_dog_catches_a_random_sheep_more_than_a_random_dog(tiny_run):
+    run, before, _ = tiny_run
+    for side in ("dog", "sheep"):
+        assert changed(before[side], run.learners[side]), f"the {side}'s parameters did not change"
+        assert run.learners[side].updates > 0
+    params = run.params.replace(sheep_action="continuous")
+    learned = evaluation.evaluate(RandomSheep(params), run.greedy("dog"), params, 300, 0)["capture_rate"]
+    random_dog = evaluation.evaluate(RandomSheep(params), RandomDog(), params, 300, 0)["capture_rate"]
+    assert learned > random_dog + 0.05, (learned, random_dog)
+
+
+def test_results_json_grades_both_sides_beside_the_scripted_dog(tiny_run):
+    run, _, results = tiny_run
+    saved = json.loads((Path(run.run_dir) / "results.json").read_text())
+    assert saved["train_episodes"] == 200 and saved["schedule"] == "simultaneous"
+    for who in ("dog", "reference_dog"):
+        graded = saved[who]
+        assert sorted(graded["against_named_sheep"]) == ["kinematic", "random", "straight", "tangent"]
+        assert graded["best_response"]["method"] == "oracle"  # the dog reads only (rs, Δθ)
+        assert 0.0 <= graded["best_response"]["escape_probability"] <= 1.0
+    sheep = saved["sheep"]
+    assert sheep["fraction_of_oracle"] == pytest.approx(sheep["eval"]["escape_rate"] / sheep["oracle_escape_rate"])
+    assert saved["targets"]["dog_extra_escapes"] == pytest.approx(
+        saved["dog"]["best_response"]["escape_probability"] - saved["reference_dog"]["best_response"]["escape_probability"])
+    # Graded after the batch that crosses each multiple of eval_every (10 games finish episodes at once).
+    first, last = (row["episodes"] for row in saved["learning_curve"]["eval"])
+    assert 100 <= first < 110 and last == 200
+    assert (Path(run.run_dir) / "selfplay_curve.png").stat().st_size > 1000
+    assert "self-play" in summary(results)
+
+
+def test_the_relative_dog_reads_only_rs_and_dtheta(tiny_run):
+    run, _, _ = tiny_run
+    dog = run.greedy("dog")
+    assert reads_relative_state_only(dog)
+    obs = np.random.default_rng(1).random((64, 7)).astype(np.float32)
+    other_times = obs.copy()
+    other_times[:, 4:] = np.random.default_rng(2).random((64, 3))
+    np.testing.assert_array_equal(dog(obs), dog(other_times))
+
+
+# -- freezing ---------------------------------------------------------------------------------
+def learner_state(learner) -> dict:
+    """Everything of a learner that learning changes (not the replay buffer's storage object)."""
+    return copy.deepcopy({"loss": learner.loss.state_dict(), "optimisers": [o.state_dict() for o in learner._optimisers()],
+                          "exploration": learner.exploration.state_dict(), "updates": learner.updates,
+                          "stored": len(learner.buffer)})
+
+
+def same(a, b) -> bool:
+    if isinstance(a, torch.Tensor):
+        return torch.equal(a, b)
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)):
+        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
+    return a == b
+
+
+def test_alternating_phases_really_freeze_the_frozen_side(tmp_path, monkeypatch):
+    records = []
+    draw = SelfPlayRun._draw_roles
+
+    def recording_draw(self):
+        draw(self)
+        records.append((self.progress.episodes, dict(self.roles),
+                        {side: learner_state(self.learners[side]) for side in ("dog", "sheep")}))
+
+    monkeypatch.setattr(SelfPlayRun, "_draw_roles", recording_draw)
+    cfg = config("selfplay", [f"run_dir={tmp_path}", *QUIET, *GAME, *SMALL, "selfplay.schedule=alternating",
+                              "selfplay.phase_episodes=20", "selfplay.first=sheep", "selfplay.pool_every=10",
+                              "selfplay.opponent_every=5", "selfplay.pool_probability=0.5", "budget.train_episodes=40",
+                              "budget.eval_every=0", "budget.checkpoint_every=0",
+                              "model.learning_starts=20", "dog_model.learning_starts=20"])
+    run = SelfPlayRun(cfg)
+    run.train()
+    records.append((run.progress.episodes, dict(run.roles), {s: learner_state(run.learners[s]) for s in ("dog", "sheep")}))
+    learned = {"dog": False, "sheep": False}
+    for (start, roles, state), (_, _, next_state) in zip(records, records[1:]):
+        learner = "sheep" if (start // 20) % 2 == 0 else "dog"
+        assert roles[learner] == "learn" and roles["dog" if learner == "sheep" else "sheep"] in ("frozen", "past")
+        frozen = "dog" if learner == "sheep" else "sheep"
+        assert same(state[frozen], next_state[frozen]), f"the frozen {frozen} changed after episode {start}"
+        learned[learner] |= not same(state[learner], next_state[learner])
+    assert learned == {"dog": True, "sheep": True}
+    assert any(roles[side] == "past" for _, roles, _ in records for side in roles)  # the pool was used
+
+
+# -- checkpoints ------------------------------------------------------------------------------
+def training_config(run_dir, *extra):
+    """A tiny scripted-dog training in the tiny self-play's game."""
+    return config("dqn", [f"run_dir={run_dir}", *QUIET, *GAME, "env.dog_action=discrete", "model.hidden=[32,32]",
+                          "budget.train_episodes=10", "budget.eval_every=0", "budget.checkpoint_every=0",
+                          "budget.eval_episodes=50", "model.learning_starts=50", "model.updates_per_frame=0.2", *extra])
+
+
+def test_the_dog_checkpoint_is_the_dog_of_the_scripted_dog_training_and_of_the_evaluation(tiny_run, tmp_path):
+    run, _, _ = tiny_run
+    path = str(Path(run.run_dir) / "dog.pt")
+    dog = load_policy(path)
+    assert isinstance(dog, LearnedDog) and dog.params == run.params
+    obs = np.random.default_rng(0).random((32, 7)).astype(np.float32)
+    np.testing.assert_array_equal(dog(obs), run.greedy("dog")(obs))
+    evaluation.evaluate(RandomSheep(run.params), dog, run.params, 20, 0)
+    trained = TrainingRun(training_config(tmp_path, f"env.dog=checkpoint:{path}"))
+    np.testing.assert_array_equal(trained.dog_policy(obs), dog(obs))
+    assert trained.run()["dog"] == f"checkpoint:{path}"
+
+
+def test_the_sheep_checkpoint_starts_the_scripted_dog_training_and_is_evaluated(tiny_run, tmp_path):
+    run, _, _ = tiny_run
+    path = str(Path(run.run_dir) / "sheep.pt")
+    assert evaluate_checkpoint(path, 50)["episodes"] == 50
+    trained = TrainingRun(training_config(tmp_path, f"+init={path}"))
+    saved = read_checkpoint(path)["policy"]["state_dict"]
+    for name, value in trained.learner.policy_network.state_dict().items():
+        assert torch.equal(value, saved[name])
+    with pytest.raises(CheckpointError, match="holds a dog learner"):
+        start_from_checkpoint(trained.learner, str(Path(run.run_dir) / "dog.pt"), trained.params)
+
+
+def test_selfplay_starts_either_side_from_a_checkpoint(tiny_run, tmp_path):
+    run, _, _ = tiny_run
+    paths = {side: str(Path(run.run_dir) / f"{side}.pt") for side in ("dog", "sheep")}
+    again = SelfPlayRun(config("selfplay", [f"run_dir={tmp_path}", *TINY, f"selfplay.dog_init={paths['dog']}",
+                                            f"selfplay.sheep_init={paths['sheep']}"]))
+    for side in ("dog", "sheep"):
+        saved = read_checkpoint(paths[side])["policy"]["state_dict"]
+        for name, value in again.learners[side].policy_network.state_dict().items():
+            assert torch.equal(value, saved[name]), (side, name)
+    again.collector.shutdown()
+    with pytest.raises(CheckpointError, match="architecture"):
+        SelfPlayRun(config("selfplay", [f"run_dir={tmp_path / 'b'}", *TINY, "model.hidden=[8]",
+                                        f"selfplay.sheep_init={paths['sheep']}"]))
+
+
+def test_a_dog_reading_every_feature_meets_a_freshly_trained_sheep(tmp_path):
+    cfg = config("selfplay", [f"run_dir={tmp_path}", *QUIET, *GAME, *SMALL, "dog_model.observation=full",
+                              "budget.train_episodes=10", "budget.eval_every=5", "budget.eval_episodes=50",
+                              "budget.periodic_eval_episodes=20", "budget.checkpoint_every=0",
+                              "selfplay.best_response_episodes=10"])
+    results = SelfPlayRun(cfg).run()
+    best = results["dog"]["best_response"]
+    assert best["method"] == "trained dqn sheep (10 episodes)" and 0.0 <= best["escape_rate"] <= 1.0
+    assert results["learning_curve"]["eval"][0]["dog_best_response"] is None  # not exact, so not periodic
+    assert (tmp_path / "best_response" / "results.json").is_file()
+
+
+# -- configs ----------------------------------------------------------------------------------
+def test_the_default_config_is_a_dqn_dog_against_the_papers_dqn_sheep():
+    cfg, params = resolve_selfplay_config(config("selfplay"))
+    assert (cfg.model.name, cfg.dog_model.algorithm, cfg.dog_model.observation) == ("dqn", "dqn", "relative")
+    assert (params.speed_ratio, params.sheep_action, params.dog_action) == (2.0, "attenuated", "discrete")
+    _, params = resolve_selfplay_config(config("selfplay", ["dog_model=ddpg", "model=ddpg"]))
+    assert (params.sheep_action, params.dog_action) == ("continuous", "continuous")
+
+
+@pytest.mark.parametrize(
+    ("overrides", "key"),
+    [
+        (["selfplay.schedule=turns"], "selfplay.schedule"),
+        (["selfplay.pool_probability=1.5"], "selfplay.pool_probability"),
+        (["selfplay.phase_episodes=0"], "selfplay.phase_episodes"),
+        (["selfplay.first=cat"], "selfplay.first"),
+        (["selfplay.dog_init=5"], "selfplay.dog_init"),
+        (["dog_model.observation=pixels"], "dog_model.observation"),
+        (["dog_model.lr=-1"], "dog_model.lr"),
+        (["env.dog_action=continuous"], "env.dog_action"),  # a DQN dog needs the discrete actions
+        (["collector=multisync"], "collector.kind"),
+        (["resume=true"], "resume"),
+        (["+init=x.pt"], "init"),
+        (["model.gamma=2"], "model.gamma"),
+    ],
+)
+def test_a_bad_config_value_is_refused_naming_its_key(overrides, key):
+    with pytest.raises(ValueError, match=key.replace(".", r"\.")):
+        resolve_selfplay_config(config("selfplay", overrides))
+
+
+def test_a_run_directory_with_outputs_is_not_overwritten_by_accident(tiny_run):
+    run, _, _ = tiny_run
+    with pytest.raises(ValueError, match="overwrite"):
+        SelfPlayRun(config("selfplay", [f"run_dir={run.run_dir}", *TINY]))

@@ -1,0 +1,20 @@
+"""Self-play: train a dog and a sheep against each other, and grade both.
+
+    python train/selfplay.py [model=dqn|ddpg|...] [dog_model=dqn|ddpg] [selfplay.schedule=alternating] [key=value ...]
+
+The config is ``configs/selfplay.yaml``; the run directory gets ``dog.pt``,
+``sheep.pt``, ``results.json``, ``selfplay_curve.png`` and CSV logs.
+"""
+
+import hydra
+
+from dogsheep_marl.training.selfplay import main
+
+
+@hydra.main(config_path="../configs", config_name="selfplay", version_base="1.3")
+def run(cfg):
+    main(cfg)
+
+
+if __name__ == "__main__":
+    run()
