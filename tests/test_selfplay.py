@@ -35,9 +35,14 @@ TINY = [
     *QUIET, *GAME, *SMALL,
     "budget.train_episodes=200", "budget.eval_every=100", "budget.eval_episodes=100", "budget.periodic_eval_episodes=50",
     "budget.checkpoint_every=100", "selfplay.pool_every=50", "selfplay.opponent_every=20", "selfplay.pool_probability=0.2",
-    "model.updates_per_frame=0.1", "model.eps_annealing_episodes=40",
-    "dog_model.updates_per_frame=0.5", "dog_model.lr=3e-3", "dog_model.gamma=0.9",
-    "dog_model.eps_init=0.5", "dog_model.eps_annealing_episodes=40",
+    # Only captures tell the dog's actions apart, and a sheep whose ε is annealed over 40
+    # episodes escapes nearly every training game (97% for seed 1, whose dog then caught
+    # 0.03): the sheep explores for the whole run so that the dog meets captures to learn
+    # from. Measured over seeds 0..4 (tmp script, 300 random-sheep games at eval seed 0):
+    # the learned dog catches 0.74 / 0.80 / 0.81 / 0.80 / 0.74, a random dog 0.063 and
+    # the untrained (frozen) dog networks 0.03 to 0.17.
+    "model.updates_per_frame=0.1", "model.eps_annealing_episodes=200",
+    "dog_model.updates_per_frame=1.0", "dog_model.gamma=0.9", "dog_model.eps_annealing_episodes=100",
 ]
 
 
@@ -85,7 +90,7 @@ def test_both_sides_learn_and_the_dog_catches_a_random_sheep_more_than_a_random_
     params = run.params.replace(sheep_action="continuous")
     learned = evaluation.evaluate(RandomSheep(params), run.greedy("dog"), params, 300, 0)["capture_rate"]
     random_dog = evaluation.evaluate(RandomSheep(params), RandomDog(), params, 300, 0)["capture_rate"]
-    assert learned > random_dog + 0.05, (learned, random_dog)
+    assert learned > random_dog + 0.4, (learned, random_dog)  # measured: at least 0.67 above (TINY's comment)
 
 
 def test_results_json_grades_both_sides_beside_the_scripted_dog(tiny_run):
