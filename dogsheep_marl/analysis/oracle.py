@@ -110,7 +110,9 @@ class Resolution:
         if self.n_theta % 2:
             raise ValueError(f"invalid Resolution.n_theta={self.n_theta}: must be even (nodes at Δθ = 0 and π)")
         if self.n_actions % 2 == 0:
-            raise ValueError(f"invalid Resolution.n_actions={self.n_actions}: must be odd (the straight run δ = 0 included)")
+            raise ValueError(
+                f"invalid Resolution.n_actions={self.n_actions}: must be odd (the straight run δ = 0 included)"
+            )
         if (self.n_actions - 1) * 2**self.refine > 2**20:
             raise ValueError(
                 f"invalid Resolution(n_actions={self.n_actions}, refine={self.refine}): "

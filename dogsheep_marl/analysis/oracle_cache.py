@@ -85,6 +85,7 @@ def store(key: str, arrays: dict, directory: Path | None = None) -> Path:
             np.savez(handle, **payload)
             handle.flush()
             os.fsync(handle.fileno())
+        os.chmod(temp, 0o644)  # mkstemp makes it private; a cache is for every reader
         os.replace(temp, path)
     except BaseException:
         Path(temp).unlink(missing_ok=True)

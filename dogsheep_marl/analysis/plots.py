@@ -31,7 +31,8 @@ def _pyplot():
 
 
 def _title(params: GameParams) -> str:
-    return f"η = {params.speed_ratio:g}, R = {params.radius:g}, Vd = {params.dog_speed:g}, c = {params.capture_distance:g}, sheep {params.sheep_action}"
+    return (f"η = {params.speed_ratio:g}, R = {params.radius:g}, Vd = {params.dog_speed:g}, "
+            f"c = {params.capture_distance:g}, sheep {params.sheep_action}")
 
 
 def plot_fig2(params: GameParams, path, solution=None, pixels: int = 600):
