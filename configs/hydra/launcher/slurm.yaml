@@ -1,0 +1,16 @@
+# A SLURM cluster: Hydra's submitit launcher, one job (1 CPU) per run.
+# Needs `pip install hydra-submitit-launcher` (not installed here, so untested).
+#   python train/dqn.py -m hydra/launcher=slurm hydra.launcher.partition=cpu model=dqn,dqn_t seed=0,1,2
+#   python train/reproduce.py paper launcher=slurm
+# Finished runs are skipped and killed ones resume (resume=true), so a sweep can be resubmitted as is.
+defaults:
+  - submitit_slurm
+  - _self_
+timeout_min: 60          # a paper DDPG run takes about 4 minutes on one core
+cpus_per_task: 1
+mem_gb: 4
+nodes: 1
+tasks_per_node: 1
+array_parallelism: 64    # runs at once
+partition: null          # set hydra.launcher.partition=<yours>
+submitit_folder: ${hydra.sweep.dir}/.submitit/%j

@@ -1,0 +1,25 @@
+# The paper's experiments (Xu et al. 2022, §6) at the paper's budget: 1,500 training
+# episodes per run, 500 evaluation episodes, and a large evaluation for tight intervals.
+#   python train/reproduce.py paper                # n_jobs=2 on this machine
+#   python train/reproduce.py paper n_jobs=8       # more cores
+#   python train/reproduce.py paper launcher=slurm # a SLURM cluster (configs/hydra/launcher/slurm.yaml)
+name: paper
+table:                       # Table 2 / Fig. 6
+  speed_ratio: 2.0
+  models: [dqn, dqn_t, dqn_a, ddpg, ddpg_t]
+  seeds: [0, 1, 2]
+improvement:                 # Fig. 8
+  speed_ratios: [1.5, 2.0, 2.5, 3.0, 3.5, 4.0]
+  models: [dqn, ddpg]
+  seeds: [0, 1, 2]
+training:                    # Hydra overrides of every run, and of each algorithm's runs
+  common: [budget=paper, logger.progress_bar=false]
+  dqn: []
+  ddpg: []
+evaluation:
+  large_episodes: 100000     # the second, large evaluation of every run and baseline
+  seed: 0                    # its start states (the protocol's; 500 is a prefix of them)
+trajectories: 3              # Fig. 7: start states drawn
+ship_checkpoints: true       # strip the seed-0 models into checkpoints/
+n_jobs: 2                    # runs at once (joblib launcher); each uses one core
+launcher: local              # configs/hydra/launcher/: local (joblib) or slurm (submitit)

@@ -1,0 +1,129 @@
+"""The reproduction presets: ``configs/reproduce/<name>.yaml``, checked once.
+
+A preset says which runs to train (the Table 2 models at one speed ratio, and
+the Fig. 8 models over several), with which Hydra overrides, and how large the
+second evaluation is. ``key=value`` overrides (OmegaConf dot-list syntax, e.g.
+``n_jobs=1`` or ``table.seeds=[0]``) change it for one invocation.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from omegaconf import OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from ..training.config import PAPER_MODELS
+
+PRESET_DIR = Path(__file__).resolve().parents[2] / "configs" / "reproduce"
+LAUNCHER_DIR = PRESET_DIR.parent / "hydra" / "launcher"
+KEYS = {
+    "": ("name", "table", "improvement", "training", "evaluation", "trajectories", "ship_checkpoints",
+         "n_jobs", "launcher"),
+    "table": ("speed_ratio", "models", "seeds"),
+    "improvement": ("speed_ratios", "models", "seeds"),
+    "training": ("common", "dqn", "ddpg"),
+    "evaluation": ("large_episodes", "seed"),
+}
+
+
+def available() -> list[str]:
+    """The names of the shipped presets."""
+    return sorted(p.stem for p in PRESET_DIR.glob("*.yaml"))
+
+
+def launchers() -> list[str]:
+    """The launcher configs a preset may name (``configs/hydra/launcher/``)."""
+    return sorted(p.stem for p in LAUNCHER_DIR.glob("*.yaml"))
+
+
+def _fail(key: str, value, allowed: str):
+    raise ValueError(f"invalid preset {key}={value!r}: {allowed}")
+
+
+def _check_keys(mapping, section: str):
+    allowed = KEYS[section]
+    prefix = f"{section}." if section else ""
+    unknown = sorted(set(mapping) - set(allowed))
+    missing = [k for k in allowed if k not in mapping]
+    if unknown or missing:
+        raise ValueError(f"preset keys: unknown {[prefix + k for k in unknown]}, missing {[prefix + k for k in missing]}; "
+                         f"allowed: {[prefix + k for k in allowed]}")
+
+
+def _is_int(v, lowest: int) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= lowest
+
+
+def _check_ratio(key: str, v):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not (1.0 < v < math.inf):
+        _fail(key, v, "must be a speed ratio > 1 (the time-out reward takes a logarithm to base η)")
+
+
+def _check_list(key: str, values, check):
+    if not isinstance(values, list) or not values or len(set(map(repr, values))) != len(values):
+        _fail(key, values, "must be a non-empty list without repeats")
+    for v in values:
+        check(key, v)
+
+
+def _check_model(key: str, v):
+    if v not in PAPER_MODELS:
+        _fail(key, v, f"must name the paper's models, from {sorted(PAPER_MODELS)}")
+
+
+def _check_seed(key: str, v):
+    if not _is_int(v, 0):
+        _fail(key, v, "must be an integer >= 0")
+
+
+def check(preset: dict) -> dict:
+    """Check a preset's keys and values; returns it with speed ratios as floats."""
+    _check_keys(preset, "")
+    for section in ("table", "improvement", "training", "evaluation"):
+        if not isinstance(preset[section], dict):
+            _fail(section, preset[section], "must be a mapping")
+        _check_keys(preset[section], section)
+    if not isinstance(preset["name"], str) or not preset["name"] or "/" in preset["name"]:
+        _fail("name", preset["name"], "must be a non-empty name without '/'")
+    table, sweep = preset["table"], preset["improvement"]
+    _check_ratio("table.speed_ratio", table["speed_ratio"])
+    table["speed_ratio"] = float(table["speed_ratio"])
+    _check_list("table.models", table["models"], _check_model)
+    _check_list("table.seeds", table["seeds"], _check_seed)
+    _check_list("improvement.speed_ratios", sweep["speed_ratios"], _check_ratio)
+    sweep["speed_ratios"] = [float(v) for v in sweep["speed_ratios"]]
+    _check_list("improvement.models", sweep["models"], _check_model)
+    _check_list("improvement.seeds", sweep["seeds"], _check_seed)
+    for key, overrides in preset["training"].items():
+        if not isinstance(overrides, list) or not all(isinstance(o, str) and "=" in o for o in overrides):
+            _fail(f"training.{key}", overrides, "must be a list of Hydra overrides 'key=value'")
+    ev = preset["evaluation"]
+    if not _is_int(ev["large_episodes"], 1):
+        _fail("evaluation.large_episodes", ev["large_episodes"], "must be an integer >= 1")
+    _check_seed("evaluation.seed", ev["seed"])
+    if not _is_int(preset["trajectories"], 1):
+        _fail("trajectories", preset["trajectories"], "must be an integer >= 1")
+    if not isinstance(preset["ship_checkpoints"], bool):
+        _fail("ship_checkpoints", preset["ship_checkpoints"], "must be true or false")
+    if not _is_int(preset["n_jobs"], 1):
+        _fail("n_jobs", preset["n_jobs"], "must be an integer >= 1 (runs trained at once)")
+    if preset["launcher"] not in launchers():
+        _fail("launcher", preset["launcher"], f"must be one of {launchers()} (configs/hydra/launcher/)")
+    return preset
+
+
+def load(name: str, overrides=()) -> dict:
+    """The preset ``name`` with ``key=value`` overrides applied, checked."""
+    if name not in available():
+        raise ValueError(f"unknown preset {name!r}; available: {available()} (in {PRESET_DIR})")
+    cfg = OmegaConf.load(PRESET_DIR / f"{name}.yaml")
+    for item in overrides:
+        if "=" not in item:
+            raise ValueError(f"invalid preset override {item!r}: must be key=value (e.g. n_jobs=1)")
+    try:
+        cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides)))
+    except OmegaConfBaseException as err:
+        raise ValueError(f"invalid preset override {list(overrides)}: {err}") from None
+    return check(OmegaConf.to_container(cfg, resolve=True))

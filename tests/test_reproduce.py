@@ -1,0 +1,219 @@
+"""The one-command reproduction (train/reproduce.py, dogsheep_marl.report).
+
+The smoke preset runs end to end once per module (tiny runs: it shows the
+machinery works, not the paper's results); the other tests read what it left.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from dogsheep_marl import evaluation
+from dogsheep_marl.params import GameParams
+from dogsheep_marl.policies import ScriptedDog, make_policy
+from dogsheep_marl.report import claims, collect, figures, preset, ship, sweep
+from dogsheep_marl.report.evaluations import REFERENCES
+from dogsheep_marl.report.report import MODEL_LABELS, REFERENCE_LABELS
+from dogsheep_marl.training import evaluate_checkpoint, load_policy, train
+from dogsheep_marl.training.loop import finished_results
+from dogsheep_marl.training.config import resolve_config
+
+torch.set_num_threads(1)
+REPO = Path(__file__).resolve().parents[1]
+FIGURES = ("fig2_escape_set.png", "fig6_table2.png", "fig7_trajectories.png", "fig8_improvement.png")
+
+
+def _reproduce_main():
+    spec = importlib.util.spec_from_file_location("reproduce", REPO / "train" / "reproduce.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.main
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    root = tmp_path_factory.mktemp("smoke")
+    runs, out = root / "runs", root / "results"
+    assert _reproduce_main()(["smoke", "--runs", str(runs), "--out", str(out)]) == 0
+    return runs, out, preset.load("smoke")
+
+
+# -- the smoke preset, end to end ---------------------------------------------------------------
+def test_the_smoke_preset_trains_every_planned_run_and_writes_the_report(smoke):
+    runs, out, chosen = smoke
+    for model, eta, seed in sweep.planned_runs(chosen):
+        results = json.loads((sweep.run_dir(runs, model, eta, seed) / "results.json").read_text())
+        assert (results["model"], results["speed_ratio"], results["seed"]) == (model, eta, seed)
+        assert results["train_episodes"] == 10
+    text = (out / "report.md").read_text()
+    assert "Missing runs" not in text
+    for name in FIGURES:
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert f"]({name})" in text
+    for model in chosen["table"]["models"]:
+        assert f"| {MODEL_LABELS[model]} | 0 |" in text
+    assert len(json.loads((out / "claims.json").read_text())) == 5
+    timings = json.loads((runs / "timings.json").read_text())
+    assert len(timings[-1]["sweeps"]) == len(sweep.planned_sweeps(chosen))
+
+
+def test_runs_csv_holds_every_run_with_its_evaluations(smoke):
+    runs, out, chosen = smoke
+    rows = collect.read_csv(out / "runs.csv")
+    assert sorted((r["model"], float(r["speed_ratio"]), int(r["seed"])) for r in rows) == sorted(sweep.planned_runs(chosen))
+    large = chosen["evaluation"]["large_episodes"]
+    for row in rows:
+        ckpt = Path(row["run_dir"]) / "checkpoint.pt"
+        saved = json.loads((Path(row["run_dir"]) / "results.json").read_text())
+        assert float(row["escape_rate"]) == saved["eval"]["escape_rate"]
+        assert int(row["large_episodes"]) == large
+        assert float(row["large_escape_rate"]) == evaluate_checkpoint(str(ckpt), large, 0)["escape_rate"]
+        # The run's own evaluation is the prefix of the same protocol starts.
+        assert saved["eval"]["escape_rate"] == evaluate_checkpoint(str(ckpt), saved["eval"]["episodes"], 0)["escape_rate"]
+
+
+def test_table2_lists_every_model_and_reference_sheep(smoke):
+    runs, out, chosen = smoke
+    table = collect.read_csv(out / "table2.csv")
+    labels = [r["label"] for r in table]
+    assert labels == [MODEL_LABELS[m] for m in chosen["table"]["models"]] + [REFERENCE_LABELS[n] for n in REFERENCES]
+    straight = next(r for r in table if r["label"] == REFERENCE_LABELS["straight"])
+    params = GameParams(sheep_action="continuous")
+    direct = evaluation.evaluate(make_policy("straight", params), ScriptedDog(params), params,
+                                 chosen["evaluation"]["large_episodes"], 0)
+    assert float(straight["escape_mean"]) == direct["escape_rate"]
+    assert float(straight["reward_mean"]) == pytest.approx(direct["mean_return"])
+
+
+def _one_run_config(runs, chosen, model, eta, seed):
+    algorithm = "dqn" if model.startswith("dqn") else "ddpg"
+    overrides = [*sweep.run_overrides(chosen, algorithm, runs), f"model={model}", f"seed={seed}", f"env.speed_ratio={eta}"]
+    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
+        return compose(config_name=algorithm, overrides=overrides)
+
+
+def test_a_rerun_skips_finished_runs_and_a_changed_config_is_not_skipped(smoke, capsys):
+    runs, out, chosen = smoke
+    model, eta, seed = sweep.planned_runs(chosen)[0]
+    path = sweep.run_dir(runs, model, eta, seed) / "results.json"
+    before = path.read_bytes()
+    cfg = _one_run_config(runs, chosen, model, eta, seed)
+    results = train(cfg)
+    assert "already finished with this config" in capsys.readouterr().out
+    assert results == json.loads(before) and path.read_bytes() == before
+    changed, _ = resolve_config(_one_run_config(runs, chosen, model, eta, seed).copy())
+    assert finished_results(changed) is not None
+    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
+        other = compose(config_name="dqn", overrides=[*sweep.run_overrides(chosen, "dqn", runs), f"model={model}",
+                                                      f"seed={seed}", f"env.speed_ratio={eta}", "budget.train_episodes=11"])
+    assert finished_results(resolve_config(other)[0]) is None
+
+
+def test_fig7_trajectories_end_as_the_canonical_evaluation_says(smoke):
+    params = GameParams(sheep_action="continuous")
+    from dogsheep_marl.analysis.oracle import solve
+
+    starts = figures.figure7_starts(params, solve(params), 2)
+    sheep = make_policy("straight", params)
+    outcomes = evaluation.play(sheep, ScriptedDog(params), params, starts)["outcome"]
+    for i, start in enumerate(zip(*starts)):
+        path = figures.trajectory(sheep, ScriptedDog(params), params, start)
+        assert (path["rs"][0], path["theta_s"][0], path["theta_d"][0]) == tuple(float(v) for v in start)
+        assert path["outcome"] == outcomes[i] == 1  # chosen where the straight sheep is caught
+        assert len(path["rs"]) - 1 == evaluation.play(sheep, ScriptedDog(params), params,
+                                                      tuple(np.array([v]) for v in start))["length"][0]
+
+
+# -- checkpoints --------------------------------------------------------------------------------
+def test_a_stripped_checkpoint_is_small_and_acts_like_the_original(smoke, tmp_path):
+    runs, out, chosen = smoke
+    model, eta, seed = sweep.planned_runs(chosen)[0]
+    folder = sweep.run_dir(runs, model, eta, seed)
+    target = tmp_path / ship.shipped_name(model, eta, seed)
+    ship.strip_checkpoint(folder / "checkpoint.pt", target, json.loads((folder / "results.json").read_text()))
+    assert target.name == "dqn_eta2_seed0.pt"
+    assert target.stat().st_size < (folder / "checkpoint.pt").stat().st_size / 10
+    obs = np.random.default_rng(0).random((64, 7), dtype=np.float32)
+    assert np.array_equal(load_policy(str(target))(obs), load_policy(str(folder / "checkpoint.pt"))(obs))
+
+
+SHIPPED = sorted((REPO / "checkpoints").glob("*.pt"))
+
+
+@pytest.mark.skipif(not SHIPPED, reason="no shipped checkpoints in checkpoints/ (train/reproduce.py paper writes them)")
+@pytest.mark.parametrize("path", SHIPPED, ids=[p.name for p in SHIPPED])
+def test_the_shipped_checkpoints_load_and_evaluate_as_reported(path):
+    policy = load_policy(str(path))
+    trained = torch.load(path, weights_only=True)["trained"]
+    assert policy.agent == "sheep" and path.stat().st_size < 100_000
+    result = evaluate_checkpoint(str(path), trained["eval_episodes"], trained["eval_seed"])
+    assert result["escape_rate"] == trained["eval_escape_rate"]
+
+
+# -- presets, sweeps and statistics -------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("name", "overrides", "message"),
+    [
+        ("nope", [], r"unknown preset 'nope'; available: \['paper', 'quick', 'smoke'\]"),
+        ("smoke", ["n_jobs=0"], r"n_jobs=0"),
+        ("smoke", ["table.models=[dqn,cat]"], r"table\.models"),
+        ("smoke", ["improvement.speed_ratios=[0.5]"], r"improvement\.speed_ratios"),
+        ("smoke", ["launcher=moon"], r"launcher='moon'.*\['local', 'slurm'\]"),
+        ("smoke", ["colour=blue"], r"unknown \['colour'\]"),
+        ("smoke", ["n_jobs"], r"key=value"),
+    ],
+)
+def test_bad_presets_and_overrides_are_refused_clearly(name, overrides, message):
+    with pytest.raises(ValueError, match=message):
+        preset.load(name, overrides)
+
+
+def test_the_command_turns_a_bad_preset_into_a_one_line_error():
+    with pytest.raises(SystemExit, match="error: unknown preset 'papr'"):
+        _reproduce_main()(["papr"])
+
+
+def test_every_planned_run_is_in_exactly_one_sweep():
+    for name in preset.available():
+        chosen = preset.load(name)
+        runs = sweep.planned_runs(chosen)
+        table, fig8 = chosen["table"], chosen["improvement"]
+        wanted = {(m, table["speed_ratio"], s) for m in table["models"] for s in table["seeds"]}
+        wanted |= {(m, eta, s) for m in fig8["models"] for eta in fig8["speed_ratios"] for s in fig8["seeds"]}
+        assert len(runs) == len(set(runs)) and set(runs) == wanted
+    cmd = sweep.command(sweep.planned_sweeps(preset.load("paper"))[0], preset.load("paper"), Path("runs/paper"))
+    assert cmd[2:5] == ["--multirun", "hydra/launcher=local", "hydra.launcher.n_jobs=2"]
+    assert "resume=true" in cmd and cmd[-3:] == ["seed=0", "model=dqn,dqn_t,dqn_a", "env.speed_ratio=2.0"]
+    with pytest.raises(ValueError, match="runs folder"):
+        sweep.command(sweep.planned_sweeps(preset.load("paper"))[0], preset.load("paper"), Path("runs/with space"))
+
+
+def test_seed_summary_is_the_student_t_interval():
+    s = collect.seed_summary([0.1, 0.2, 0.3])
+    half = 4.302652729911275 * 0.1 / math.sqrt(3)
+    assert s["n"] == 3 and s["mean"] == pytest.approx(0.2)
+    assert (s["low"], s["high"]) == (pytest.approx(0.2 - half), pytest.approx(0.2 + half))
+    assert collect.seed_summary([0.5]) == {"mean": 0.5, "low": 0.5, "high": 0.5, "n": 1}
+
+
+def test_claims_give_the_verdict_the_numbers_do():
+    def summary(mean, half=0.01):
+        return {"mean": mean, "low": mean - half, "high": mean + half, "n": 3}
+
+    assert claims.dqn_versus_ddpg(summary(0.80), summary(0.88), 0.81, 0.90)["verdict"] == "does not hold"
+    assert claims.dqn_versus_ddpg(summary(0.86), summary(0.85), 0.81, 0.90)["verdict"] == "holds"
+    grows = claims.improvement_grows([1.5, 2.0, 2.5], {"DQN": [0.1, 0.2, 0.3]}, {"DQN": [0.2, 0.3, 0.4]})
+    assert grows["verdict"] == "holds"
+    falls = claims.improvement_grows([1.5, 2.0, 2.5], {"DQN": [0.1, 0.3, 0.2]}, {"DQN": [0.2, 0.3, 0.4]})
+    assert falls["verdict"] == "does not hold"
+    margin = claims.improvement_over_baselines({"DQN": summary(0.80)}, {"straight": 0.64, "random": 0.50}, 0.90)
+    assert margin["verdict"] == "does not hold" and "straight" in margin["why"]
+    assert claims.refined_beat_ablations({"DQN": summary(0.80)}, {"DQN-T": summary(0.70)}, {})["verdict"] == "holds"

@@ -1,0 +1,69 @@
+"""Reproduce the paper's experiments with one command: train, evaluate, tabulate, plot.
+
+    python train/reproduce.py smoke                 # the pipeline in under a minute (not a result)
+    python train/reproduce.py quick                 # every table and figure in about 10 minutes on 2 cores
+    python train/reproduce.py paper                 # the paper's budget (see docs/reproduce.md for its time)
+    python train/reproduce.py paper n_jobs=8        # preset overrides: key=value (configs/reproduce/*.yaml)
+    python train/reproduce.py paper --no-train      # the report from the runs finished so far
+
+Training runs go to ``runs/<preset>/<model>/eta<η>/seed<seed>`` through Hydra
+multiruns of ``train/dqn.py`` and ``train/ddpg.py`` (finished runs are skipped,
+killed ones resumed, so rerunning the command continues a killed
+reproduction); the report goes to ``results/<preset>/report.md``.
+"""
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from dogsheep_marl.atomic import write_json
+from dogsheep_marl.report import preset as presets
+from dogsheep_marl.report import report, sweep
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def parse(argv):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("preset", help=f"one of {presets.available()}")
+    parser.add_argument("overrides", nargs="*", help="preset overrides key=value, e.g. n_jobs=1 table.seeds=[0]")
+    parser.add_argument("--runs", type=Path, help="training runs folder (default runs/<preset>)")
+    parser.add_argument("--out", type=Path, help="report folder (default results/<preset>)")
+    parser.add_argument("--no-train", action="store_true", help="only the report, from the runs finished so far")
+    return parser.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    args = parse(argv)
+    torch.set_num_threads(1)
+    try:
+        chosen = presets.load(args.preset, args.overrides)
+    except ValueError as err:
+        raise SystemExit(f"error: {err}") from None
+    runs = (args.runs or REPO / "runs" / chosen["name"]).resolve()
+    out = (args.out or REPO / "results" / chosen["name"]).resolve()
+    invocation = {"command": "python train/reproduce.py " + shlex.join(sys.argv[1:] if argv is None else argv),
+                  "started": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "n_jobs": chosen["n_jobs"]}
+    start = time.perf_counter()
+    if not args.no_train:
+        print(f"training {len(sweep.planned_runs(chosen))} runs in {runs} (n_jobs={chosen['n_jobs']})", flush=True)
+        invocation["sweeps"] = sweep.run_sweeps(chosen, runs)
+    invocation["train_wall_seconds"] = time.perf_counter() - start
+    timings_path = runs / report.TIMINGS
+    history = json.loads(timings_path.read_text()) if timings_path.is_file() else []
+    write_json(timings_path, history + [invocation])
+    path = report.build(chosen, runs, out)
+    invocation["report_wall_seconds"] = time.perf_counter() - start - invocation["train_wall_seconds"]
+    write_json(timings_path, history + [invocation])
+    print(f"wrote {path} in {time.perf_counter() - start:.0f} s "
+          f"(training {invocation['train_wall_seconds']:.0f} s, report {invocation['report_wall_seconds']:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
