@@ -1,4 +1,8 @@
-"""Atomic file writes: a killed process leaves the old file or the new one, never half of one."""
+"""Atomic file writes: a killed process leaves the old file or the new one, never half of one.
+
+Every file the project writes (checkpoints, results, logs, the oracle's cache,
+plots, recordings) goes through here.
+"""
 
 from __future__ import annotations
 
@@ -32,7 +36,15 @@ def atomic_path(path: str | os.PathLike):
             os.unlink(tmp)
 
 
+def atomic_write(path: str | os.PathLike, write, mode: str = "wb") -> None:
+    """Write ``path`` through ``write(file)``, flushed to disk before it replaces
+    the old file."""
+    with atomic_path(path) as tmp, open(tmp, mode) as fh:
+        write(fh)
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
 def write_json(path: str | os.PathLike, payload) -> None:
     """Write ``payload`` as indented JSON, atomically."""
-    with atomic_path(path) as tmp, open(tmp, "w") as fh:
-        json.dump(payload, fh, indent=2)
+    atomic_write(path, lambda fh: json.dump(payload, fh, indent=2), mode="w")

@@ -86,6 +86,7 @@ def run_evaluate(args) -> dict:
         dog = _make_dog(args.dog, sheep_params)
         rows[name] = evaluation.evaluate(sheep, dog, sheep_params, args.episodes, args.seed, args.backend)
         rows[name]["params"] = sheep_params.as_dict()
+    _add_fraction_of_oracle(rows, args)
     report = {
         "protocol_version": evaluation.PROTOCOL_VERSION,
         "dog": args.dog,
@@ -97,9 +98,34 @@ def run_evaluate(args) -> dict:
     return report
 
 
+def _add_fraction_of_oracle(rows: dict, args) -> None:
+    """Give every row ``oracle_escape_rate``, the oracle sheep's escape rate on the
+    same starts under the row's own parameters (its action set), and
+    ``fraction_of_oracle``. The oracle is solved against the scripted dog, so
+    these stay ``None`` for any other dog, or with ``--no-oracle``."""
+    def key(row):
+        return tuple(sorted(row["params"].items()))
+
+    oracle_rates = {key(row): row["escape_rate"] for name, row in rows.items() if name == "oracle"}
+    for row in rows.values():
+        row["oracle_escape_rate"] = row["fraction_of_oracle"] = None
+        if args.no_oracle or args.dog != "scripted":
+            continue
+        if key(row) not in oracle_rates:
+            params = GameParams(**row["params"])
+            oracle, _ = _make_sheep("oracle", params)
+            oracle_rates[key(row)] = evaluation.evaluate(
+                oracle, _make_dog(args.dog, params), params, args.episodes, args.seed, args.backend
+            )["escape_rate"]
+        row["oracle_escape_rate"] = oracle_rates[key(row)]
+        if row["oracle_escape_rate"] > 0:
+            row["fraction_of_oracle"] = row["escape_rate"] / row["oracle_escape_rate"]
+
+
 def format_table(report: dict) -> str:
     """The evaluation report as an aligned text table."""
-    head = f"{'sheep':<22} {'escape':>7} {'95% CI':>17} {'return':>8} {'length':>7}  {'M0':>6} {'M1':>6} {'Mr-M1':>6}"
+    head = (f"{'sheep':<22} {'escape':>7} {'95% CI':>17} {'of oracle':>9} {'return':>8} {'length':>7}  "
+            f"{'M0':>6} {'M1':>6} {'Mr-M1':>6}")
     lines = [
         f"dog: {report['dog']}, episodes: {report['episodes']}, seed: {report['seed']}, "
         f"protocol v{report['protocol_version']}, speed_ratio: {report['params']['speed_ratio']}",
@@ -109,8 +135,10 @@ def format_table(report: dict) -> str:
     for name, r in report["results"].items():
         regions = [r["by_birth_region"][k]["escape_rate"] for k in ("M0", "M1", "MR_MINUS_M1")]
         cells = " ".join(f"{v:6.3f}" if v is not None else f"{'-':>6}" for v in regions)
+        frac = r.get("fraction_of_oracle")
+        frac = f"{frac:9.1%}" if frac is not None else f"{'-':>9}"
         lines.append(
-            f"{name:<22} {r['escape_rate']:7.4f} [{r['ci_low']:.4f}, {r['ci_high']:.4f}] "
+            f"{name:<22} {r['escape_rate']:7.4f} [{r['ci_low']:.4f}, {r['ci_high']:.4f}] {frac} "
             f"{r['mean_return']:8.3f} {r['mean_length']:7.2f}  {cells}"
         )
     return "\n".join(lines)
@@ -120,8 +148,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dogsheep", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     ev = sub.add_parser("evaluate", help="escape rates of sheep policies against a dog")
-    ev.add_argument("--sheep", default="straight,random,kinematic,tangent",
+    ev.add_argument("--sheep", default="straight,random,kinematic,tangent,oracle",
                     help="comma-separated: named sheep, 'oracle', or 'checkpoint:PATH'")
+    ev.add_argument("--no-oracle", action="store_true",
+                    help="skip the 'of oracle' column (it solves the oracle for each action set)")
     ev.add_argument("--dog", default="scripted", help=f"one of {sorted(DOG_POLICIES)}")
     ev.add_argument("--episodes", type=int, default=10_000)
     ev.add_argument("--seed", type=int, default=0)
@@ -137,7 +167,27 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--fps", type=int, default=20)
     rec.add_argument("--out", default="episode.gif", help="output path, ending in .gif")
     _add_game_options(rec, EVAL_DEFAULTS)
+    fig2 = sub.add_parser("fig2", help="the paper's Fig. 2 (M0, M1, Mr\\M1) with the oracle's exact escape set, as PNG")
+    fig2.add_argument("--out", default="fig2.png", help="output PNG path")
+    _add_game_options(fig2, EVAL_DEFAULTS)
+    emap = sub.add_parser("escape-map", help="a sheep's outcome over starting (rs, Δθ) beside the oracle's, as PNG")
+    emap.add_argument("--sheep", default="straight", help="a named sheep, 'oracle', or 'checkpoint:PATH'")
+    emap.add_argument("--out", default="escape_map.png", help="output PNG path")
+    _add_game_options(emap, EVAL_DEFAULTS)
     return parser
+
+
+def run_plot(args) -> str:
+    from .analysis import plots
+
+    if not args.out.lower().endswith(".png"):
+        raise ValueError(f"invalid output path {args.out!r}: must end in .png")
+    if args.command == "fig2":
+        plots.plot_fig2(_game_params(args), args.out)
+    else:
+        sheep, params = _make_sheep(args.sheep, _game_params(args))
+        plots.plot_escape_map(sheep, params, args.out)
+    return f"wrote {args.out}"
 
 
 def run_record(args) -> str:
@@ -161,6 +211,8 @@ def main(argv=None) -> int:
                 write_json(args.json, report)
         elif args.command == "record":
             print(run_record(args))
+        else:
+            print(run_plot(args))
     except ValueError as err:
         parser.exit(2, f"dogsheep: error: {err}\n")
     return 0

@@ -17,6 +17,12 @@ from dogsheep_marl.policies import (
 )
 
 
+@pytest.fixture(autouse=True)
+def oracle_cache_in_tmp(tmp_path_factory, monkeypatch):
+    """The CLI solves oracles; keep their cache out of the user's home."""
+    monkeypatch.setenv("DOGSHEEP_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "oracle-cache"))
+
+
 def play_in_pettingzoo(sheep, dog, params, starts):
     """The reference: one PettingZoo episode per start, agent by agent."""
     env = dogsheep_v0.parallel_env(**params.as_dict())
@@ -149,8 +155,35 @@ def test_cli_prints_table_and_writes_json(tmp_path, capsys):
     report = json.loads(out.read_text())
     assert report["protocol_version"] == evaluation.PROTOCOL_VERSION
     assert report["params"]["speed_ratio"] == 3.0
-    assert set(report["results"]) == {"straight", "random", "kinematic", "tangent"}
+    rows = report["results"]
+    assert set(rows) == {"straight", "random", "kinematic", "tangent", "oracle"}
+    assert rows["oracle"]["fraction_of_oracle"] == 1.0
+    for row in rows.values():  # every row graded against the oracle played on the same starts
+        assert row["oracle_escape_rate"] == rows["oracle"]["escape_rate"]
+        assert row["fraction_of_oracle"] == pytest.approx(row["escape_rate"] / rows["oracle"]["escape_rate"])
+    assert "of oracle" in table
     assert [p.name for p in out.parent.iterdir()] == ["report.json"]  # no temporary left
+
+
+def test_cli_grades_each_action_set_against_its_own_oracle(tmp_path):
+    out = tmp_path / "report.json"
+    argv = ["evaluate", "--episodes", "300", "--sheep", "tangent", "--sheep-action", "fixed", "--json", str(out), "--quiet"]
+    assert cli.main(argv) == 0
+    row = json.loads(out.read_text())["results"]["tangent"]
+    assert row["params"]["sheep_action"] == "fixed" and 0 < row["oracle_escape_rate"] <= 1
+    assert cli.main([*argv, "--no-oracle"]) == 0
+    row = json.loads(out.read_text())["results"]["tangent"]
+    assert row["oracle_escape_rate"] is None and row["fraction_of_oracle"] is None
+
+
+@pytest.mark.parametrize("command", [["fig2"], ["escape-map", "--sheep", "kinematic"]])
+def test_cli_plots_write_png(command, tmp_path):
+    out = tmp_path / "plot.png"
+    assert cli.main([*command, "--speed-ratio", "3", "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(SystemExit):
+        cli.main([*command, "--out", str(tmp_path / "plot.jpg")])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["plot.png"]
 
 
 @pytest.mark.parametrize(

@@ -13,11 +13,12 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 import warnings
 from pathlib import Path
 
 import numpy as np
+
+from ..atomic import atomic_write
 
 ENV_VAR = "DOGSHEEP_CACHE_DIR"
 DEFAULT_DIR = Path("~/.cache/dogsheep_marl/oracle")
@@ -79,15 +80,5 @@ def store(key: str, arrays: dict, directory: Path | None = None) -> Path:
     payload = dict(arrays)
     payload[_KEY] = np.array(key)
     payload[_CHECKSUM] = np.array(_checksum(arrays))
-    fd, temp = tempfile.mkstemp(dir=path.parent, prefix=f".{key[:16]}-", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            np.savez(handle, **payload)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.chmod(temp, 0o644)  # mkstemp makes it private; a cache is for every reader
-        os.replace(temp, path)
-    except BaseException:
-        Path(temp).unlink(missing_ok=True)
-        raise
+    atomic_write(path, lambda handle: np.savez(handle, **payload))
     return path

@@ -8,6 +8,7 @@ import math
 import numpy as np
 
 from .. import rules
+from ..atomic import atomic_write
 from ..evaluation import play
 from ..ops import NUMPY
 from ..params import GameParams
@@ -79,7 +80,7 @@ def plot_fig2(params: GameParams, path, solution=None, pixels: int = 600):
     ax.set_ylim(-1.05 * R, 1.05 * R)
     ax.set_title(f"Fig. 2 with the exact escapable set\n{_title(params)}", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path)
+    atomic_write(path, lambda fh: fig.savefig(fh, format="png"))
     plt.close(fig)
     return path
 
@@ -137,6 +138,6 @@ def plot_escape_map(policy, params: GameParams, path, dog=None, solution=None, n
     axes[0].legend(handles=handles, loc="upper right", fontsize=8, framealpha=0.9)
     fig.suptitle(f"Escape map (cell centres of a {n_rs} × {n_theta} grid; dotted: r0)\n{_title(params)}", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path)
+    atomic_write(path, lambda fh: fig.savefig(fh, format="png"))
     plt.close(fig)
     return path

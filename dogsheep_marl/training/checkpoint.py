@@ -24,14 +24,13 @@ one, never half of one.
 
 from __future__ import annotations
 
-import json
 import os
-import tempfile
 
 import torch
 from gymnasium.spaces import Discrete
 
 from .. import evaluation, rules
+from ..atomic import atomic_write, write_json  # noqa: F401  (re-exported for the training modules)
 from ..actions import dog_action_space, sheep_action_space
 from ..params import GameParams
 from . import models
@@ -44,29 +43,6 @@ REQUIRED_KEYS = ("format", "version", "group", "model", "params", "config", "pol
 
 class CheckpointError(ValueError):
     """A checkpoint that is missing, corrupt, of another format, or does not fit."""
-
-
-def atomic_write(path: str, write, mode: str = "wb") -> None:
-    """Write a file through ``write(file)`` so that a crash leaves either the old
-    file or the complete new one."""
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=os.path.basename(path))
-    try:
-        with os.fdopen(fd, mode) as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def write_json(path: str, payload: dict) -> None:
-    """Write JSON atomically."""
-    atomic_write(path, lambda fh: json.dump(payload, fh, indent=2), mode="w")
 
 
 def save_checkpoint(path: str, payload: dict) -> None:
