@@ -31,7 +31,7 @@ from ..analysis.regions import region
 from ..ops import torch_ops
 from ..params import PARAM_NAMES, GameParams
 from ..rules import Outcome
-from .dogsheep import DOG, SHEEP, START_KEYS
+from .dogsheep import DOG, SHEEP, START_KEYS, asks_for_start
 
 GROUP_MAP = {"dog": [DOG], "sheep": [SHEEP]}
 """The groups, as ``PettingZooWrapper`` forms them from the agent names ``dog_0``, ``sheep_0``."""
@@ -205,14 +205,8 @@ class BatchedDogSheepEnv(EnvBase):
         """``(rs, θs, θd)`` as ``[N]`` tensors from reset options, or ``None`` for a
         random start (no options, or none of the start keys), checked as the
         PettingZoo env checks them."""
-        if not options:
+        if not asks_for_start(options, what):
             return None
-        present = [k for k in START_KEYS if k in options]
-        if not present:
-            return None
-        if len(present) != len(START_KEYS):
-            missing = [k for k in START_KEYS if k not in options]
-            raise ValueError(f"{what} gives {present} but not {missing}: give all of {list(START_KEYS)} or none")
         values = []
         for key in START_KEYS:
             raw = options[key]

@@ -22,17 +22,21 @@ AGENTS = (DOG, SHEEP)
 START_KEYS = ("sheep_r", "sheep_theta", "dog_theta")
 
 
+def asks_for_start(options, what: str = "reset options") -> bool:
+    """Whether ``options`` fix the start: all of :data:`START_KEYS` (``True``) or
+    none of them (``False``, a random start); some but not all is an error."""
+    present = [k for k in START_KEYS if k in options] if options else []
+    if present and len(present) != len(START_KEYS):
+        missing = [k for k in START_KEYS if k not in options]
+        raise ValueError(f"{what}: {present} given but not {missing}; give all of {list(START_KEYS)} or none")
+    return bool(present)
+
+
 def parse_start(options, radius: float):
     """The ``(rs, θs, θd)`` that ``reset(options=...)`` asks for, or ``None``
     for a random start (no options, or options without the start keys)."""
-    if not options:
+    if not asks_for_start(options):
         return None
-    present = [k for k in START_KEYS if k in options]
-    if not present:
-        return None
-    if len(present) != len(START_KEYS):
-        missing = [k for k in START_KEYS if k not in options]
-        raise ValueError(f"reset options give {present} but not {missing}: give all of {list(START_KEYS)} or none")
     values = []
     for key in START_KEYS:
         v = options[key]
