@@ -232,8 +232,9 @@ def _check_sections(cfg):
         _fail("logger.backend", "tensorboard", "needs the tensorboard package (pip install tensorboard); or use csv")
 
 
-def resolve_config(cfg) -> tuple[DictConfig, GameParams]:
-    """Resolve and check a run's config; returns it read-only with its game parameters."""
+def plain_config(cfg) -> dict:
+    """A config (Hydra's ``DictConfig`` or any mapping) resolved into plain
+    containers, without Hydra's own ``hydra`` section."""
     if isinstance(cfg, DictConfig):
         plain = OmegaConf.to_container(cfg, resolve=True)
     elif isinstance(cfg, Mapping):
@@ -241,6 +242,12 @@ def resolve_config(cfg) -> tuple[DictConfig, GameParams]:
     else:
         raise ValueError(f"config must be a mapping, got {type(cfg).__name__}")
     plain.pop("hydra", None)
+    return plain
+
+
+def resolve_config(cfg) -> tuple[DictConfig, GameParams]:
+    """Resolve and check a run's config; returns it read-only with its game parameters."""
+    plain = plain_config(cfg)
     init = plain.pop("init", None)
     _check_keys(plain, TOP_KEYS, "")
     for key in ("seed", "eval_seed"):

@@ -30,6 +30,7 @@ from .config import (
     _check_real,
     _fail,
     check_learner_config,
+    plain_config,
     resolve_config,
 )
 from .models import OBSERVATION_FEATURES
@@ -84,13 +85,7 @@ def _check_dog_model(model: Mapping, params: GameParams):
 def resolve_selfplay_config(cfg) -> tuple[DictConfig, GameParams]:
     """Resolve and check a self-play config; returns it read-only with its game
     parameters. A bad value raises ``ValueError`` naming its key."""
-    if isinstance(cfg, DictConfig):
-        plain = OmegaConf.to_container(cfg, resolve=True)
-    elif isinstance(cfg, Mapping):
-        plain = OmegaConf.to_container(OmegaConf.create(dict(cfg)), resolve=True)
-    else:
-        raise ValueError(f"config must be a mapping, got {type(cfg).__name__}")
-    plain.pop("hydra", None)
+    plain = plain_config(cfg)
     for key in ("dog_model", "selfplay"):
         if key not in plain:
             raise ValueError(f"missing config key(s) [{key!r}]")
