@@ -109,8 +109,8 @@ def test_a_rerun_skips_finished_runs_and_a_changed_config_is_not_skipped(smoke, 
     results = train(cfg)
     assert "already finished with this config" in capsys.readouterr().out
     assert results == json.loads(before) and path.read_bytes() == before
-    changed, _ = resolve_config(_one_run_config(runs, chosen, model, eta, seed).copy())
-    assert finished_results(changed) is not None
+    same, _ = resolve_config(cfg)
+    assert finished_results(same) == results
     with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
         other = compose(config_name="dqn", overrides=[*sweep.run_overrides(chosen, "dqn", runs), f"model={model}",
                                                       f"seed={seed}", f"env.speed_ratio={eta}", "budget.train_episodes=11"])
@@ -215,5 +215,8 @@ def test_claims_give_the_verdict_the_numbers_do():
     falls = claims.improvement_grows([1.5, 2.0, 2.5], {"DQN": [0.1, 0.3, 0.2]}, {"DQN": [0.2, 0.3, 0.4]})
     assert falls["verdict"] == "does not hold"
     margin = claims.improvement_over_baselines({"DQN": summary(0.80)}, {"straight": 0.64, "random": 0.50}, 0.90)
-    assert margin["verdict"] == "does not hold" and "straight" in margin["why"]
+    assert margin["verdict"] == "holds only over the random sheep (in per cent)"
+    assert "No sheep can gain 40 points over the straight sheep" in margin["why"]
+    both = claims.improvement_over_baselines({"DQN": summary(0.80)}, {"straight": 0.30, "random": 0.20}, 0.90)
+    assert both["verdict"] == "holds"
     assert claims.refined_beat_ablations({"DQN": summary(0.80)}, {"DQN-T": summary(0.70)}, {})["verdict"] == "holds"

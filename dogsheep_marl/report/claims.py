@@ -32,24 +32,33 @@ def improvement_over_baselines(models: dict, baselines: dict, ceiling: float) ->
     escape rate by a large margin of about 50%." ``models``: label -> escape
     summary; ``baselines``: straight and random escape rates; ``ceiling``: the
     best oracle's escape rate."""
-    lines, absolute_ok, relative_ok = [], True, True
+    lines = []
+    met = {name: {"points": True, "per cent": True} for name in baselines}  # every model's gain >= ABOUT_50
     for label, s in models.items():
         parts = []
         for name, rate in baselines.items():
             points, relative = 100 * (s["mean"] - rate), 100 * (s["mean"] / rate - 1)
-            absolute_ok &= points >= ABOUT_50
-            relative_ok &= relative >= ABOUT_50
+            met[name]["points"] &= points >= ABOUT_50
+            met[name]["per cent"] &= relative >= ABOUT_50
             parts.append(f"{points:+.1f} points ({relative:+.0f}%) over {name}")
         lines.append(f"{label} {_pct(s['mean'])}: " + ", ".join(parts))
+    held = {name: [unit for unit, ok in m.items() if ok] for name, m in met.items()}
+    if all(held.values()):
+        verdict = "holds"
+    elif any(held.values()):
+        verdict = "holds only " + ", ".join(f"over the {name} sheep (in {' and '.join(units)})"
+                                            for name, units in held.items() if units)
+    else:
+        verdict = "does not hold"
     best_points = {name: 100 * (ceiling - rate) for name, rate in baselines.items()}
-    verdict = "holds" if absolute_ok or relative_ok else "does not hold"
     why = (f"The best possible sheep (the oracle, {_pct(ceiling)}) is "
            + ", ".join(f"{p:.1f} points ({100 * (ceiling / baselines[n] - 1):.0f}%) above the {n} sheep" for n, p in best_points.items())
            + f"; the straight sheep alone escapes {_pct(baselines['straight'])}.")
-    capped = [n for n, p in best_points.items() if p < ABOUT_50]
-    if capped:
-        why += (f" No sheep can gain {ABOUT_50:.0f} points over the {' or '.join(capped)} sheep in this game, so the "
-                "claim can hold only as a relative improvement.")
+    for unit, gains in (("points", best_points),
+                        ("per cent", {n: 100 * (ceiling / rate - 1) for n, rate in baselines.items()})):
+        capped = [n for n, g in gains.items() if g < ABOUT_50]
+        if capped:
+            why += f" No sheep can gain {ABOUT_50:.0f} {unit} over the {' or '.join(capped)} sheep in this game."
     return {"claim": "The DRL sheep improve the escape rate by about 50% over the two baselines at η = 2.",
             "verdict": verdict, "evidence": lines, "why": why}
 
@@ -102,11 +111,13 @@ def improvement_grows(speed_ratios, series: dict, ceilings: dict) -> dict:
     lines, grows = [], True
     for label, values in series.items():
         have = [(eta, v) for eta, v in zip(speed_ratios, values) if v is not None]
-        steps = [b - a for (_, a), (_, b) in zip(have, have[1:])]
-        monotone = len(have) > 1 and all(d > 0 for d in steps)
+        points = ", ".join(f"η={eta:g}: {100 * v:+.1f}" for eta, v in have)
+        if len(have) < 2:
+            lines.append(f"{label}: {points} (one speed ratio only: not counted)")
+            continue
+        monotone = all(b > a for (_, a), (_, b) in zip(have, have[1:]))
         grows &= monotone
-        lines.append(f"{label}: " + ", ".join(f"η={eta:g}: {100 * v:+.1f}" for eta, v in have)
-                     + (" (grows at every step)" if monotone else " (does not grow at every step)"))
+        lines.append(f"{label}: {points}" + (" (grows at every step)" if monotone else " (does not grow at every step)"))
     peaks = {label: speed_ratios[max(range(len(c)), key=lambda i: c[i])] for label, c in ceilings.items()}
     ceiling_text = "; ".join(f"{label}'s oracle: " + ", ".join(f"{100 * v:+.1f}" for v in c) + f" (largest at η = {peaks[label]:g})"
                              for label, c in ceilings.items())

@@ -12,6 +12,7 @@ import csv
 import io
 import json
 import math
+import statistics
 from pathlib import Path
 
 from scipy import stats
@@ -86,5 +87,5 @@ def seed_summary(values) -> dict:
     mean = sum(values) / n
     if n == 1:
         return {"mean": mean, "low": mean, "high": mean, "n": 1}
-    half = stats.t.ppf(0.975, n - 1) * stats.tstd(values) / math.sqrt(n)
+    half = stats.t.ppf(0.975, n - 1) * statistics.stdev(values) / math.sqrt(n)
     return {"mean": mean, "low": mean - half, "high": mean + half, "n": n}

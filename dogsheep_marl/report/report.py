@@ -40,7 +40,7 @@ def _interval(summary: dict, scale: float = 1.0, digits: int = 3) -> str:
     if summary["n"] == 0:
         return "—"
     mean, low, high = (scale * summary[k] for k in ("mean", "low", "high"))
-    if low == high:
+    if summary["n"] == 1 and low == high:  # one seed, or an exact number: no interval to show
         return f"{mean:.{digits}f}"
     return f"{mean:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
 
