@@ -1,6 +1,8 @@
-# A reduced reproduction in about 10 minutes on 2 cores: every model and figure of
-# the paper preset, with 300 training episodes per run, 2 seeds for the table and
-# 1 seed for the speed-ratio sweep. Its numbers are below the paper preset's.
+# A reduced reproduction: every model and figure of the paper preset, with 300
+# training episodes per run, 2 seeds for the table and 1 seed for the speed-ratio
+# sweep. Its numbers are below the paper preset's. Measured: 17.6 min with
+# n_jobs=1 on 2 shared cores (the five DDPG runs at eta != 2 took 10.5 min of it);
+# the default n_jobs=2 has not been timed.
 #   python train/reproduce.py quick
 name: quick
 table:
