@@ -31,7 +31,8 @@ from dogsheep_marl.training import (
     resolve_config,
     train,
 )
-from dogsheep_marl.training.checkpoint import atomic_write, read_checkpoint, save_checkpoint
+from dogsheep_marl.atomic import atomic_write
+from dogsheep_marl.training.checkpoint import read_checkpoint, save_checkpoint
 
 torch.set_num_threads(1)
 CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")

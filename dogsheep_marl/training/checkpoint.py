@@ -30,7 +30,7 @@ import torch
 from gymnasium.spaces import Discrete
 
 from .. import evaluation, rules
-from ..atomic import atomic_write, write_json  # noqa: F401  (re-exported for the training modules)
+from ..atomic import atomic_write
 from ..actions import dog_action_space, sheep_action_space
 from ..params import GameParams
 from . import models

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from torchrl.record.loggers import Logger, get_logger
 
-from .checkpoint import atomic_write
+from ..atomic import atomic_write
 
 LOG_DIR = "logs"
 

@@ -56,7 +56,8 @@ from tqdm import tqdm
 from .. import evaluation
 from ..rules import Outcome
 from . import results as grading
-from .checkpoint import read_checkpoint, save_checkpoint, start_from_checkpoint, write_json
+from ..atomic import write_json
+from .checkpoint import read_checkpoint, save_checkpoint, start_from_checkpoint
 from .config import config_differences, resolve_config
 from .dog import dog_module
 from .envs import game_state, make_env, restore_game_state

@@ -8,7 +8,7 @@ import matplotlib
 matplotlib.use("Agg")  # files only; never a window
 import matplotlib.pyplot as plt  # noqa: E402
 
-from .checkpoint import atomic_write  # noqa: E402
+from ..atomic import atomic_write  # noqa: E402
 
 
 def learning_curve(path: str, history: dict, oracle: float | None, oracle_same_starts: float | None,

@@ -55,7 +55,8 @@ from ..policies import ScriptedDog
 from . import grading
 from . import loop as training
 from . import results as sheep_results
-from .checkpoint import save_checkpoint, start_from_checkpoint, write_json
+from ..atomic import write_json
+from .checkpoint import save_checkpoint, start_from_checkpoint
 from .dog import CHECKPOINT_PREFIX, make_dog_policy
 from .envs import make_env
 from .learned import LEARNED_POLICIES

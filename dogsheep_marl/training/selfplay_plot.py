@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from .grading import NAMED_SHEEP, SHEEP_TARGET_FRACTION, conceded
-from .plot import atomic_write, plt
+from ..atomic import atomic_write
+from .plot import plt
 
 
 def selfplay_curve(path: str, history: dict, results: dict, title: str) -> None:
