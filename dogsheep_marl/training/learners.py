@@ -36,6 +36,14 @@ TRANSITION_KEYS = ("observation", "action")
 NEXT_KEYS = ("observation", "reward", "done", "terminated")
 
 
+def _bind_loss(loss, group: str, gamma: float, **keys) -> None:
+    """Point a TorchRL loss at one agent group's entries (reward, done flags,
+    priority, plus the loss's own ``keys``) and give it a TD(0) estimator."""
+    loss.set_keys(reward=(group, "reward"), done=(group, "done"), terminated=(group, "terminated"),
+                  priority=(group, "td_error"), **keys)
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
+
+
 class GroupLearner:
     """The common machinery; subclasses build the networks, loss and optimisers.
 
@@ -201,16 +209,8 @@ class DQNLearner(GroupLearner):
             double_dqn=c["double_dqn"],
             action_space=self.action_spec[g, "action"],
         )
-        self.loss.set_keys(
-            action=(g, "action"),
-            action_value=(g, "action_value"),
-            value=(g, "chosen_action_value"),
-            reward=(g, "reward"),
-            done=(g, "done"),
-            terminated=(g, "terminated"),
-            priority=(g, "td_error"),
-        )
-        self.loss.make_value_estimator(ValueEstimators.TD0, gamma=c["gamma"])
+        _bind_loss(self.loss, g, c["gamma"], action=(g, "action"), action_value=(g, "action_value"),
+                   value=(g, "chosen_action_value"))
         self.target_updater = SoftUpdate(self.loss, tau=c["tau"])
         self.q_params = list(self.loss.parameters())
         self.optimiser = torch.optim.Adam(self.q_params, lr=c["lr"])
@@ -257,14 +257,7 @@ class DDPGLearner(GroupLearner):
         )
         self.explore_policy = TensorDictSequential(self.policy, self.exploration)
         self.loss = DDPGLoss(self.policy, critic, delay_actor=True, delay_value=True, loss_function="l2")
-        self.loss.set_keys(
-            state_action_value=(g, "state_action_value"),
-            reward=(g, "reward"),
-            done=(g, "done"),
-            terminated=(g, "terminated"),
-            priority=(g, "td_error"),
-        )
-        self.loss.make_value_estimator(ValueEstimators.TD0, gamma=c["gamma"])
+        _bind_loss(self.loss, g, c["gamma"], state_action_value=(g, "state_action_value"))
         self.target_updater = SoftUpdate(self.loss, tau=c["tau"])
         self.actor_params = list(self.loss.actor_network_params.values(True, True))
         self.critic_params = list(self.loss.value_network_params.values(True, True))
