@@ -71,8 +71,9 @@ def test_runs_csv_holds_every_run_with_its_evaluations(smoke):
     assert sorted((r["model"], float(r["speed_ratio"]), int(r["seed"])) for r in rows) == sorted(sweep.planned_runs(chosen))
     large = chosen["evaluation"]["large_episodes"]
     for row in rows:
-        ckpt = Path(row["run_dir"]) / "checkpoint.pt"
-        saved = json.loads((Path(row["run_dir"]) / "results.json").read_text())
+        assert not Path(row["run_dir"]).is_absolute()
+        ckpt = runs / row["run_dir"] / "checkpoint.pt"
+        saved = json.loads((runs / row["run_dir"] / "results.json").read_text())
         assert float(row["escape_rate"]) == saved["eval"]["escape_rate"]
         assert int(row["large_episodes"]) == large
         assert float(row["large_escape_rate"]) == evaluate_checkpoint(str(ckpt), large, 0)["escape_rate"]

@@ -1,17 +1,19 @@
-# A reduced reproduction: every model and figure of the paper preset, with 300
-# training episodes per run, 2 seeds for the table and 1 seed for the speed-ratio
-# sweep. Its numbers are below the paper preset's. Measured: 17.6 min with
-# n_jobs=1 on 2 shared cores (the five DDPG runs at eta != 2 took 10.5 min of it);
-# the default n_jobs=2 has not been timed.
+# A reduced reproduction: Table 2 with every model and 3 seeds, Fig. 8 for DQN
+# alone with 1 seed, and Figs. 7 and 2, with 300 training episodes per run. Its
+# numbers are below the paper preset's.
+# DDPG is left out of Fig. 8 here: at 300 episodes and eta >= 3 it has not yet
+# learned to leave (it dawdles until the time-out, escaping less often than the
+# straight sheep), and its time-out episodes made those five runs take 10.5 of
+# the 17.6 minutes this preset used to take. The paper preset draws both.
 #   python train/reproduce.py quick
 name: quick
 table:
   speed_ratio: 2.0
   models: [dqn, dqn_t, dqn_a, ddpg, ddpg_t]
-  seeds: [0, 1]
+  seeds: [0, 1, 2]
 improvement:
   speed_ratios: [1.5, 2.0, 2.5, 3.0, 3.5, 4.0]
-  models: [dqn, ddpg]
+  models: [dqn]
   seeds: [0]
 training:
   common: [budget=paper, budget.train_episodes=300, budget.eval_every=100, budget.periodic_eval_episodes=200,

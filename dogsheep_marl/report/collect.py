@@ -35,9 +35,10 @@ def result_files(runs) -> list[Path]:
     return sorted(Path(runs).glob(f"*/eta*/seed*/{RESULTS}"))
 
 
-def run_row(results: dict, paper: dict | None = None, large: dict | None = None) -> dict:
-    """One run's row (:data:`COLUMNS`); ``paper`` and ``large`` are its
-    evaluations on 500 and on N episodes under the paper's reward."""
+def run_row(results: dict, run_dir: str, paper: dict | None = None, large: dict | None = None) -> dict:
+    """One run's row (:data:`COLUMNS`); ``run_dir`` is its folder relative to the
+    runs folder (so a committed CSV names no machine's paths); ``paper`` and
+    ``large`` are its evaluations on 500 and on N episodes under the paper's reward."""
     ev, params = results["eval"], results["params"]
     row = {
         "model": results["model"], "algorithm": results["algorithm"], "speed_ratio": results["speed_ratio"],
@@ -48,7 +49,7 @@ def run_row(results: dict, paper: dict | None = None, large: dict | None = None)
         "ci_high": ev["ci_high"], "mean_return_own_reward": ev["mean_return"], "eval_episodes": ev["episodes"],
         "oracle_escape_rate": results["oracle_escape_rate"], "fraction_of_oracle": results["fraction_of_oracle"],
         "straight_escape_rate": results["baselines"]["straight"], "random_escape_rate": results["baselines"]["random"],
-        "run_dir": results["run_dir"],
+        "run_dir": run_dir,
     }
     if paper is not None:
         row.update(paper_escape_rate=paper["escape_rate"], paper_mean_return=paper["mean_return"])

@@ -65,7 +65,7 @@ class Reproduction:
             results = collect.load_results(path)
             paper = evaluate_run(path.parent, PAPER_EPISODES, self.seed)
             large = evaluate_run(path.parent, self.large, self.seed)
-            self.rows.append(collect.run_row(results, paper, large))
+            self.rows.append(collect.run_row(results, path.parent.relative_to(self.runs).as_posix(), paper, large))
         self.by_run = {(r["model"], float(r["speed_ratio"]), int(r["seed"])): r for r in self.rows}
         self.missing = [run for run in planned_runs(preset) if run not in self.by_run]
 
@@ -304,7 +304,7 @@ def build(preset: dict, runs, out) -> Path:
         lines += [f"- **{c['claim']}** — *{c['verdict']}*."] + [f"  - {e}" for e in c["evidence"]] + [f"  - Why: {c['why']}"]
     lines += ["", "## Time", "", *_timings_markdown(rep.rows, rep.runs),
               f"- Evaluations and figures of this report: {seconds:.0f} s.", "", "## Files", "",
-              "- `runs.csv`: every run (training and evaluations); `table2.csv`, `fig8.csv`: the tables above; "
+              "- `runs.csv`: every run (training and evaluations; `run_dir` is relative to the runs folder); `table2.csv`, `fig8.csv`: the tables above; "
               "`claims.json`: the verdicts."]
     if shipped:
         lines.append("- Shipped checkpoints (policy only): " + ", ".join(f"`{p}`" for p in shipped) + ".")
