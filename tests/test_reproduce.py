@@ -215,6 +215,10 @@ def test_claims_give_the_verdict_the_numbers_do():
     assert grows["verdict"] == "holds"
     falls = claims.improvement_grows([1.5, 2.0, 2.5], {"DQN": [0.1, 0.3, 0.2]}, {"DQN": [0.2, 0.3, 0.4]})
     assert falls["verdict"] == "does not hold"
+    assert "time-out" not in falls["why"]
+    waits = claims.improvement_grows([1.5, 2.0, 2.5], {"DDPG": [0.1, 0.2, -0.1]}, {"DDPG": [0.2, 0.3, 0.4]},
+                                     {"DDPG": [0.0, 0.01, 0.42]})
+    assert "DDPG at η=2.5: 42%" in waits["why"] and "η=2:" not in waits["why"]
     margin = claims.improvement_over_baselines({"DQN": summary(0.80)}, {"straight": 0.64, "random": 0.50}, 0.90)
     assert margin["verdict"] == "holds only over the random sheep (in per cent)"
     assert "No sheep can gain 40 points over the straight sheep" in margin["why"]

@@ -104,10 +104,14 @@ def attenuation_versus_timeout(dqn: dict, dqn_t: dict, dqn_a: dict) -> dict:
             "why": "Both gains are differences of noisy means over few seeds; see the intervals in the table."}
 
 
-def improvement_grows(speed_ratios, series: dict, ceilings: dict) -> dict:
+TIMED_OUT = 0.05  # a share of time-outs worth naming as a reason: the oracle and the baselines have none
+
+
+def improvement_grows(speed_ratios, series: dict, ceilings: dict, timeouts: dict | None = None) -> dict:
     """§6: "As the speed ratio increases ... the average improvement of escape
     probability increases." ``series``: label -> improvement per ratio (``None``
-    where missing); ``ceilings``: label -> the oracle's improvement per ratio."""
+    where missing); ``ceilings``: label -> the oracle's improvement per ratio;
+    ``timeouts``: label -> the share of the model's episodes that timed out."""
     lines, grows = [], True
     for label, values in series.items():
         have = [(eta, v) for eta, v in zip(speed_ratios, values) if v is not None]
@@ -124,5 +128,13 @@ def improvement_grows(speed_ratios, series: dict, ceilings: dict) -> dict:
     verdict = "holds" if grows else "does not hold"
     why = ("The ceiling itself (the oracle's improvement over the straight sheep) is " + ceiling_text
            + ". Where it falls, no learned sheep's improvement can keep growing.")
+    waiting = {label: [(eta, share) for eta, share in zip(speed_ratios, shares) if share is not None and share >= TIMED_OUT]
+               for label, shares in (timeouts or {}).items()}
+    waiting = "; ".join(f"{label} at " + ", ".join(f"η={eta:g}: {100 * share:.0f}%" for eta, share in points)
+                        for label, points in waiting.items() if points)
+    if waiting:
+        why += (" Below its ceiling a sheep can also lose by waiting: share of episodes ended by the time-out, "
+                f"{waiting}. Such a sheep stays inside rather than risk capture; under the discount γ = 0.95 "
+                "the time-out reward of eq. 20 makes waiting cheaper than a capture (docs/reproduce.md).")
     return {"claim": "The improvement over the straight sheep grows with the speed ratio η.", "verdict": verdict,
             "evidence": lines, "why": why}

@@ -26,7 +26,7 @@ COLUMNS = (
     "escape_rate", "ci_low", "ci_high", "mean_return_own_reward", "eval_episodes",
     "oracle_escape_rate", "fraction_of_oracle", "straight_escape_rate", "random_escape_rate",
     "paper_escape_rate", "paper_mean_return", "large_episodes", "large_escape_rate", "large_ci_low",
-    "large_ci_high", "large_mean_return", "run_dir",
+    "large_ci_high", "large_mean_return", "large_truncation_rate", "run_dir",
 )
 
 
@@ -55,7 +55,8 @@ def run_row(results: dict, run_dir: str, paper: dict | None = None, large: dict 
         row.update(paper_escape_rate=paper["escape_rate"], paper_mean_return=paper["mean_return"])
     if large is not None:
         row.update(large_episodes=large["episodes"], large_escape_rate=large["escape_rate"],
-                   large_ci_low=large["ci_low"], large_ci_high=large["ci_high"], large_mean_return=large["mean_return"])
+                   large_ci_low=large["ci_low"], large_ci_high=large["ci_high"], large_mean_return=large["mean_return"],
+                   large_truncation_rate=large["truncation_rate"])
     return {c: row.get(c) for c in COLUMNS}
 
 

@@ -11,6 +11,7 @@ Runs the preset planned but that did not finish are listed as missing.
 from __future__ import annotations
 
 import json
+import statistics
 import time
 from pathlib import Path
 
@@ -109,16 +110,17 @@ class Reproduction:
         sweep = self.preset["improvement"]
         etas = sweep["speed_ratios"]
         straight = [self.reference("straight", eta)["escape_rate"] for eta in etas]
-        series, ceilings = {}, {}
+        series, ceilings, timeouts = {}, {}, {}
         for model in sweep["models"]:
             label = MODEL_LABELS[model]
-            points = []
+            points, timed_out = [], []
             for eta, base in zip(etas, straight):
-                gains = [r["large_escape_rate"] - base for r in self.model_rows(model, eta, sweep["seeds"])]
-                points.append(collect.seed_summary(gains) if gains else None)
-            series[label] = points
+                rows = self.model_rows(model, eta, sweep["seeds"])
+                points.append(collect.seed_summary([r["large_escape_rate"] - base for r in rows]) if rows else None)
+                timed_out.append(statistics.fmean(r["large_truncation_rate"] for r in rows) if rows else None)
+            series[label], timeouts[label] = points, timed_out
             ceilings[label] = [self.reference(ORACLE_OF[model], eta)["escape_rate"] - base for eta, base in zip(etas, straight)]
-        return {"speed_ratios": etas, "straight": straight, "series": series, "ceilings": ceilings}
+        return {"speed_ratios": etas, "straight": straight, "series": series, "ceilings": ceilings, "timeouts": timeouts}
 
     # -- Fig. 7 -------------------------------------------------------------------------------
     def fig7_columns(self) -> tuple[dict, GameParams]:
@@ -181,7 +183,7 @@ def _claims(table: list[dict], fig8: dict) -> list[dict]:
         results.append(untested("The attenuation mechanism helps DQN more than the time-out reward does.", "DQN, DQN-T and DQN-A"))
     series = {k: [None if p is None else p["mean"] for p in v] for k, v in fig8["series"].items()}
     if len(fig8["speed_ratios"]) > 1 and any(sum(v is not None for v in s) > 1 for s in series.values()):
-        results.append(claims.improvement_grows(fig8["speed_ratios"], series, fig8["ceilings"]))
+        results.append(claims.improvement_grows(fig8["speed_ratios"], series, fig8["ceilings"], fig8["timeouts"]))
     else:
         results.append(untested("The improvement over the straight sheep grows with the speed ratio η.",
                                 "models at two or more speed ratios"))
@@ -202,13 +204,15 @@ def _table2_markdown(table: list[dict], large: int) -> list[str]:
 
 def _fig8_markdown(fig8: dict) -> list[str]:
     labels = list(fig8["series"])
-    head = "| η | straight | " + " | ".join(f"{k} − straight | {k}'s oracle − straight" for k in labels) + " |"
-    lines = [head, "|" + "---|" * (2 + 2 * len(labels))]
+    head = "| η | straight | " + " | ".join(f"{k} − straight | {k}'s oracle − straight | {k} timed out"
+                                             for k in labels) + " |"
+    lines = [head, "|" + "---|" * (2 + 3 * len(labels))]
     for i, eta in enumerate(fig8["speed_ratios"]):
         cells = []
         for k in labels:
-            p = fig8["series"][k][i]
-            cells += ["—" if p is None else _interval(p, 100, 1), f"{100 * fig8['ceilings'][k][i]:+.1f}"]
+            p, timed_out = fig8["series"][k][i], fig8["timeouts"][k][i]
+            cells += ["—" if p is None else _interval(p, 100, 1), f"{100 * fig8['ceilings'][k][i]:+.1f}",
+                      "—" if timed_out is None else f"{100 * timed_out:.1f}%"]
         lines.append(f"| {eta:g} | {fig8['straight'][i]:.3f} | " + " | ".join(cells) + " |")
     return lines
 
@@ -256,7 +260,8 @@ def build(preset: dict, runs, out) -> Path:
         for k, points in fig8["series"].items():
             p = points[i]
             row.update({f"{k}_mean": None if p is None else p["mean"], f"{k}_low": None if p is None else p["low"],
-                        f"{k}_high": None if p is None else p["high"], f"{k}_ceiling": fig8["ceilings"][k][i]})
+                        f"{k}_high": None if p is None else p["high"], f"{k}_ceiling": fig8["ceilings"][k][i],
+                        f"{k}_timed_out": fig8["timeouts"][k][i]})
         fig8_rows.append(row)
     collect.write_csv(fig8_rows, out / "fig8.csv", tuple(fig8_rows[0]))
     budget = rep.rows[0]["train_episodes"] if rep.rows else "?"
@@ -292,7 +297,8 @@ def build(preset: dict, runs, out) -> Path:
               "## Fig. 8: improvement over the straight sheep", "",
               f"Escape rate on {rep.large:,} episodes minus the straight sheep's on the same starts, in percentage "
               "points, mean over seeds [95% interval]; the ceiling is the oracle of the model's action set on the "
-              "same starts.", "",
+              "same starts; 'timed out': the share of those episodes the model's sheep ended by the time-out "
+              "(`max_cycles`), neither escaping nor caught.", "",
               *_fig8_markdown(fig8), "", "![Fig. 8](fig8_improvement.png)", "",
               "## Fig. 7: trajectories", "",
               f"The first {preset['trajectories']} protocol starts from which the oracle escapes but the straight sheep "
