@@ -1,10 +1,11 @@
 # A reduced reproduction: Table 2 with every model and 3 seeds, Fig. 8 for DQN
 # alone with 1 seed, and Figs. 7 and 2, with 300 training episodes per run. Its
 # numbers are below the paper preset's.
-# DDPG is left out of Fig. 8 here: at 300 episodes and eta >= 3 it has not yet
-# learned to leave (it dawdles until the time-out, escaping less often than the
-# straight sheep), and its time-out episodes made those five runs take 10.5 of
-# the 17.6 minutes this preset used to take. The paper preset draws both.
+# DDPG is left out of Fig. 8 here: at eta >= 3 it learns to wait for the time-out
+# (docs/reproduce.md, "Why DDPG stops leaving at eta >= 3"; the paper preset shows
+# it with 1,500 episodes too), and those 500-step episodes made its five runs take
+# 10.5 of the 17.6 minutes this preset used to take. The paper preset draws both.
+# Measured: 6.7 min on a fresh clone with the default n_jobs=2 (docs/reproduce.md).
 #   python train/reproduce.py quick
 name: quick
 table:

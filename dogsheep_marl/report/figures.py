@@ -69,22 +69,28 @@ def fig6(entries: list[dict], title: str, path) -> str:
     return _save(fig, path)
 
 
-def fig8(speed_ratios, series: dict, ceilings: dict, title: str, path) -> str:
+def fig8(speed_ratios, series: dict, ceilings: dict, title: str, path, seeds: dict | None = None) -> str:
     """Fig. 8: the escape-rate improvement over the straight sheep (percentage
     points) against the speed ratio. ``series``: label -> per-ratio
     ``{mean, low, high}`` (or ``None`` where no run finished); ``ceilings``:
-    label -> per-ratio improvement of that series' oracle, drawn dashed."""
+    label -> per-ratio improvement of that series' oracle, drawn dashed;
+    ``seeds``: label -> per-ratio list of each seed's improvement, drawn as dots.
+    The line is the mean over seeds; the intervals over seeds are in the report's
+    table, not here, because with three seeds one outlier stretches a Student-t
+    interval across the whole axis."""
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=100)
+    fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=100)
     etas = np.asarray(speed_ratios, float)
     for colour, (label, points) in zip(SERIES_COLOURS, series.items()):
         have = [i for i, p in enumerate(points) if p is not None]
-        mean = np.array([100 * points[i]["mean"] for i in have])
-        err = np.array([[100 * points[i]["mean"] - 100 * points[i]["low"],
-                         100 * points[i]["high"] - 100 * points[i]["mean"]] for i in have]).reshape(-1, 2).T
-        ax.errorbar(etas[have], mean, yerr=err, color=colour, marker="o", capsize=3, label=label)
+        ax.plot(etas[have], [100 * points[i]["mean"] for i in have], color=colour, marker="o", label=f"{label} (mean)")
+        for i in have:
+            values = 100 * np.asarray((seeds or {}).get(label, [[]] * len(points))[i], float)
+            ax.scatter(np.full(values.shape, etas[i]), values, color=colour, s=12, alpha=0.6, zorder=3)
         ax.plot(etas, 100 * np.asarray(ceilings[label]), color=colour, linestyle="--", linewidth=1,
                 label=f"{label}'s oracle (ceiling)")
+    if seeds:
+        ax.scatter([], [], color="grey", s=12, alpha=0.6, label="one seed")
     ax.axhline(0, color="black", linewidth=0.6)
     ax.set_xlabel("speed ratio η = Vd / vs")
     ax.set_ylabel("escape rate − straight sheep's (points)")

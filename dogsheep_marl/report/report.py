@@ -110,17 +110,19 @@ class Reproduction:
         sweep = self.preset["improvement"]
         etas = sweep["speed_ratios"]
         straight = [self.reference("straight", eta)["escape_rate"] for eta in etas]
-        series, ceilings, timeouts = {}, {}, {}
+        series, seeds, ceilings, timeouts = {}, {}, {}, {}
         for model in sweep["models"]:
             label = MODEL_LABELS[model]
-            points, timed_out = [], []
+            points, per_seed, timed_out = [], [], []
             for eta, base in zip(etas, straight):
                 rows = self.model_rows(model, eta, sweep["seeds"])
-                points.append(collect.seed_summary([r["large_escape_rate"] - base for r in rows]) if rows else None)
+                per_seed.append([r["large_escape_rate"] - base for r in rows])
+                points.append(collect.seed_summary(per_seed[-1]) if rows else None)
                 timed_out.append(statistics.fmean(r["large_truncation_rate"] for r in rows) if rows else None)
-            series[label], timeouts[label] = points, timed_out
+            series[label], seeds[label], timeouts[label] = points, per_seed, timed_out
             ceilings[label] = [self.reference(ORACLE_OF[model], eta)["escape_rate"] - base for eta, base in zip(etas, straight)]
-        return {"speed_ratios": etas, "straight": straight, "series": series, "ceilings": ceilings, "timeouts": timeouts}
+        return {"speed_ratios": etas, "straight": straight, "series": series, "seeds": seeds, "ceilings": ceilings,
+                "timeouts": timeouts}
 
     # -- Fig. 7 -------------------------------------------------------------------------------
     def fig7_columns(self) -> tuple[dict, GameParams]:
@@ -230,7 +232,8 @@ def _timings_markdown(rows: list[dict], runs: Path) -> list[str]:
             f"{MODEL_LABELS[m]} {sum(v) / len(v):.0f} s ({len(v)} runs)" for m, v in per_model.items()) + ".")
     path = runs / TIMINGS
     if path.is_file():
-        for inv in json.loads(path.read_text()):
+        # Training invocations only: a --no-train one times nothing but a report, and the last is below.
+        for inv in (inv for inv in json.loads(path.read_text()) if "sweeps" in inv):
             report = f", report {inv['report_wall_seconds']:.0f} s" if "report_wall_seconds" in inv else ""
             lines.append(f"- `{inv['command']}` ({inv['started']}, n_jobs={inv['n_jobs']}): training sweeps "
                          f"{inv['train_wall_seconds']:.0f} s wall{report}.")
@@ -269,7 +272,7 @@ def build(preset: dict, runs, out) -> Path:
     figures.fig6(table,
                  f"Table 2 / Fig. 6 at η = {eta:g} ({tag}); bars: {rep.large:,} episodes", out / "fig6_table2.png")
     figures.fig8(fig8["speed_ratios"], fig8["series"], fig8["ceilings"],
-                 f"Fig. 8: improvement over the straight sheep ({tag})", out / "fig8_improvement.png")
+                 f"Fig. 8: improvement over the straight sheep\n({tag})", out / "fig8_improvement.png", fig8["seeds"])
     columns, params = rep.fig7_columns()
     figures.fig7(columns, params, f"Fig. 7 at η = {eta:g}: the same starts for every sheep (sheep blue, dog red)",
                  out / "fig7_trajectories.png")
