@@ -69,7 +69,7 @@ def fig6(entries: list[dict], title: str, path) -> str:
     return _save(fig, path)
 
 
-def fig8(speed_ratios, series: dict, ceilings: dict, title: str, path, seeds: dict | None = None) -> str:
+def fig8(speed_ratios, series: dict, seeds: dict, ceilings: dict, title: str, path) -> str:
     """Fig. 8: the escape-rate improvement over the straight sheep (percentage
     points) against the speed ratio. ``series``: label -> per-ratio
     ``{mean, low, high}`` (or ``None`` where no run finished); ``ceilings``:
@@ -85,12 +85,11 @@ def fig8(speed_ratios, series: dict, ceilings: dict, title: str, path, seeds: di
         have = [i for i, p in enumerate(points) if p is not None]
         ax.plot(etas[have], [100 * points[i]["mean"] for i in have], color=colour, marker="o", label=f"{label} (mean)")
         for i in have:
-            values = 100 * np.asarray((seeds or {}).get(label, [[]] * len(points))[i], float)
-            ax.scatter(np.full(values.shape, etas[i]), values, color=colour, s=12, alpha=0.6, zorder=3)
+            ax.scatter([etas[i]] * len(seeds[label][i]), 100 * np.asarray(seeds[label][i]), color=colour, s=12,
+                       alpha=0.6, zorder=3)
         ax.plot(etas, 100 * np.asarray(ceilings[label]), color=colour, linestyle="--", linewidth=1,
                 label=f"{label}'s oracle (ceiling)")
-    if seeds:
-        ax.scatter([], [], color="grey", s=12, alpha=0.6, label="one seed")
+    ax.scatter([], [], color="grey", s=12, alpha=0.6, label="one seed")
     ax.axhline(0, color="black", linewidth=0.6)
     ax.set_xlabel("speed ratio η = Vd / vs")
     ax.set_ylabel("escape rate − straight sheep's (points)")

@@ -271,8 +271,8 @@ def build(preset: dict, runs, out) -> Path:
     tag = f"{preset['name']} preset, {budget} training episodes per run"
     figures.fig6(table,
                  f"Table 2 / Fig. 6 at η = {eta:g} ({tag}); bars: {rep.large:,} episodes", out / "fig6_table2.png")
-    figures.fig8(fig8["speed_ratios"], fig8["series"], fig8["ceilings"],
-                 f"Fig. 8: improvement over the straight sheep\n({tag})", out / "fig8_improvement.png", fig8["seeds"])
+    figures.fig8(fig8["speed_ratios"], fig8["series"], fig8["seeds"], fig8["ceilings"],
+                 f"Fig. 8: improvement over the straight sheep\n({tag})", out / "fig8_improvement.png")
     columns, params = rep.fig7_columns()
     figures.fig7(columns, params, f"Fig. 7 at η = {eta:g}: the same starts for every sheep (sheep blue, dog red)",
                  out / "fig7_trajectories.png")
