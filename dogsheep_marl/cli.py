@@ -1,8 +1,11 @@
-"""The ``dogsheep`` command line: evaluation tables, recordings and plots.
+"""The ``dogsheep`` command line: evaluation tables, recordings and plots,
+training runs (``dogsheep train dqn|ddpg|selfplay [overrides]``) and the
+reproduction (``dogsheep reproduce PRESET``), from any folder once installed.
 
 ``dogsheep evaluate --sheep straight,random,kinematic,tangent --episodes 100000``
-plays every listed sheep against the dog on the canonical protocol and prints
-one table row each; ``--json`` writes the same numbers.
+grades every listed sheep against the dog (:func:`dogsheep_marl.grading.grade`:
+paired with the oracle of its action set on the same starts) and prints one
+table row each; ``--json`` writes the same numbers.
 """
 
 from __future__ import annotations
@@ -67,80 +70,86 @@ def _make_sheep(name: str, params: GameParams):
 
 
 def _make_dog(name: str, params: GameParams):
+    """A dog policy by name: one of :data:`DOG_POLICIES`, or ``"best"``, the
+    min-max dog of ``params`` (its sheep's action set; docs/game_value.md),
+    solved by the oracle module (cached like the oracle)."""
+    if name == "best":
+        from .analysis.oracle import solve_best_dog
+
+        return solve_best_dog(params).dog_policy()
     if name not in DOG_POLICIES:
-        raise ValueError(f"unknown dog {name!r}; known: {sorted(DOG_POLICIES)}")
+        raise ValueError(f"unknown dog {name!r}; known: {sorted(DOG_POLICIES) + ['best']}")
     return make_policy(name, params)
 
 
+def _sheep_names(text: str) -> list[str]:
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    if not names:
+        raise ValueError(f"invalid --sheep {text!r}: name at least one sheep (comma-separated: named sheep, "
+                         f"'oracle' or 'checkpoint:PATH'; named: {sorted(SHEEP_POLICIES)})")
+    return names
+
+
 def run_evaluate(args) -> dict:
+    """Grade every listed sheep (:func:`dogsheep_marl.grading.grade`) in its own
+    game: the command line's, or for a checkpoint the game it was trained in."""
+    from . import grading
+
     params = _game_params(args)
+    names = _sheep_names(args.sheep)
     rows = {}
-    names = [s for s in args.sheep.split(",") if s]
     iterator = names
     if len(names) > 1 and not args.quiet:
         from tqdm import tqdm
 
-        iterator = tqdm(names, desc="evaluating", unit="policy", file=sys.stderr)
+        iterator = tqdm(names, desc="grading", unit="policy", file=sys.stderr)
     for name in iterator:
         sheep, sheep_params = _make_sheep(name, params)
         dog = _make_dog(args.dog, sheep_params)
-        rows[name] = evaluation.evaluate(sheep, dog, sheep_params, args.episodes, args.seed, args.backend)
+        rows[name] = grading.grade(sheep, sheep_params, dog, args.episodes, args.seed, backend=args.backend,
+                                   oracle=not args.no_oracle, resolution_error=args.resolution_error, baselines=False)
         rows[name]["params"] = sheep_params.as_dict()
-    _add_fraction_of_oracle(rows, args)
-    report = {
+    return {
         "protocol_version": evaluation.PROTOCOL_VERSION,
+        "grade_version": grading.GRADE_VERSION,
         "dog": args.dog,
         "episodes": args.episodes,
         "seed": args.seed,
         "params": params.as_dict(),
         "results": rows,
     }
-    return report
-
-
-def _add_fraction_of_oracle(rows: dict, args) -> None:
-    """Give every row ``oracle_escape_rate``, the oracle sheep's escape rate on the
-    same starts under the row's own parameters (its action set), and
-    ``fraction_of_oracle``. The oracle is solved against the scripted dog, so
-    these stay ``None`` for any other dog, or with ``--no-oracle``."""
-    def key(row):
-        return tuple(sorted(row["params"].items()))
-
-    oracle_rates = {key(row): row["escape_rate"] for name, row in rows.items() if name == "oracle"}
-    for row in rows.values():
-        row["oracle_escape_rate"] = row["fraction_of_oracle"] = None
-        if args.no_oracle or args.dog != "scripted":
-            continue
-        if key(row) not in oracle_rates:
-            params = GameParams(**row["params"])
-            oracle, _ = _make_sheep("oracle", params)
-            oracle_rates[key(row)] = evaluation.evaluate(
-                oracle, _make_dog(args.dog, params), params, args.episodes, args.seed, args.backend
-            )["escape_rate"]
-        row["oracle_escape_rate"] = oracle_rates[key(row)]
-        if row["oracle_escape_rate"] > 0:
-            row["fraction_of_oracle"] = row["escape_rate"] / row["oracle_escape_rate"]
 
 
 def format_table(report: dict) -> str:
-    """The evaluation report as an aligned text table."""
-    head = (f"{'sheep':<22} {'escape':>7} {'95% CI':>17} {'of oracle':>9} {'return':>8} {'length':>7}  "
-            f"{'M0':>6} {'M1':>6} {'Mr-M1':>6}")
+    """The graded rows as an aligned text table. Every row names its own game
+    (speed ratio and action set, and any parameter that differs from the
+    command line's, as a checkpoint's own game may)."""
+    head = (f"{'sheep':<22} {'escape':>7} {'95% CI':>17} {'oracle':>7} {'regret':>7} {'of oracle':>9} "
+            f"{'return':>8} {'timeout':>7}  {'M0':>6} {'M1':>6} {'Mr-M1':>6}  game")
     lines = [
         f"dog: {report['dog']}, episodes: {report['episodes']}, seed: {report['seed']}, "
-        f"protocol v{report['protocol_version']}, speed_ratio: {report['params']['speed_ratio']}",
+        f"protocol v{report['protocol_version']}, grade v{report['grade_version']}; "
+        "oracle: its escape rate on the same starts, in the row's own action set; regret in points",
         head,
         "-" * len(head),
     ]
+    base = report["params"]
     for name, r in report["results"].items():
         regions = [r["by_birth_region"][k]["escape_rate"] for k in ("M0", "M1", "MR_MINUS_M1")]
         cells = " ".join(f"{v:6.3f}" if v is not None else f"{'-':>6}" for v in regions)
-        frac = r.get("fraction_of_oracle")
-        frac = f"{frac:9.1%}" if frac is not None else f"{'-':>9}"
+        if r["oracle_escape_rate"] is None:
+            oracle = f"{'-':>7} {'-':>7} {'-':>9}"
+        else:
+            flag = "!" if r["oracle_flag"] else " "
+            oracle = f"{r['oracle_escape_rate']:7.4f} {r['regret_points']:7.2f} {r['fraction_of_oracle']:8.1%}{flag}"
+        own = r["params"]
+        game = ", ".join(f"{k}={v}" for k, v in own.items() if k in ("speed_ratio", "sheep_action") or base.get(k) != v)
         lines.append(
-            f"{name:<22} {r['escape_rate']:7.4f} [{r['ci_low']:.4f}, {r['ci_high']:.4f}] {frac} "
-            f"{r['mean_return']:8.3f} {r['mean_length']:7.2f}  {cells}"
+            f"{name:<22} {r['escape_rate']:7.4f} [{r['escape_ci_low']:.4f}, {r['escape_ci_high']:.4f}] {oracle} "
+            f"{r['mean_return']:8.3f} {r['truncation_rate']:7.1%}  {cells}  {game}"
         )
+    if any(r.get("oracle_flag") for r in report["results"].values()):
+        lines.append("!: the sheep escapes from starts the oracle does not (a flag on the DP's resolution)")
     return "\n".join(lines)
 
 
@@ -151,8 +160,11 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--sheep", default="straight,random,kinematic,tangent,oracle",
                     help="comma-separated: named sheep, 'oracle', or 'checkpoint:PATH'")
     ev.add_argument("--no-oracle", action="store_true",
-                    help="skip the 'of oracle' column (it solves the oracle for each action set)")
-    ev.add_argument("--dog", default="scripted", help=f"one of {sorted(DOG_POLICIES)}")
+                    help="skip the oracle's columns (it solves the oracle for each action set)")
+    ev.add_argument("--resolution-error", action="store_true",
+                    help="also solve the oracle at the fine resolution, for the DP's error (slower)")
+    ev.add_argument("--dog", default="scripted", help=f"one of {sorted(DOG_POLICIES) + ['best']} "
+                    "('best': the min-max dog for the sheep's action set, docs/game_value.md)")
     ev.add_argument("--episodes", type=int, default=10_000)
     ev.add_argument("--seed", type=int, default=0)
     ev.add_argument("--backend", choices=evaluation.BACKENDS, default="numpy",
@@ -162,18 +174,29 @@ def build_parser() -> argparse.ArgumentParser:
     _add_game_options(ev, EVAL_DEFAULTS)
     rec = sub.add_parser("record", help="record one episode of a sheep against a dog as a GIF")
     rec.add_argument("--sheep", default="tangent", help="a named sheep, 'oracle', or 'checkpoint:PATH'")
-    rec.add_argument("--dog", default="scripted", help=f"one of {sorted(DOG_POLICIES)}")
+    rec.add_argument("--dog", default="scripted", help=f"one of {sorted(DOG_POLICIES) + ['best']} "
+                     "('best': the min-max dog for the sheep's action set, docs/game_value.md)")
     rec.add_argument("--seed", type=int, default=0, help="the episode's start (reset seed)")
     rec.add_argument("--fps", type=int, default=20)
     rec.add_argument("--out", default="episode.gif", help="output path, ending in .gif")
     _add_game_options(rec, EVAL_DEFAULTS)
-    fig2 = sub.add_parser("fig2", help="the paper's Fig. 2 (M0, M1, Mr\\M1) with the oracle's exact escape set, as PNG")
+    fig2 = sub.add_parser("fig2", help="the paper's Fig. 2 (M0, M1, Mr\\M1) with the oracle's escapable set (the DP's), as PNG")
     fig2.add_argument("--out", default="fig2.png", help="output PNG path")
     _add_game_options(fig2, EVAL_DEFAULTS)
     emap = sub.add_parser("escape-map", help="a sheep's outcome over starting (rs, Δθ) beside the oracle's, as PNG")
     emap.add_argument("--sheep", default="straight", help="a named sheep, 'oracle', or 'checkpoint:PATH'")
     emap.add_argument("--out", default="escape_map.png", help="output PNG path")
     _add_game_options(emap, EVAL_DEFAULTS)
+    # These two hand their arguments on unparsed (main() dispatches them first): to train/reproduce.py's
+    # own parser and to Hydra's, so `dogsheep reproduce --help` and `dogsheep train dqn --help` are theirs.
+    rep = sub.add_parser("reproduce", add_help=False,
+                         help="train, evaluate and report a preset: PRESET [key=value ...] [--runs DIR] [--out DIR] "
+                              "[--no-train] (train/reproduce.py; docs/reproduce.md)")
+    rep.add_argument("args", nargs=argparse.REMAINDER)
+    trn = sub.add_parser("train", add_help=False,
+                         help="train one run: dqn|ddpg|selfplay [Hydra overrides ...] (train/<script>.py, "
+                              "configs/<script>.yaml; docs/training.md)")
+    trn.add_argument("args", nargs=argparse.REMAINDER)
     return parser
 
 
@@ -193,6 +216,8 @@ def run_plot(args) -> str:
 def run_record(args) -> str:
     from .recording import play_frames, save_gif
 
+    if not args.out.lower().endswith(".gif"):
+        raise ValueError(f"invalid output path {args.out!r}: must end in .gif")
     sheep, params = _make_sheep(args.sheep, _game_params(args))
     frames, info = play_frames(sheep, _make_dog(args.dog, params), params, seed=args.seed)
     save_gif(frames, args.out, fps=args.fps)
@@ -200,8 +225,51 @@ def run_record(args) -> str:
     return f"wrote {args.out}: {len(frames) - 1} steps, {outcome}"
 
 
+def _load_script(name: str):
+    """The package's ``train/<name>.py`` as a module (:func:`dogsheep_marl.resources.train_script`)."""
+    import importlib.util
+
+    from .resources import train_script
+
+    spec = importlib.util.spec_from_file_location(f"dogsheep_marl_train_{name}", train_script(name))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def run_reproduce(argv: list[str]) -> int:
+    """``dogsheep reproduce ...``: train/reproduce.py's main, recorded under this command's name."""
+    return _load_script("reproduce").main(argv, command="dogsheep reproduce")
+
+
+TRAIN_SCRIPTS = ("dqn", "ddpg", "selfplay")
+
+
+def run_train(argv: list[str]) -> int:
+    """``dogsheep train SCRIPT [overrides]``: runs ``train/SCRIPT.py`` as its own command line would
+    (Hydra reads ``sys.argv``; ``--multirun``, ``--cfg job`` and ``--help`` are Hydra's)."""
+    import runpy
+
+    from .resources import train_script
+
+    if not argv or argv[0] not in TRAIN_SCRIPTS:
+        got = repr(argv[0]) if argv else "nothing"
+        raise SystemExit(f"dogsheep train: error: the first argument must be one of {list(TRAIN_SCRIPTS)}, got {got}")
+    script = str(train_script(argv[0]))
+    saved = sys.argv
+    sys.argv = [script, *argv[1:]]
+    try:
+        runpy.run_path(script, run_name="__main__")
+    finally:
+        sys.argv = saved
+    return 0
+
+
 def main(argv=None) -> int:
     parser = build_parser()
+    words = sys.argv[1:] if argv is None else list(argv)
+    if words and words[0] in ("reproduce", "train"):  # their own parsers read the rest
+        return (run_reproduce if words[0] == "reproduce" else run_train)(words[1:])
     args = parser.parse_args(argv)
     try:
         if args.command == "evaluate":

@@ -45,6 +45,13 @@ def start_states(n: int, params: GameParams, seed: int = 0):
     return rules.start_from_uniforms(u[:, 0], u[:, 1], u[:, 2], params, NUMPY)
 
 
+def first_observations(starts, params: GameParams) -> np.ndarray:
+    """The observations ``(N, 7)`` (float32, as the env gives them) at start states ``(rs, θs, θd)``."""
+    rs, ts, td = (np.asarray(x, np.float64) for x in starts)
+    obs = rules.observation(rs, rules.relative_angle(ts, td, NUMPY), np.zeros(rs.shape, np.int64), rs, params, NUMPY)
+    return np.stack(obs, axis=-1).astype(np.float32)
+
+
 def _as_numbers(agent: str, actions, n: int, continuous: bool, n_discrete: int):
     """A policy's batch of actions as float64 numbers, refusing invalid ones."""
     a = np.asarray(actions)

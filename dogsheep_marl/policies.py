@@ -179,6 +179,21 @@ class TangentSheep(DeflectionSheep):
     needs_straight = False
 
 
+def away_deflection(rs, dtheta, p: GameParams, xp):
+    """Always turn away from the dog as far as the action set allows:
+    ``δ = sign(Δθ)·π/2``, which :func:`deflection_to_action` maps to the
+    largest deflection of the action set on that side (the two-action sets'
+    positive or negative turn)."""
+    return _sign_plus(dtheta, xp) * HALF_PI
+
+
+class AwaySheep(DeflectionSheep):
+    """A baseline for the two-action sets: the largest turn away from the dog, every step."""
+
+    rule = staticmethod(away_deflection)
+    needs_straight = False
+
+
 class RandomSheep(DeflectionSheep):
     """A second baseline: ``δ ~ U[−π/2, π/2]`` each step, from its own generator."""
 
@@ -205,6 +220,7 @@ SHEEP_POLICIES = {
     "random": RandomSheep,
     "kinematic": KinematicSheep,
     "tangent": TangentSheep,
+    "away": AwaySheep,
 }
 DOG_POLICIES = {"scripted": ScriptedDog}
 

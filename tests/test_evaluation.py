@@ -1,6 +1,7 @@
 """The canonical evaluation plays exactly the PettingZoo game, on a fixed protocol."""
 
 import json
+from pathlib import Path
 import math
 
 import numpy as np
@@ -157,11 +158,12 @@ def test_cli_prints_table_and_writes_json(tmp_path, capsys):
     assert report["params"]["speed_ratio"] == 3.0
     rows = report["results"]
     assert set(rows) == {"straight", "random", "kinematic", "tangent", "oracle"}
-    assert rows["oracle"]["fraction_of_oracle"] == 1.0
+    assert rows["oracle"]["fraction_of_oracle"] == 1.0 and rows["oracle"]["regret_points"] == 0
     for row in rows.values():  # every row graded against the oracle played on the same starts
         assert row["oracle_escape_rate"] == rows["oracle"]["escape_rate"]
         assert row["fraction_of_oracle"] == pytest.approx(row["escape_rate"] / rows["oracle"]["escape_rate"])
-    assert "of oracle" in table
+        assert row["regret_points"] == pytest.approx(100 * (rows["oracle"]["escape_rate"] - row["escape_rate"]))
+    assert "of oracle" in table and "regret" in table
     assert [p.name for p in out.parent.iterdir()] == ["report.json"]  # no temporary left
 
 
@@ -174,6 +176,27 @@ def test_cli_grades_each_action_set_against_its_own_oracle(tmp_path):
     assert cli.main([*argv, "--no-oracle"]) == 0
     row = json.loads(out.read_text())["results"]["tangent"]
     assert row["oracle_escape_rate"] is None and row["fraction_of_oracle"] is None
+
+
+def test_cli_shows_each_rows_own_game(tmp_path, capsys):
+    """A checkpoint is played in the game it was trained in, and its row says so."""
+    ckpt = Path(__file__).resolve().parents[1] / "results" / "paper" / "checkpoints" / "dqn_eta2_seed0.pt"
+    if not ckpt.is_file():
+        pytest.skip("no shipped checkpoint")
+    out = tmp_path / "r.json"
+    assert cli.main(["evaluate", "--episodes", "200", "--sheep", f"checkpoint:{ckpt},straight", "--speed-ratio", "3",
+                     "--quiet", "--json", str(out)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "speed_ratio=2.0, sheep_action=attenuated" in next(line for line in lines if line.startswith("checkpoint:"))
+    assert "speed_ratio=3.0" in next(line for line in lines if line.startswith("straight"))
+    rows = json.loads(out.read_text())["results"]
+    assert rows[f"checkpoint:{ckpt}"]["params"]["speed_ratio"] == 2.0 and rows["straight"]["params"]["speed_ratio"] == 3.0
+
+
+def test_cli_refuses_an_empty_sheep_list(capsys):
+    with pytest.raises(SystemExit) as err:
+        cli.main(["evaluate", "--sheep", ",", "--quiet"])
+    assert err.value.code == 2 and "name at least one sheep" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("command", [["fig2"], ["escape-map", "--sheep", "kinematic"]])

@@ -268,7 +268,7 @@ def test_deflection_to_action_on_torch():
 
 # -- by name ---------------------------------------------------------------------------------
 def test_make_policy_by_name():
-    assert set(SHEEP_POLICIES) == {"straight", "random", "kinematic", "tangent"}
+    assert set(SHEEP_POLICIES) == {"straight", "random", "kinematic", "tangent", "away"}
     assert set(DOG_POLICIES) == {"scripted"}
     p = P.replace(sheep_action="continuous")
     for name, cls in {**SHEEP_POLICIES, **DOG_POLICIES}.items():

@@ -21,6 +21,7 @@ from dogsheep_marl.params import GameParams
 from dogsheep_marl.policies import ScriptedDog, make_policy
 from dogsheep_marl.report import claims, collect, figures, preset, ship, sweep
 from dogsheep_marl.report.evaluations import REFERENCES
+from dogsheep_marl.resources import config_dir, train_script
 from dogsheep_marl.report.report import MODEL_LABELS, REFERENCE_LABELS
 from dogsheep_marl.training import evaluate_checkpoint, load_policy, train
 from dogsheep_marl.training.loop import finished_results
@@ -32,7 +33,7 @@ FIGURES = ("fig2_escape_set.png", "fig6_table2.png", "fig7_trajectories.png", "f
 
 
 def _reproduce_main():
-    spec = importlib.util.spec_from_file_location("reproduce", REPO / "train" / "reproduce.py")
+    spec = importlib.util.spec_from_file_location("reproduce", train_script("reproduce"))
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module.main
@@ -65,7 +66,7 @@ def test_the_smoke_preset_trains_every_planned_run_and_writes_the_report(smoke):
     assert len(timings[-1]["sweeps"]) == len(sweep.planned_sweeps(chosen))
 
 
-def test_runs_csv_holds_every_run_with_its_evaluations(smoke):
+def test_runs_csv_holds_every_run_with_its_grade(smoke):
     runs, out, chosen = smoke
     rows = collect.read_csv(out / "runs.csv")
     assert sorted((r["model"], float(r["speed_ratio"]), int(r["seed"])) for r in rows) == sorted(sweep.planned_runs(chosen))
@@ -74,11 +75,15 @@ def test_runs_csv_holds_every_run_with_its_evaluations(smoke):
         assert not Path(row["run_dir"]).is_absolute()
         ckpt = runs / row["run_dir"] / "checkpoint.pt"
         saved = json.loads((runs / row["run_dir"] / "results.json").read_text())
-        assert float(row["escape_rate"]) == saved["eval"]["escape_rate"]
-        assert int(row["large_episodes"]) == large
-        assert float(row["large_escape_rate"]) == evaluate_checkpoint(str(ckpt), large, 0)["escape_rate"]
-        # The run's own evaluation is the prefix of the same protocol starts.
-        assert saved["eval"]["escape_rate"] == evaluate_checkpoint(str(ckpt), saved["eval"]["episodes"], 0)["escape_rate"]
+        assert int(row["episodes"]) == large
+        assert float(row["escape_rate"]) == evaluate_checkpoint(str(ckpt), large, 0)["escape_rate"]
+        # The paper's figure is the prefix of the same protocol starts, and so is the run's own grade.
+        assert float(row["paper_escape_rate"]) == evaluate_checkpoint(str(ckpt), int(row["paper_episodes"]), 0)["escape_rate"]
+        assert saved["grade"]["escape_rate"] == evaluate_checkpoint(str(ckpt), saved["grade"]["episodes"], 0)["escape_rate"]
+        # One grade everywhere: the regret and fraction of the CSV are those of the same starts' pairs.
+        assert float(row["fraction_of_oracle"]) == pytest.approx(float(row["escape_rate"]) / float(row["oracle_escape_rate"]))
+        assert float(row["regret_points_low"]) <= float(row["regret_points"]) <= float(row["regret_points_high"])
+        assert row["git_commit"] and row["grade_code"] and row["training_code"]
 
 
 def test_table2_lists_every_model_and_reference_sheep(smoke):
@@ -92,12 +97,14 @@ def test_table2_lists_every_model_and_reference_sheep(smoke):
                                  chosen["evaluation"]["large_episodes"], 0)
     assert float(straight["escape_mean"]) == direct["escape_rate"]
     assert float(straight["reward_mean"]) == pytest.approx(direct["mean_return"])
+    oracle = next(r for r in table if r["label"] == REFERENCE_LABELS["oracle_continuous"])
+    assert float(oracle["regret_points_mean"]) == 0 and float(oracle["fraction_of_oracle_mean"]) == 1
 
 
 def _one_run_config(runs, chosen, model, eta, seed):
     algorithm = "dqn" if model.startswith("dqn") else "ddpg"
     overrides = [*sweep.run_overrides(chosen, algorithm, runs), f"model={model}", f"seed={seed}", f"env.speed_ratio={eta}"]
-    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
         return compose(config_name=algorithm, overrides=overrides)
 
 
@@ -112,7 +119,7 @@ def test_a_rerun_skips_finished_runs_and_a_changed_config_is_not_skipped(smoke, 
     assert results == json.loads(before) and path.read_bytes() == before
     same, _ = resolve_config(cfg)
     assert finished_results(same) == results
-    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
         other = compose(config_name="dqn", overrides=[*sweep.run_overrides(chosen, "dqn", runs), f"model={model}",
                                                       f"seed={seed}", f"env.speed_ratio={eta}", "budget.train_episodes=11"])
     assert finished_results(resolve_config(other)[0]) is None
@@ -139,17 +146,26 @@ def test_a_stripped_checkpoint_is_small_and_acts_like_the_original(smoke, tmp_pa
     model, eta, seed = sweep.planned_runs(chosen)[0]
     folder = sweep.run_dir(runs, model, eta, seed)
     target = tmp_path / ship.shipped_name(model, eta, seed)
-    ship.strip_checkpoint(folder / "checkpoint.pt", target, json.loads((folder / "results.json").read_text()))
+    ship.strip_checkpoint(folder / "checkpoint.pt", target, json.loads((folder / "results.json").read_text()),
+                          "dqn/eta2.0/seed0")
     assert target.name == "dqn_eta2_seed0.pt"
     assert target.stat().st_size < (folder / "checkpoint.pt").stat().st_size / 10
     obs = np.random.default_rng(0).random((64, 7), dtype=np.float32)
     assert np.array_equal(load_policy(str(target))(obs), load_policy(str(folder / "checkpoint.pt"))(obs))
+    assert torch.load(target, weights_only=True)["config"]["run_dir"] == "dqn/eta2.0/seed0"  # no machine path
 
 
-SHIPPED = sorted((REPO / "checkpoints").glob("*.pt"))
+def test_the_report_writes_only_under_out(smoke):
+    runs, out, chosen = smoke
+    assert not chosen["ship_checkpoints"] or (out / "checkpoints").is_dir()
+    written = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
+    assert {"report.md", "runs.csv", "table2.csv", "fig8.csv", "fixed_angles.csv", "claims.json"} <= written
 
 
-@pytest.mark.skipif(not SHIPPED, reason="no shipped checkpoints in checkpoints/ (train/reproduce.py paper writes them)")
+SHIPPED = sorted((REPO / "results" / "paper" / "checkpoints").glob("*.pt"))
+
+
+@pytest.mark.skipif(not SHIPPED, reason="no shipped checkpoints in results/paper/checkpoints/ (train/reproduce.py paper writes them)")
 @pytest.mark.parametrize("path", SHIPPED, ids=[p.name for p in SHIPPED])
 def test_the_shipped_checkpoints_load_and_evaluate_as_reported(path):
     policy = load_policy(str(path))
@@ -197,31 +213,50 @@ def test_every_planned_run_is_in_exactly_one_sweep():
         sweep.command(sweep.planned_sweeps(preset.load("paper"))[0], preset.load("paper"), Path("runs/with space"))
 
 
-def test_seed_summary_is_the_student_t_interval():
-    s = collect.seed_summary([0.1, 0.2, 0.3])
-    half = 4.302652729911275 * 0.1 / math.sqrt(3)
-    assert s["n"] == 3 and s["mean"] == pytest.approx(0.2)
-    assert (s["low"], s["high"]) == (pytest.approx(0.2 - half), pytest.approx(0.2 + half))
-    assert collect.seed_summary([0.5]) == {"mean": 0.5, "low": 0.5, "high": 0.5, "n": 1}
+def test_seed_summary_is_every_seed_and_their_range():
+    s = collect.seed_summary([0.1, 0.3, 0.2])
+    assert s["n"] == 3 and s["mean"] == pytest.approx(0.2) and s["values"] == [0.1, 0.3, 0.2]
+    assert (s["low"], s["high"]) == (0.1, 0.3)  # the range: never outside the values' own range
+    assert collect.seed_summary([0.5]) == {"values": [0.5], "mean": 0.5, "low": 0.5, "high": 0.5, "n": 1}
+
+
+def _seeds(*values):
+    return collect.seed_summary(values)
+
+
+def test_verdicts_need_every_seed_to_agree_and_five_seeds():
+    five_low, five_high = _seeds(0.80, 0.81, 0.80, 0.82, 0.81), _seeds(0.86, 0.88, 0.87, 0.88, 0.89)
+    assert claims.compare(five_high, five_low) == "above" and claims.compare(five_low, five_high) == "below"
+    overlapping = _seeds(0.80, 0.87, 0.80, 0.82, 0.81)
+    assert claims.compare(overlapping, five_high) == "not resolved"
+    three = _seeds(0.80, 0.81, 0.80)
+    assert claims.compare(three, five_high) == "not resolved"  # fewer than 5 seeds: no verdict
+    assert claims.dqn_versus_ddpg(five_low, five_high, 0.81, 0.90)["verdict"] == "does not hold"
+    assert claims.dqn_versus_ddpg(five_high, five_low, 0.81, 0.90)["verdict"] == "holds"
+    assert claims.dqn_versus_ddpg(three, _seeds(0.86, 0.88, 0.87), 0.90, 0.90)["verdict"] == "not resolved"
 
 
 def test_claims_give_the_verdict_the_numbers_do():
-    def summary(mean, half=0.01):
-        return {"mean": mean, "low": mean - half, "high": mean + half, "n": 3}
-
-    assert claims.dqn_versus_ddpg(summary(0.80), summary(0.88), 0.81, 0.90)["verdict"] == "does not hold"
-    assert claims.dqn_versus_ddpg(summary(0.86), summary(0.85), 0.81, 0.90)["verdict"] == "holds"
-    grows = claims.improvement_grows([1.5, 2.0, 2.5], {"DQN": [0.1, 0.2, 0.3]}, {"DQN": [0.2, 0.3, 0.4]})
-    assert grows["verdict"] == "holds"
-    falls = claims.improvement_grows([1.5, 2.0, 2.5], {"DQN": [0.1, 0.3, 0.2]}, {"DQN": [0.2, 0.3, 0.4]})
+    lo, mid, hi = (_seeds(*(v + d for d in (0, 0.001, 0.002, 0.003, 0.004))) for v in (0.1, 0.2, 0.3))
+    grows = claims.improvement_grows([1.5, 2.0, 2.5], {"DQN": [lo, mid, hi]}, {"DQN": [0.2, 0.3, 0.4]})
+    assert grows["verdict"] == "holds" and grows["metric"] == "escape rate"
+    falls = claims.improvement_grows([1.5, 2.0, 2.5], {"DQN": [lo, hi, mid]}, {"DQN": [0.2, 0.3, 0.4]})
     assert falls["verdict"] == "does not hold"
     assert "time-out" not in falls["why"]
-    waits = claims.improvement_grows([1.5, 2.0, 2.5], {"DDPG": [0.1, 0.2, -0.1]}, {"DDPG": [0.2, 0.3, 0.4]},
-                                     {"DDPG": [0.0, 0.01, 0.42]})
+    waits = claims.improvement_grows([1.5, 2.0, 2.5], {"DDPG": [lo, mid, lo]}, {"DDPG": [0.2, 0.3, 0.4]},
+                                     {"DDPG": [0.0, 0.01, 0.42]}, {"DDPG": [0.97]})
     assert "DDPG at η=2.5: 42%" in waits["why"] and "η=2:" not in waits["why"]
-    margin = claims.improvement_over_baselines({"DQN": summary(0.80)}, {"straight": 0.64, "random": 0.50}, 0.90)
-    assert margin["verdict"] == "holds only over the random sheep (in per cent)"
+    assert "γ = 0.97" in waits["why"] and "0.95" not in waits["why"]  # the discount is read from the runs' config
+    dqn = _seeds(0.80, 0.80, 0.81, 0.80, 0.79)
+    margin = claims.improvement_over_baselines({"DQN": dqn}, {"straight": 0.64, "random": 0.50}, 0.90)
+    assert margin["verdict"].startswith("partly")
+    assert "over the straight sheep does not hold in points" in margin["verdict"]
     assert "No sheep can gain 40 points over the straight sheep" in margin["why"]
-    both = claims.improvement_over_baselines({"DQN": summary(0.80)}, {"straight": 0.30, "random": 0.20}, 0.90)
+    both = claims.improvement_over_baselines({"DQN": dqn}, {"straight": 0.30, "random": 0.20}, 0.90)
     assert both["verdict"] == "holds"
-    assert claims.refined_beat_ablations({"DQN": summary(0.80)}, {"DQN-T": summary(0.70)}, {})["verdict"] == "holds"
+    few = claims.improvement_over_baselines({"DQN": _seeds(0.8, 0.8)}, {"straight": 0.30, "random": 0.20}, 0.90)
+    assert few["verdict"] == "not resolved"
+    assert claims.refined_beat_ablations({"DQN": dqn}, {"DQN-T": _seeds(0.70, 0.71, 0.69, 0.70, 0.72)}, {})["verdict"] == "holds"
+    fixed = {"attenuated": 0.81, "fixed π/6": 0.82, "fixed π/4": 0.80, "fixed π/3": 0.78}
+    att = claims.attenuation_versus_timeout(dqn, _seeds(0.80, 0.80, 0.81, 0.80, 0.79), _seeds(0.7, 0.7, 0.7, 0.7, 0.7), fixed)
+    assert att["verdict"] == "holds" and "best fixed angle (fixed π/6)" in att["why"]

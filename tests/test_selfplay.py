@@ -19,7 +19,7 @@ from dogsheep_marl import evaluation
 from dogsheep_marl.policies import RandomSheep
 from dogsheep_marl.training import CheckpointError, LearnedDog, TrainingRun, evaluate_checkpoint, load_policy
 from dogsheep_marl.training.checkpoint import read_checkpoint, start_from_checkpoint
-from dogsheep_marl.training.grading import reads_relative_state_only
+from dogsheep_marl.grading import reads_relative_state_only
 from dogsheep_marl.training.selfplay import SelfPlayRun, summary
 from dogsheep_marl.training.selfplay_config import resolve_selfplay_config
 
@@ -99,11 +99,12 @@ def test_results_json_grades_both_sides_beside_the_scripted_dog(tiny_run):
     assert saved["train_episodes"] == 200 and saved["schedule"] == "simultaneous"
     for who in ("dog", "reference_dog"):
         graded = saved[who]
-        assert sorted(graded["against_named_sheep"]) == ["kinematic", "random", "straight", "tangent"]
+        assert sorted(graded["against_named_sheep"]) == ["away", "kinematic", "random", "straight", "tangent"]
         assert graded["best_response"]["method"] == "oracle"  # the dog reads only (rs, Δθ)
         assert 0.0 <= graded["best_response"]["escape_probability"] <= 1.0
-    sheep = saved["sheep"]
-    assert sheep["fraction_of_oracle"] == pytest.approx(sheep["eval"]["escape_rate"] / sheep["oracle_escape_rate"])
+    sheep = saved["sheep"]["grade"]  # the one grade, against the scripted dog
+    assert sheep["fraction_of_oracle"] == pytest.approx(sheep["escape_rate"] / sheep["oracle_escape_rate"])
+    assert saved["targets"]["sheep_fraction_of_oracle"] == sheep["fraction_of_oracle"]
     assert saved["targets"]["dog_extra_escapes"] == pytest.approx(
         saved["dog"]["best_response"]["escape_probability"] - saved["reference_dog"]["best_response"]["escape_probability"])
     # Graded after the batch that crosses each multiple of eval_every (10 games finish episodes at once).

@@ -41,6 +41,7 @@ TINY = [
     "logger=none", "logger.progress_bar=false",
     "budget.train_episodes=30", "budget.eval_episodes=100", "budget.eval_every=10",
     "budget.periodic_eval_episodes=50", "budget.checkpoint_every=10", "budget.log_every=5",
+    "budget.resolution_error=false",
     "model.learning_starts=50", "model.updates_per_frame=0.5", "model.hidden=[16,16]", "model.batch_size=16",
 ]
 
@@ -68,7 +69,7 @@ def test_each_paper_model_has_a_config_with_the_papers_defaults(model):
     assert params.timeout_reward == PAPER_MODELS[model]["timeout_reward"]
     assert params == GameParams(sheep_action=params.sheep_action, timeout_reward=params.timeout_reward)
     assert (cfg.model.gamma, cfg.model.buffer_size, len(cfg.model.hidden)) == (0.95, 10_000, 2)
-    assert (cfg.budget.train_episodes, cfg.budget.eval_episodes) == (1500, 500)
+    assert (cfg.budget.train_episodes, cfg.budget.eval_episodes) == (1500, 10_000)  # the paper's 500 are its first
     if primary == "dqn":
         assert (cfg.model.eps_init, cfg.model.eps_end) == (0.9, 0.01)
     assert cfg.num_threads == 1
@@ -137,8 +138,8 @@ def test_a_tiny_dqn_run_learns_to_beat_the_random_sheep_and_its_untrained_self(t
     results = run.run()
     continuous = params.replace(sheep_action="continuous")
     random_rate = evaluation.evaluate(RandomSheep(continuous), ScriptedDog(continuous), continuous, 500, 0)["escape_rate"]
-    trained = results["eval"]["escape_rate"]
-    assert results["baselines"]["random"] == random_rate
+    trained = results["grade"]["escape_rate"]
+    assert results["grade"]["baselines"]["random"] == random_rate
     assert trained > random_rate + 0.1
     assert trained > before + 0.05
 
@@ -148,14 +149,20 @@ def test_results_json_holds_the_graded_result_and_its_provenance(tmp_path):
     saved = json.loads((tmp_path / "results.json").read_text())
     assert saved == json.loads(json.dumps(results))
     for key in ("model", "speed_ratio", "seed", "train_episodes", "train_frames", "wall_seconds",
-                "oracle_escape_rate", "fraction_of_oracle", "baselines", "provenance", "config", "params"):
+                "grade", "provenance", "config", "params"):
         assert key in saved
     assert saved["train_episodes"] == 30
-    assert set(saved["eval"]) >= {"episodes", "escape_rate", "ci_low", "ci_high", "mean_return"}
-    assert set(saved["baselines"]) == {"straight", "random"}
+    grade = saved["grade"]
+    assert set(grade) >= {"episodes", "escape_rate", "escape_ci_low", "escape_ci_high", "mean_return",
+                          "oracle_escape_rate", "regret_points", "fraction_of_oracle", "beats_oracle", "paper"}
+    assert set(grade["baselines"]) == {"straight", "random", "away"}
     assert saved["params"] == GameParams(sheep_action="continuous").as_dict()
     assert saved["provenance"]["packages"]["torchrl"].startswith("0.14")
-    assert saved["fraction_of_oracle"] == pytest.approx(saved["eval"]["escape_rate"] / saved["oracle_escape_rate"])
+    assert set(saved["provenance"]["code_hash"]) == {"training", "grade"}
+    # The same starts: the fraction is of the oracle's escapes on them, the regret their difference.
+    assert grade["fraction_of_oracle"] == pytest.approx(grade["escape_rate"] / grade["oracle_escape_rate"])
+    assert grade["regret_points"] == pytest.approx(100 * (grade["oracle_escape_rate"] - grade["escape_rate"]))
+    assert saved["checkpoint"] == "checkpoint.pt" and "run_dir" not in saved
     assert [r["episodes"] for r in saved["learning_curve"]["eval"]] == [10, 20, 30]
     assert (tmp_path / "learning_curve.png").stat().st_size > 0
     policy = load_policy(str(tmp_path / "checkpoint.pt"))
@@ -164,7 +171,7 @@ def test_results_json_holds_the_graded_result_and_its_provenance(tmp_path):
 
 
 # -- determinism and resuming -----------------------------------------------------------------
-SAME = ("train_episodes", "train_frames", "updates", "eval", "learning_curve")
+SAME = ("train_episodes", "train_frames", "updates", "grade", "learning_curve")
 
 
 @pytest.fixture(scope="module")
@@ -241,7 +248,7 @@ def test_a_run_directory_with_a_checkpoint_is_never_overwritten_by_accident(tmp_
     assert (run_dir / "checkpoint.pt").read_bytes() == before
     # A finished run, resumed, is graded again identically.
     again = TrainingRun(tiny(run_dir, "dqn", "logger=csv", "resume=true")).run()
-    assert again["eval"] == ref["eval"]
+    assert again["grade"] == ref["grade"]
 
 
 # -- checkpoints as policies ------------------------------------------------------------------
@@ -252,7 +259,7 @@ def test_a_checkpoint_evaluates_like_a_named_policy(reference):
     assert sheep.agent == "sheep" and sheep.params == GameParams()
     direct = evaluation.evaluate(sheep, ScriptedDog(sheep.params), sheep.params, 100, 0)
     assert evaluate_checkpoint(path, 100, 0) == direct
-    assert direct["escape_rate"] == ref["eval"]["escape_rate"]  # the run's own final evaluation
+    assert direct["escape_rate"] == ref["grade"]["escape_rate"]  # the run's own final grade
     actions = sheep(np.random.default_rng(0).random((6, 7), dtype=np.float32))
     assert actions.dtype == np.int64 and actions.shape == (6,)
 

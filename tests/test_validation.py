@@ -269,3 +269,15 @@ def test_start_option_is_used_and_wrapped():
     assert (env.rs, env.theta_s, env.theta_d) == (0.0, pytest.approx(7.0 - 2 * math.pi), 1.0)
     with pytest.raises(ValueError, match="start="):
         dogsheep_v0.parallel_env(start={})
+
+
+@pytest.mark.parametrize("start", [5, 2.5, "sheep_r", [1.0, 0.0, 0.0], (1.0, 0.0, 0.0), True])
+def test_a_start_that_is_not_a_mapping_is_a_clear_value_error(start):
+    """Not a TypeError from deep inside: the error names ``start``, what was given and what is allowed."""
+    pattern = re.escape(f"invalid start={start!r} (type {type(start).__name__})") + ".*mapping.*sheep_r.*sheep_theta.*dog_theta"
+    for make in (dogsheep_v0.parallel_env, dogsheep_v0.env):
+        with pytest.raises(ValueError, match=pattern):
+            make(start=start)
+    env = dogsheep_v0.parallel_env()
+    with pytest.raises(ValueError, match=re.escape(f"invalid reset options={start!r}")):
+        env.reset(options=start)

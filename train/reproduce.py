@@ -5,8 +5,10 @@
     python train/reproduce.py paper                 # the paper's budget (see docs/reproduce.md for its time)
     python train/reproduce.py paper n_jobs=8        # preset overrides: key=value (configs/reproduce/*.yaml)
     python train/reproduce.py paper --no-train      # the report from the runs finished so far
+    dogsheep reproduce smoke                        # the same, installed (pip install .), from any folder
 
-Training runs go to ``runs/<preset>/<model>/eta<η>/seed<seed>`` through Hydra
+Training runs go to ``runs/<preset>/<model>/eta<η>/seed<seed>`` (relative to
+the current directory, as is ``results/<preset>``) through Hydra
 multiruns of ``train/dqn.py`` and ``train/ddpg.py`` (finished runs are skipped,
 killed ones resumed, so rerunning the command continues a killed
 reproduction); the report goes to ``results/<preset>/report.md``.
@@ -25,11 +27,11 @@ from dogsheep_marl.atomic import write_json
 from dogsheep_marl.report import preset as presets
 from dogsheep_marl.report import report, sweep
 
-REPO = Path(__file__).resolve().parents[1]
+COMMAND = "python train/reproduce.py"
 
 
-def parse(argv):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def parse(argv, prog=None):
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
     parser.add_argument("preset", help=f"one of {presets.available()}")
     parser.add_argument("overrides", nargs="*", help="preset overrides key=value, e.g. n_jobs=1 table.seeds=[0]")
     parser.add_argument("--runs", type=Path, help="training runs folder (default runs/<preset>)")
@@ -38,16 +40,18 @@ def parse(argv):
     return parser.parse_args(argv)
 
 
-def main(argv=None) -> int:
-    args = parse(argv)
+def main(argv=None, command: str = COMMAND) -> int:
+    """Train, evaluate and report a preset; ``command`` is how the invocation is recorded
+    (``dogsheep reproduce`` runs this with its own name)."""
+    args = parse(argv, None if command == COMMAND else command)
     torch.set_num_threads(1)
     try:
         chosen = presets.load(args.preset, args.overrides)
-    except ValueError as err:
+    except presets.ConfigError as err:
         raise SystemExit(f"error: {err}") from None
-    runs = (args.runs or REPO / "runs" / chosen["name"]).resolve()
-    out = (args.out or REPO / "results" / chosen["name"]).resolve()
-    invocation = {"command": "python train/reproduce.py " + shlex.join(sys.argv[1:] if argv is None else argv),
+    runs = (args.runs or Path("runs") / chosen["name"]).resolve()  # the current directory's, never the package's
+    out = (args.out or Path("results") / chosen["name"]).resolve()
+    invocation = {"command": f"{command} " + shlex.join(sys.argv[1:] if argv is None else argv),
                   "started": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "n_jobs": chosen["n_jobs"]}
     start = time.perf_counter()
     if not args.no_train:

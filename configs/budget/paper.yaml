@@ -1,7 +1,8 @@
-# The paper's budget (§6): 1,500 training episodes, 500 evaluation episodes.
+# The paper's budget (§6): 1,500 training episodes; the final grade on 10,000 episodes, whose first 500 are the paper's.
 train_episodes: 1500
-eval_episodes: 500          # final greedy evaluation (canonical protocol)
+eval_episodes: 10000        # the final grade (dogsheep_marl.grading; its first 500 are the paper's figure)
 eval_every: 100             # training episodes between greedy evaluations (0: none)
 periodic_eval_episodes: 500
 checkpoint_every: 250       # training episodes between checkpoints (0: only the final one)
 log_every: 10               # training episodes between log rows
+resolution_error: true      # the final grade also solves the oracle at the fine resolution to give the DP's error

@@ -61,12 +61,15 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .. import rules
+from ..errors import ConfigError, OracleTooLarge
 from ..ops import NUMPY
 from ..params import GameParams
 from ..policies import Policy, decode, deflection_to_action, scripted_dog_discrete, scripted_dog_fraction
@@ -74,19 +77,17 @@ from ..rules import Outcome
 from . import oracle_cache
 from .oracle_grid import LayerGrid
 
-_SOURCES = ("rules.py", "analysis/oracle.py", "analysis/oracle_grid.py")
-_PACKAGE = Path(__file__).resolve().parents[1]
 STEP_TIE = 0.5  # actions within half a step of the quickest count as equally quick
 MARGIN_TOLERANCE = 1e-9  # times R: clipped margins this close count as equal
 POINTS_PER_CHUNK = 1 << 18  # (state, action) pairs evaluated at once, bounding memory
 
-
-def _code_version() -> str:
-    """A digest of the sources the tables depend on: the rules and this solver."""
-    return oracle_cache.make_key({name: (_PACKAGE / name).read_text() for name in _SOURCES})
-
-
-CODE_VERSION = _code_version()
+SOLVER_VERSION = 1
+"""The version of the tables' definition, part of every cache key. Bump it by
+hand when a change to :mod:`dogsheep_marl.rules`, this solver or
+:class:`LayerGrid` changes what a solve computes (a table's values, its grid,
+the choice rule); a change that leaves every table as it was (a comment, a
+speed-up with identical results) keeps it, and so keeps the cache."""
+CODE_VERSION = SOLVER_VERSION  # the name other modules read (report provenance)
 
 
 @dataclass(frozen=True)
@@ -95,15 +96,19 @@ class Resolution:
     of ``rs²``; for the ``"continuous"`` action set, ``n_actions`` evenly spaced
     actions refined ``refine`` times around the best (each time trying the two
     actions half the last spacing either side of it), so the deflection is
-    resolved to ``π / ((n_actions − 1)·2^refine)``."""
+    resolved to ``π / ((n_actions − 1)·2^refine)``. ``n_dog_actions``: only for
+    :func:`solve_best_dog` with the ``"continuous"`` dog action set, the evenly
+    spaced arc fractions in ``[−1, 1]`` the min-max dog chooses from (besides
+    eq. 11's own choice); :func:`solve` ignores it, and it is not in its cache key."""
 
     n_theta: int = 720
     n_actions: int = 33
     refine: int = 4
     radial: int = 1
+    n_dog_actions: int = 33
 
     def __post_init__(self):
-        for name, lowest in (("n_theta", 8), ("n_actions", 3), ("refine", 0), ("radial", 1)):
+        for name, lowest in (("n_theta", 8), ("n_actions", 3), ("refine", 0), ("radial", 1), ("n_dog_actions", 3)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < lowest:
                 raise ValueError(f"invalid Resolution.{name}={v!r}: must be an integer >= {lowest}")
@@ -118,12 +123,16 @@ class Resolution:
                 f"invalid Resolution(n_actions={self.n_actions}, refine={self.refine}): "
                 "(n_actions - 1) * 2**refine must be <= 2**20, finer than float32 actions can tell apart"
             )
+        if self.n_dog_actions % 2 == 0:
+            raise ValueError(
+                f"invalid Resolution.n_dog_actions={self.n_dog_actions}: must be odd (standing still, s = 0, included)"
+            )
 
 
 RESOLUTIONS = {
-    "coarse": Resolution(n_theta=180, n_actions=17, refine=2, radial=1),
-    "default": Resolution(n_theta=720, n_actions=33, refine=4, radial=1),
-    "fine": Resolution(n_theta=1440, n_actions=65, refine=5, radial=2),
+    "coarse": Resolution(n_theta=180, n_actions=17, refine=2, radial=1, n_dog_actions=17),
+    "default": Resolution(n_theta=720, n_actions=33, refine=4, radial=1, n_dog_actions=33),
+    "fine": Resolution(n_theta=1440, n_actions=65, refine=5, radial=2, n_dog_actions=65),
 }
 
 
@@ -211,6 +220,12 @@ class _Solver:
     def _try(self, actions, rs, dtheta, s, lowest_layer):
         """Actions ``(n, k)`` (or ``(k,)``) from states ``(n, 1)``: their
         deflections, margins ``q`` and steps to go, each ``(n, k)``."""
+        delta, rs1, theta_s1 = self._move(actions, rs, dtheta)
+        return (delta, *self._score(rs1, theta_s1, s, lowest_layer))
+
+    def _move(self, actions, rs, dtheta):
+        """The sheep's half of a step: the actions' deflections and where
+        they take the sheep, ``(δ, rs', θs')``, broadcast over actions and states."""
         p = self.params
         if p.sheep_action == "continuous":
             # The policy hands the env float32 actions: try exactly those.
@@ -219,14 +234,25 @@ class _Solver:
         delta = np.broadcast_to(rules.sheep_deflection(actions, rs, dtheta, p, NUMPY), shape)
         # The dog stands at angle 0, so the sheep's polar angle is Δθ.
         rs1, theta_s1 = rules.move_sheep(rs, dtheta, delta, p, NUMPY)
+        return delta, rs1, theta_s1
+
+    def _score(self, rs1, theta_s1, s, lowest_layer, with_steps: bool = True):
+        """The dog's half, with the dog's ``s`` broadcast against the sheep's
+        new positions: margins ``q`` and steps to go (``None`` unless
+        ``with_steps``), each of the broadcast shape."""
+        p = self.params
+        shape = np.broadcast_shapes(rs1.shape, np.shape(s))
         theta_d1 = rules.move_dog(0.0, s, p, NUMPY)
         gap = rules.separation(rs1, theta_s1, theta_d1, p, NUMPY) - p.capture_distance
         running = rules.outcome(rs1, theta_s1, theta_d1, 0, self.uncatchable, NUMPY) == int(Outcome.RUNNING)
-        stencil = self.grid.stencil(rs1, rules.relative_angle(theta_s1, theta_d1, NUMPY), lowest_layer)
+        stencil = self.grid.stencil(np.broadcast_to(rs1, shape), rules.relative_angle(theta_s1, theta_d1, NUMPY),
+                                    lowest_layer)
         later_margin = self.grid.apply(self.margin, stencil).reshape(shape)
-        later_steps = self.grid.apply(self.steps, stencil).reshape(shape)
         q = np.where(running, np.minimum(gap, later_margin), gap)
-        return delta, q, 1.0 + np.where(running, later_steps, 0.0)
+        if not with_steps:
+            return q, None
+        later_steps = self.grid.apply(self.steps, stencil).reshape(shape)
+        return q, 1.0 + np.where(running, later_steps, 0.0)
 
     def look_ahead(self, rs, dtheta, s, lowest_layer: int = 0):
         """Every action tried from states ``(rs, Δθ)`` (1-d) with the dog's
@@ -249,23 +275,153 @@ class _Solver:
             centre_q = np.where(better, q[rows, side], centre_q)
         return tuple(np.concatenate(parts, axis=1) for parts in zip(*tried))
 
+    @property
+    def n_tried(self) -> int:
+        """The most actions :meth:`look_ahead` tries per state."""
+        return self.actions.size + 2 * self.refine
+
+    def respond(self, rs, dtheta, s, lowest_layer: int = 0):
+        """The sheep's lexicographic choice (module docstring) against the
+        dog's ``s`` at states ``(rs, Δθ)`` (1-d): per state, the chosen
+        deflection, the best margin (the state's value), the chosen action's
+        margin and its steps to go."""
+        delta, q, steps = self.look_ahead(rs, dtheta, s, lowest_layer)
+        pick, best = _choose(q, steps, self.safety, self.tolerance)
+        rows = np.arange(rs.shape[0])
+        return delta[rows, pick], best, q[rows, pick], steps[rows, pick]
+
+    def node_values(self, layer: int, rs, dtheta, dog_table):
+        """A layer's margins and steps to go, against the dog's ``s`` at its nodes."""
+        _, best, _, steps = self.respond(rs, dtheta, dog_table[layer], layer + 1)
+        return best, steps
+
     def sweep(self, dog_table):
-        """Fill both tables, from the rim inwards (module docstring)."""
+        """Fill the tables, from the rim inwards (module docstring)."""
         grid = self.grid
-        rows = np.arange(grid.n_theta)
         for layer in range(grid.n_layers, -1, -1):
             rs = np.full(grid.n_theta, grid.rs[layer])
-            _, q, steps = self.look_ahead(rs, grid.dtheta, dog_table[layer], layer + 1)
-            pick, best = _choose(q, steps, self.safety, self.tolerance)
-            self.margin[layer] = best
-            self.steps[layer] = steps[rows, pick]
+            self.margin[layer], self.steps[layer] = self.node_values(layer, rs, grid.dtheta, dog_table)
 
     def decide(self, rs, dtheta, s):
         """The oracle's deflection, its margin and steps to go at any states."""
-        delta, q, steps = self.look_ahead(rs, dtheta, s)
-        pick, _ = _choose(q, steps, self.safety, self.tolerance)
-        rows = np.arange(rs.shape[0])
-        return delta[rows, pick], q[rows, pick], steps[rows, pick]
+        delta, _, q, steps = self.respond(rs, dtheta, s)
+        return delta, q, steps
+
+
+def dog_candidates(params: GameParams, resolution: Resolution) -> np.ndarray:
+    """The arc fractions the min-max dog of :func:`solve_best_dog` chooses
+    from at every state, besides eq. 11's own choice there: for the
+    ``"continuous"`` dog action set ``n_dog_actions`` evenly spaced values in
+    ``[−1, 1]`` (rounded to float32, as the dog's policy hands them to the
+    environment), for ``"discrete"`` its three actions' ``0, +1, −1``."""
+    if params.dog_action == "continuous":
+        return np.linspace(-1.0, 1.0, resolution.n_dog_actions).astype(np.float32).astype(np.float64)
+    return np.array([0.0, 1.0, -1.0])
+
+
+class _MinMaxSolver(_Solver):
+    """The min-max tables of :func:`solve_best_dog`: at every node the dog
+    takes the candidate that concedes the least margin to the sheep's best
+    response, and the sheep answers it by the oracle's rule."""
+
+    def __init__(self, params, grid, resolution, safety, margin, steps, dog_table):
+        super().__init__(params, grid, resolution, safety, margin, steps)
+        self.dog_table = dog_table
+        self.scripted = scripted_dog(params)
+        self.candidates = dog_candidates(params, resolution)
+
+    def min_max(self, rs, dtheta, lowest_layer: int = 0):
+        """The min-max dog at states ``(rs, Δθ)`` (1-d): its arc fraction ``s``,
+        the sheep's best margin against it (the state's value) and the steps to
+        go of the sheep's choice against it.
+
+        Every candidate ``c`` concedes ``Q(c)``, the best margin of the
+        oracle's look-ahead against it (:meth:`look_ahead`, refinements
+        included). The dog takes the smallest; eq. 11's choice unless another
+        concedes less by more than the rounding tolerance (ties to eq. 11, then
+        to the first candidate). Exact pruning keeps this cheap: the sheep's
+        best base action against eq. 11, tried against every candidate, bounds
+        that candidate's ``Q`` from below (it is among the actions the
+        look-ahead tries against any dog), so only the candidates whose bound
+        is below eq. 11's ``Q`` are searched in full. The sheep's move for the
+        bound is made once per state, and the dog's candidates broadcast against it."""
+        n, rows = rs.shape[0], np.arange(rs.shape[0])
+        scripted = np.broadcast_to(np.asarray(self.scripted(rs, dtheta), np.float64), rs.shape)
+        _, q, steps = self.look_ahead(rs, dtheta, scripted, lowest_layer)
+        pick, value = _choose(q, steps, self.safety, self.tolerance)
+        to_go = steps[rows, pick]
+        s = scripted.copy()
+        candidates = self.candidates
+        base = self.actions[np.argmax(q[:, :self.actions.size], axis=1)]
+        _, rs1, theta_s1 = self._move(base[:, None], rs[:, None], dtheta[:, None])
+        bound = self._score(rs1, theta_s1, candidates, lowest_layer, with_steps=False)[0]
+        threshold = value - self.tolerance
+        i, j = np.nonzero((bound < threshold[:, None]) & (candidates[None, :] != scripted[:, None]))
+        if i.size:
+            conceded = np.full(bound.shape, np.inf)
+            per = max(1, POINTS_PER_CHUNK // self.n_tried)
+            for start in range(0, i.size, per):
+                a, b = i[start:start + per], j[start:start + per]
+                conceded[a, b] = self.look_ahead(rs[a], dtheta[a], candidates[b], lowest_layer)[1].max(axis=1)
+            best = np.argmin(conceded, axis=1)
+            better = np.nonzero(conceded[rows, best] < threshold)[0]
+            if better.size:
+                s[better] = candidates[best[better]]
+                _, value[better], _, to_go[better] = self.respond(rs[better], dtheta[better], s[better], lowest_layer)
+        return s, value, to_go
+
+    def node_values(self, layer: int, rs, dtheta, dog_table):
+        """A layer's margins and steps to go against the min-max dog, whose
+        choice at its nodes it writes into ``dog_table``."""
+        dog_table[layer], best, steps = self.min_max(rs, dtheta, layer + 1)
+        return best, steps
+
+
+class MinMaxDog:
+    """The min-max dog of a :class:`BestDogSolution` as a vectorised function
+    ``(rs, Δθ) -> s`` (the interface of :func:`solve`'s ``dog``).
+
+    **Between the nodes** it does what the DP did at them: the one-step
+    look-ahead of :meth:`_MinMaxSolver.min_max` at the actual state, reading
+    the interpolated margin table (the candidate that concedes the least to
+    the sheep's best look-ahead response; eq. 11's choice there among them).
+    At a node (``rs`` and ``Δθ`` exactly a grid node's) it returns the DP's
+    own choice from the table, which the look-ahead reproduces up to the
+    rounding of the step's radial cell, so that ``solve(params, dog=this)``
+    rebuilds the min-max tables exactly. The oracle sheep and the dog policy
+    ask the same states in turn during a roll-out, so the last answer is
+    remembered (a memo, no change to any result)."""
+
+    def __init__(self, solver: _MinMaxSolver):
+        self._solver = solver
+        self._last = None
+
+    def __call__(self, rs, dtheta):
+        solver = self._solver
+        grid = solver.grid
+        rs, dtheta = _check_states(rs, dtheta, solver.params.radius)
+        shape = rs.shape
+        rs, dtheta = rs.ravel(), dtheta.ravel()
+        last = self._last
+        if last is not None and last[0].shape == rs.shape and np.array_equal(last[0], rs) \
+                and np.array_equal(last[1], dtheta):
+            return last[2].reshape(shape).copy()
+        layer = np.clip(np.rint(rs * rs / grid.du), 0, grid.n_layers).astype(np.int64)
+        angle = np.mod(np.rint((dtheta + math.pi) / grid.dtheta_step), grid.n_theta).astype(np.int64)
+        node = (grid.rs[layer] == rs) & (grid.dtheta[angle] == dtheta)
+        s = np.empty(rs.shape)
+        s[node] = solver.dog_table[layer[node], angle[node]]
+        between = np.nonzero(~node)[0]
+        chunk = max(1, POINTS_PER_CHUNK // (solver.n_tried + solver.candidates.size))
+        for start in range(0, between.size, chunk):
+            part = between[start:start + chunk]
+            s[part] = solver.min_max(rs[part], dtheta[part])[0]
+        self._last = (rs.copy(), dtheta.copy(), s.copy())
+        return s.reshape(shape)
+
+    def __repr__(self):
+        p = self._solver.params
+        return f"MinMaxDog(speed_ratio={p.speed_ratio}, sheep_action={p.sheep_action!r}, dog_action={p.dog_action!r})"
 
 
 def _check_states(rs, dtheta, radius: float):
@@ -308,22 +464,31 @@ class OracleSolution:
         which go on through captures), interpolated."""
         return self._interpolate(self._solver.steps, rs, dtheta)
 
-    def escape_probability(self, spawn: str | None = None, n: int = 2048) -> float:
+    def escape_probability(self, spawn: str | None = None, n: int = 2048, margin_above: float = 0.0) -> float:
         """The oracle's escape probability from a random start: the measure of
         the escapable set under ``spawn`` (default ``params.sheep_spawn``),
         integrated by the midpoint rule on ``n × n`` points in the spawn's own
         uniforms ``(u_r, u_θ)`` (:func:`rules.start_from_uniforms`, with ``Δθ``
-        uniform because ``θs`` and ``θd`` are)."""
+        uniform because ``θs`` and ``θd`` are). ``margin_above``: count only
+        the starts whose margin exceeds it (distance units), the escapes that
+        survive an error that small (the *robust* ceiling)."""
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise ValueError(f"invalid n={n!r}: must be an integer >= 1")
+        if isinstance(margin_above, bool) or not isinstance(margin_above, (int, float)) or not margin_above >= 0:
+            raise ValueError(f"invalid margin_above={margin_above!r}: must be a number >= 0")
         p = self.params if spawn is None else self.params.replace(sheep_spawn=spawn)
-        u = (np.arange(n) + 0.5) / n
-        escaped = 0
-        rows = max(1, POINTS_PER_CHUNK // n)
-        for start in range(0, n, rows):
-            rs, theta_s, theta_d = rules.start_from_uniforms(u[start:start + rows, None], u[None, :], 0.5, p, NUMPY)
-            escaped += int(np.count_nonzero(self.escapable(rs, rules.relative_angle(theta_s, theta_d, NUMPY))))
-        return escaped / (n * n)
+        # The margins at the integration points are computed once per (spawn, n), so
+        # the ceilings at several margins (the grade's robust part) cost one pass.
+        memo = self.__dict__.setdefault("_integration_margins", {})
+        if (p.sheep_spawn, n) not in memo:
+            u = (np.arange(n) + 0.5) / n
+            rows = max(1, POINTS_PER_CHUNK // n)
+            parts = []
+            for start in range(0, n, rows):
+                rs, theta_s, theta_d = rules.start_from_uniforms(u[start:start + rows, None], u[None, :], 0.5, p, NUMPY)
+                parts.append(self.value(rs, rules.relative_angle(theta_s, theta_d, NUMPY)).ravel())
+            memo[(p.sheep_spawn, n)] = np.concatenate(parts)
+        return int(np.count_nonzero(memo[(p.sheep_spawn, n)] > margin_above)) / (n * n)
 
     def decide(self, rs, dtheta):
         """The oracle's choice at states ``(rs, Δθ)`` (1-d float64 arrays):
@@ -368,13 +533,266 @@ class OracleSheep(Policy):
         return f"OracleSheep(speed_ratio={self.params.speed_ratio}, sheep_action={self.params.sheep_action!r})"
 
 
+class BestDogSolution(OracleSolution):
+    """A game solved by :func:`solve_best_dog`: the min-max margin and steps
+    tables, and the min-max dog's arc fraction at every node
+    (:attr:`dog_table`). :attr:`dog` is the min-max dog as a function
+    ``(rs, Δθ) -> s`` (:class:`MinMaxDog`), so :meth:`value`,
+    :meth:`escapable` and :meth:`escape_probability` give the game's value
+    (what the best dog concedes) and :meth:`policy` the oracle sheep against
+    the best dog; :meth:`dog_policy` is the best dog as a dog policy."""
+
+    @property
+    def dog_table(self) -> np.ndarray:
+        """The min-max dog's arc fraction ``s`` at every node, shape ``grid.shape``."""
+        return self._solver.dog_table
+
+    def dog_policy(self) -> "BestDog":
+        """The min-max dog as a dog policy (observation batch → action batch)."""
+        return BestDog(self)
+
+
+class BestDog(Policy):
+    """The min-max dog (:func:`solve_best_dog`) as a dog policy for the
+    environment and the evaluation: it reads ``(rs, Δθ)``
+    (:func:`policies.decode`) and plays :class:`MinMaxDog`'s choice, as a
+    float32 arc fraction (``"continuous"``) or the action of ``0, +1, −1``
+    (``"discrete"``), for NumPy or torch observation batches. It depends on
+    the sheep's action set it was solved for (``params.sheep_action``)."""
+
+    agent = "dog"
+
+    def __init__(self, solution: BestDogSolution):
+        super().__init__(solution.params)
+        self.solution = solution
+
+    def __call__(self, obs):
+        rs, dtheta, xp = decode(obs, self.params)
+        on_torch = xp.name == "torch"
+        s = self.solution.dog(rs.cpu().numpy() if on_torch else rs, dtheta.cpu().numpy() if on_torch else dtheta)
+        if self.params.dog_action == "continuous":
+            action = np.asarray(s, np.float32)[..., None]
+        else:
+            action = np.where(s > 0, 1, np.where(s < 0, 2, 0)).astype(np.int64)
+        if on_torch:
+            import torch
+
+            return torch.as_tensor(action, device=rs.device)
+        return action
+
+    def __repr__(self):
+        p = self.params
+        return f"BestDog(speed_ratio={p.speed_ratio}, sheep_action={p.sheep_action!r}, dog_action={p.dog_action!r})"
+
+
 def default_safety(params: GameParams) -> float:
     """``κ``, the margin the oracle sheep keeps when it can: half the smaller of
     the capture distance and the sheep's step (at least a thousandth of ``R``)."""
     return max(0.5 * min(params.capture_distance, params.sheep_speed), 1e-3 * params.radius)
 
 
-def solve(params: GameParams, dog=None, resolution=None, cache=True, safety: float | None = None) -> OracleSolution:
+# -- the cost guard ---------------------------------------------------------------------------
+MAX_MB_ENV = "DOGSHEEP_ORACLE_MAX_MB"
+MAX_SECONDS_ENV = "DOGSHEEP_ORACLE_MAX_SECONDS"
+DEFAULT_MAX_MB = 200.0  # MB = 10**6 bytes, of the two tables
+DEFAULT_MAX_SECONDS = 120.0  # of the estimated sweep
+MB = 10**6
+# The sweep's time model: seconds = nodes * (TIME_PER_NODE + TIME_PER_ACTION * actions tried per node),
+# fitted on default-resolution solves (cache off, best of 2) on this project's 2-core machine:
+# attenuated at eta = 2 and 4.5 (0.27 s, 1.35 s; 2 actions), discrete at eta = 2 (12.7 s; 181 actions)
+# and continuous at eta = 2 and 4.5 (3.0 s, 14.9 s; 41 actions; docs/oracle.md's quiet-machine
+# benchmarks/oracle_solve.py timing gave 2.25 s and 11.1 s). The model is within 10% of each; a loaded
+# machine takes up to 3 times longer, and a learned dog adds its own evaluation on every node.
+TIME_PER_NODE = 2.9e-7
+TIME_PER_ACTION = 1.55e-7
+# The min-max dog's sweep (solve_best_dog) costs the oracle's sweep (against eq. 11's choice) plus, per node,
+# one sheep action tried against each of the k dog candidates (the bound) and BEST_DOG_OPEN[sheep_action]
+# candidates searched in full (an oracle look-ahead each). The counts are the most measured per node at the
+# coarse resolution at eta = 2 and 4.5 (continuous 0.080 and 0.037, attenuated 0.93 and 2.91, fixed 0.13 and
+# 0.04, discrete 0.080 at eta = 2 and 0.039 at eta = 4), rounded up; docs/game_value.md compares the model
+# with measured times.
+BEST_DOG_OPEN = {"continuous": 0.1, "attenuated": 3.0, "fixed": 0.15, "discrete": 0.1}
+_DEFAULT_GAME = GameParams()
+_ACTION_CAUSES = ("n_deflections", "sheep_action", "best_dog")  # they cost time, not table size
+
+
+@dataclass(frozen=True)
+class OracleCost:
+    """A solve's estimated cost (:func:`estimate_cost`): ``bytes`` of its two
+    float32 tables (margin and steps to go, ``n_layers × n_theta`` each; the
+    sweep's peak working memory is about 4 times that, from the float64 grid and
+    dog's actions it builds once), ``seconds`` of its sweep (the time model
+    above), the table's ``n_layers`` (radial layers of nodes, ``LayerGrid.n_layers
+    + 1``) and ``n_theta``, the actions tried per node ``n_tried``, and
+    ``causes``: ``(name, value, factor, reason)`` for each parameter that makes it larger
+    than the default game at the default resolution, largest factor first."""
+
+    bytes: int
+    seconds: float
+    n_layers: int
+    n_theta: int
+    n_tried: int
+    causes: tuple = ()
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.n_layers, self.n_theta)
+
+    def describe(self, size_only: bool = False) -> str:
+        """The causes in words, e.g. ``dog_speed=1.0 (the default is 16.0: 256x the layers)``;
+        ``size_only``: only those that make the tables larger (not the actions tried)."""
+        causes = [c for c in self.causes if not (size_only and c[0] in _ACTION_CAUSES)]
+        if not causes:
+            return "no parameter exceeds its default (the limit is below the default game's cost)"
+        return ", ".join(f"{name}={value!r} ({why})" for name, value, _, why in causes)
+
+
+def _tried_per_node(params: GameParams, resolution: Resolution) -> int:
+    if params.sheep_action == "continuous":
+        return resolution.n_actions + 2 * resolution.refine
+    return params.n_deflections if params.sheep_action == "discrete" else 2
+
+
+def _dog_candidate_count(params: GameParams, resolution: Resolution) -> int:
+    return resolution.n_dog_actions if params.dog_action == "continuous" else 3
+
+
+def estimate_cost(params: GameParams, resolution=None, best_dog: bool = False) -> OracleCost:
+    """The estimated tables' size and sweep time of ``solve(params, resolution=resolution)``,
+    from the parameters alone (nothing is allocated). The table has
+    ``⌈radial·(R/vs)²⌉ + 1 = ⌈radial·(radius·speed_ratio/dog_speed)²⌉ + 1`` radial
+    layers by ``n_theta`` angles, so a small ``dog_speed`` or a large ``radius`` or
+    ``speed_ratio`` is the usual culprit, named in :attr:`OracleCost.causes`.
+    ``best_dog``: the cost of :func:`solve_best_dog` instead (a third table, the
+    dog's float64 choice, and the dog candidates' extra time, the cause ``best_dog``)."""
+    if not isinstance(params, GameParams):
+        raise ValueError(f"invalid params={params!r}: must be a GameParams")
+    resolution = _resolution(resolution)
+    n_layers = LayerGrid.layers_for(params.radius, params.sheep_speed, resolution.radial) + 1
+    nodes = n_layers * resolution.n_theta
+    tried = _tried_per_node(params, resolution)
+    seconds = nodes * (TIME_PER_NODE + TIME_PER_ACTION * tried)
+    table_bytes = 2 * 4 * nodes
+    if best_dog:
+        k = _dog_candidate_count(params, resolution)
+        per_node = TIME_PER_NODE + TIME_PER_ACTION * tried
+        extra = nodes * (TIME_PER_NODE + TIME_PER_ACTION * k + BEST_DOG_OPEN[params.sheep_action] * per_node)
+        dog_factor = (seconds + extra) / seconds
+        seconds += extra
+        table_bytes += 8 * nodes
+    base, default = _DEFAULT_GAME, RESOLUTIONS["default"]
+    factors = (
+        ("dog_speed", params.dog_speed, (base.dog_speed / params.dog_speed) ** 2, base.dog_speed, "layers"),
+        ("radius", params.radius, (params.radius / base.radius) ** 2, base.radius, "layers"),
+        ("speed_ratio", params.speed_ratio, (params.speed_ratio / base.speed_ratio) ** 2, base.speed_ratio, "layers"),
+        ("resolution.radial", resolution.radial, resolution.radial / default.radial, default.radial, "layers"),
+        ("resolution.n_theta", resolution.n_theta, resolution.n_theta / default.n_theta, default.n_theta, "angles"),
+    )
+    causes = [(name, value, factor, f"the default is {usual!r}: {factor:.3g}x the {what}")
+              for name, value, factor, usual, what in factors if factor > 1.0 + 1e-12]
+    if tried > 2:  # the default action set tries 2 actions per node
+        name, value = {"discrete": ("n_deflections", params.n_deflections)}.get(
+            params.sheep_action, ("sheep_action", params.sheep_action))
+        causes.append((name, value, tried / 2, f"{tried} actions tried per node, not 2: {tried / 2:.3g}x the time"))
+    if best_dog:
+        causes.append(("best_dog", k, dog_factor, f"the min-max dog's {k} candidates per node: about "
+                                                   f"{dog_factor:.3g}x the oracle's time"))
+    causes.sort(key=lambda cause: -cause[2])
+    return OracleCost(bytes=table_bytes, seconds=seconds, n_layers=n_layers, n_theta=resolution.n_theta,
+                      n_tried=tried, causes=tuple(causes))
+
+
+def _limit(value, env: str, default: float, scale: float, name: str) -> float:
+    """A limit: ``value`` if given (in bytes or seconds), else ``$env`` (in MB
+    or seconds; ``inf`` for none), else ``default``."""
+    if value is None:
+        text = os.environ.get(env, "").strip()
+        if not text:
+            return default * scale
+        try:
+            value = float(text)
+        except ValueError:
+            raise ConfigError(f"invalid {env}={text!r}: must be a number >= 0 (or inf for no limit)") from None
+        if math.isnan(value) or value < 0:
+            raise ConfigError(f"invalid {env}={text!r}: must be a number >= 0 (or inf for no limit)")
+        return value * scale
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value) or value < 0:
+        raise ValueError(f"invalid {name}={value!r}: must be a number >= 0 (or math.inf for no limit)")
+    return float(value)
+
+
+def cost_limits(max_bytes=None, max_seconds=None) -> tuple[float, float]:
+    """``(bytes, seconds)``: the arguments if given, else ``$DOGSHEEP_ORACLE_MAX_MB``
+    (in MB, 10⁶ bytes) and ``$DOGSHEEP_ORACLE_MAX_SECONDS``, else 200 MB and 120 s."""
+    return (_limit(max_bytes, MAX_MB_ENV, DEFAULT_MAX_MB, MB, "max_bytes"),
+            _limit(max_seconds, MAX_SECONDS_ENV, DEFAULT_MAX_SECONDS, 1.0, "max_seconds"))
+
+
+def _refuse_if_large(params: GameParams, cost: OracleCost, limits, check_bytes=True, check_time=True,
+                     call: str = "solve"):
+    max_bytes, max_seconds = limits
+    over = []
+    if check_bytes and cost.bytes > max_bytes:
+        over.append("tables")
+    if check_time and cost.seconds > max_seconds:
+        over.append("time")
+    if not over:
+        return
+    settings = {"tables": ("max_bytes=", f"{MAX_MB_ENV}={math.ceil(cost.bytes / MB)}"),
+                "time": ("max_seconds=", f"{MAX_SECONDS_ENV}={math.ceil(cost.seconds)}")}
+    raise OracleTooLarge(
+        f"oracle too large: GameParams(radius={params.radius!r}, dog_speed={params.dog_speed!r}, "
+        f"speed_ratio={params.speed_ratio!r}, sheep_action={params.sheep_action!r}) needs a "
+        f"{cost.n_layers:,} x {cost.n_theta:,} table (radial layers grow like "
+        f"(radius * speed_ratio / dog_speed)^2): about {cost.bytes / MB:,.0f} MB of tables (limit "
+        f"{max_bytes / MB:,.0f} MB) and {cost.seconds:,.0f} s (limit {max_seconds:,.0f} s); "
+        f"{' and '.join(over)} over the limit. It is large because of "
+        f"{cost.describe(size_only='time' not in over)}. To allow it: {call}(..., allow_large=True) "
+        f"(or {' and '.join(settings[what][0] for what in over)}), or set "
+        f"{' and '.join(settings[what][1] for what in over)} (inf: no limit)"
+    )
+
+
+def check_cost(params: GameParams, resolution=None, max_bytes=None, max_seconds=None,
+               best_dog: bool = False) -> OracleCost:
+    """:func:`estimate_cost`, refused with :class:`OracleTooLarge` over the
+    limits (:func:`cost_limits`), e.g. to refuse a run before it trains rather
+    than when it grades (``best_dog``: for :func:`solve_best_dog`)."""
+    cost = estimate_cost(params, resolution, best_dog)
+    _refuse_if_large(params, cost, cost_limits(max_bytes, max_seconds),
+                     call="solve_best_dog" if best_dog else "solve")
+    return cost
+
+
+def cache_fields(params: GameParams, resolution: Resolution, dog_digest: str, safety: float,
+                 best_dog: bool = False) -> dict:
+    """What the tables depend on, and nothing else: the fields of the cache key
+    (:func:`oracle_cache.make_key`). ``dog_digest``: the SHA-256 of the dog's
+    arc fraction at every node (float64). ``best_dog``: the key of
+    :func:`solve_best_dog` (``dog_digest`` then names the dog's rule, not a
+    table), with the marker ``best_dog``: the dog's action set and, for the
+    continuous one, ``n_dog_actions``; :func:`solve`'s keys are unchanged."""
+    fields = {
+        "solver": SOLVER_VERSION,
+        "game": [params.radius, params.dog_speed, params.speed_ratio, params.capture_distance],
+        "sheep_action": params.sheep_action,
+        "fixed_deflection": params.fixed_deflection if params.sheep_action == "fixed" else None,
+        "n_deflections": params.n_deflections if params.sheep_action == "discrete" else None,
+        "dog": dog_digest,
+        "resolution": [resolution.n_theta, resolution.n_actions, resolution.refine, resolution.radial],
+        "safety": float(safety),
+    }
+    if best_dog:
+        fields["best_dog"] = {
+            "dog_action": params.dog_action,
+            "n_dog_actions": resolution.n_dog_actions if params.dog_action == "continuous" else None,
+        }
+    return fields
+
+
+def solve(params: GameParams, dog=None, resolution=None, cache=True, safety: float | None = None,
+          max_bytes: float | None = None, max_seconds: float | None = None,
+          allow_large: bool = False) -> OracleSolution:
     """Solve the game of ``params`` for the sheep against ``dog``.
 
     ``dog``: ``None`` for eq. 11's scripted dog of ``params.dog_action``, or a
@@ -383,41 +801,111 @@ def solve(params: GameParams, dog=None, resolution=None, cache=True, safety: flo
     ``"default"``. ``cache``: ``True`` for :func:`oracle_cache.cache_dir`, a
     folder, or ``False``. ``safety``: ``κ`` (:func:`default_safety` if ``None``).
 
-    The cache key holds every field the tables depend on: ``R``, ``Vd``, ``η``,
-    ``c``, the action set (with ``fixed_deflection`` or ``n_deflections`` where
-    they matter), a digest of the dog's action at every node, the resolution,
-    ``κ`` and :data:`CODE_VERSION`.
+    **Cost guard.** Before anything is allocated, :func:`estimate_cost` is
+    compared with ``max_bytes`` (bytes of the two tables) and, if the tables
+    are not in the cache, ``max_seconds`` (of the sweep); ``None`` takes
+    :func:`cost_limits` (``$DOGSHEEP_ORACLE_MAX_MB``, ``$DOGSHEEP_ORACLE_MAX_SECONDS``,
+    else 200 MB and 120 s). Over either, :class:`OracleTooLarge` names the
+    parameter that makes the solve large, the estimate and how to allow it;
+    ``allow_large=True`` turns the guard off.
+
+    The cache key holds every field the tables depend on (:func:`cache_fields`):
+    ``R``, ``Vd``, ``η``, ``c``, the action set (with ``fixed_deflection`` or
+    ``n_deflections`` where they matter), a digest of the dog's action at every
+    node, the resolution, ``κ`` and :data:`SOLVER_VERSION`. A cache that cannot
+    be written (a full disk, a read-only folder) gives a warning, not an error.
     """
+    resolution, safety, cost, limits = _prepare(params, resolution, safety, max_bytes, max_seconds, allow_large)
+    dog = scripted_dog(params) if dog is None else dog
+    grid = LayerGrid(params.radius, params.sheep_speed, resolution.n_theta, resolution.radial)
+    dog_table = _dog_on_grid(dog, grid)
+    dog_digest = hashlib.sha256(dog_table.tobytes()).hexdigest()
+    key = oracle_cache.make_key(cache_fields(params, resolution, dog_digest, safety))
+    solver = _solved(params, grid, cost, limits, cache, key, {},
+                     lambda tables: _Solver(params, grid, resolution, safety, tables["margin"], tables["steps"]),
+                     lambda solver: solver.sweep(dog_table))
+    return OracleSolution(solver, resolution, dog, key)
+
+
+def _prepare(params, resolution, safety, max_bytes, max_seconds, allow_large, best_dog=False):
+    """The arguments :func:`solve` and :func:`solve_best_dog` share, checked,
+    and the cost guard's test of the tables' size: ``(resolution, safety,
+    cost, limits)``, ``limits`` ``None`` when the guard is off."""
     if not isinstance(params, GameParams):
         raise ValueError(f"invalid params={params!r}: must be a GameParams")
     resolution = _resolution(resolution)
     safety = default_safety(params) if safety is None else safety
     if isinstance(safety, bool) or not isinstance(safety, (int, float)) or not 0 < safety < math.inf:
         raise ValueError(f"invalid safety={safety!r}: must be a finite number > 0")
-    dog = scripted_dog(params) if dog is None else dog
-    grid = LayerGrid(params.radius, params.sheep_speed, resolution.n_theta, resolution.radial)
-    dog_table = _dog_on_grid(dog, grid)
-    fields = {
-        "code": CODE_VERSION,
-        "game": [params.radius, params.dog_speed, params.speed_ratio, params.capture_distance],
-        "sheep_action": params.sheep_action,
-        "fixed_deflection": params.fixed_deflection if params.sheep_action == "fixed" else None,
-        "n_deflections": params.n_deflections if params.sheep_action == "discrete" else None,
-        "dog": hashlib.sha256(dog_table.tobytes()).hexdigest(),
-        "resolution": [resolution.n_theta, resolution.n_actions, resolution.refine, resolution.radial],
-        "safety": float(safety),
-    }
-    key = oracle_cache.make_key(fields)
+    if not isinstance(allow_large, bool):
+        raise ValueError(f"invalid allow_large={allow_large!r}: must be True or False")
+    cost = estimate_cost(params, resolution, best_dog)
+    limits = None if allow_large else cost_limits(max_bytes, max_seconds)
+    if limits is not None:
+        _refuse_if_large(params, cost, limits, check_time=False, call="solve_best_dog" if best_dog else "solve")
+    return resolution, float(safety), cost, limits
+
+
+def _solved(params, grid, cost, limits, cache, key, extra_tables: dict, make_solver, sweep, call="solve"):
+    """A solver over tables read from the cache, or else (the cost guard's time
+    test passed) built by ``sweep`` and stored. The tables: ``margin`` and
+    ``steps`` (float32) and ``extra_tables`` (name: dtype), each ``grid.shape``."""
     directory = None if cache is True else Path(cache) if cache else None
-    shapes = {"margin": grid.shape, "steps": grid.shape}
+    cache_cap = oracle_cache.size_cap() if cache else None  # a bad $DOGSHEEP_CACHE_MAX_MB fails before the sweep
+    dtypes = {"margin": np.float32, "steps": np.float32, **extra_tables}
+    shapes = {name: grid.shape for name in dtypes}
     stored = oracle_cache.load(key, directory, shapes) if cache else None
-    tables = stored or {name: np.zeros(shape, np.float32) for name, shape in shapes.items()}
-    solver = _Solver(params, grid, resolution, float(safety), tables["margin"], tables["steps"])
+    if stored is not None and any(stored[name].dtype != dtype for name, dtype in dtypes.items()):
+        stored = None  # not this table (only a key collision could do it)
+    if stored is None and limits is not None:
+        _refuse_if_large(params, cost, limits, check_bytes=False, call=call)  # a cached table costs no sweep
+    tables = stored or {name: np.zeros(grid.shape, dtype) for name, dtype in dtypes.items()}
+    solver = make_solver(tables)
     if stored is None:
-        solver.sweep(dog_table)
+        sweep(solver)
         if cache:
-            oracle_cache.store(key, tables, directory)
-    return OracleSolution(solver, resolution, dog, key)
+            try:
+                oracle_cache.store(key, tables, directory, cache_cap)
+            except OSError as err:  # the solution stands; only its copy on disk is lost
+                warnings.warn(f"oracle cache: could not store {oracle_cache.path_for(key, directory)} ({err}); "
+                              "the solution is not cached", RuntimeWarning, stacklevel=3)
+    return solver
+
+
+def solve_best_dog(params: GameParams, resolution=None, cache=True, safety: float | None = None,
+                   max_bytes: float | None = None, max_seconds: float | None = None,
+                   allow_large: bool = False) -> BestDogSolution:
+    """The value of the game: the best stationary deterministic dog that reads
+    ``(rs, Δθ)``, against the sheep's best response to it, by the min-max
+    margin DP
+
+        m(x) = min over dog candidates c of  max over sheep actions a of  min(gap(x, a, c), m(x')),
+
+    swept from the rim inwards in one pass like :func:`solve` (the dog's rule
+    is known to the sheep, so the sheep answers the dog's choice). The sheep's
+    actions are :func:`solve`'s (``params.sheep_action``, ``resolution``); the
+    dog's candidates at a state are :func:`dog_candidates` (``n_dog_actions``
+    evenly spaced arc fractions for the ``"continuous"`` dog action set, the
+    three actions for ``"discrete"``) and eq. 11's own choice there, so the
+    best dog concedes no more than eq. 11 on the grid (ties go to eq. 11). How
+    the dog is evaluated between nodes: :class:`MinMaxDog`.
+
+    The arguments, the cost guard (:func:`estimate_cost` with ``best_dog=True``)
+    and the cache are :func:`solve`'s; the key is :func:`cache_fields` with the
+    ``best_dog`` marker and ``n_dog_actions``. Returns a
+    :class:`BestDogSolution`: ``escape_probability(spawn)`` is what the best
+    dog concedes, ``policy()`` the oracle sheep against it, ``dog_policy()``
+    the best dog as a policy.
+    """
+    resolution, safety, cost, limits = _prepare(params, resolution, safety, max_bytes, max_seconds, allow_large,
+                                                best_dog=True)
+    grid = LayerGrid(params.radius, params.sheep_speed, resolution.n_theta, resolution.radial)
+    key = oracle_cache.make_key(cache_fields(params, resolution, "min-max", safety, best_dog=True))
+    solver = _solved(params, grid, cost, limits, cache, key, {"dog": np.float64},
+                     lambda tables: _MinMaxSolver(params, grid, resolution, safety, tables["margin"], tables["steps"],
+                                                  tables["dog"]),
+                     lambda solver: solver.sweep(solver.dog_table), call="solve_best_dog")
+    return BestDogSolution(solver, resolution, MinMaxDog(solver), key)
 
 
 def oracle_escape_rate(params: GameParams, spawn: str | None = None, n: int = 2048, **solve_kwargs) -> float:

@@ -28,13 +28,19 @@ class LayerGrid:
 
     def __init__(self, radius: float, sheep_speed: float, n_theta: int, refinement: int):
         self.radius = radius
-        self.n_layers = max(1, math.ceil(refinement * radius * radius / (sheep_speed * sheep_speed)))
+        self.n_layers = self.layers_for(radius, sheep_speed, refinement)
         self.du = radius * radius / self.n_layers
         self.rs = np.sqrt(np.arange(self.n_layers + 1) * self.du)
         self.rs[-1] = radius  # the rim, exactly
         self.n_theta = n_theta
         self.dtheta_step = 2.0 * math.pi / n_theta
         self.dtheta = rules.wrap(-math.pi + self.dtheta_step * np.arange(n_theta), NUMPY)
+
+    @staticmethod
+    def layers_for(radius: float, sheep_speed: float, refinement: int) -> int:
+        """The number of radial cells, ``⌈refinement·(R / vs)²⌉``, without
+        building the grid (the oracle's cost estimate reads it)."""
+        return max(1, math.ceil(refinement * radius * radius / (sheep_speed * sheep_speed)))
 
     @property
     def shape(self):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import numpy as np
 from gymnasium import spaces
@@ -24,7 +25,11 @@ START_KEYS = ("sheep_r", "sheep_theta", "dog_theta")
 
 def asks_for_start(options, what: str = "reset options") -> bool:
     """Whether ``options`` fix the start: all of :data:`START_KEYS` (``True``) or
-    none of them (``False``, a random start); some but not all is an error."""
+    none of them (``False``, a random start); some but not all, or ``options``
+    neither ``None`` nor a mapping, is a :class:`ValueError` naming ``what``."""
+    if options is not None and not isinstance(options, Mapping):
+        raise ValueError(f"invalid {what}={options!r} (type {type(options).__name__}): must be None or a mapping "
+                         f"(e.g. a dict) giving all of {list(START_KEYS)} or none of them")
     present = [k for k in START_KEYS if k in options] if options else []
     if present and len(present) != len(START_KEYS):
         missing = [k for k in START_KEYS if k not in options]
@@ -32,10 +37,11 @@ def asks_for_start(options, what: str = "reset options") -> bool:
     return bool(present)
 
 
-def parse_start(options, radius: float):
-    """The ``(rs, θs, θd)`` that ``reset(options=...)`` asks for, or ``None``
-    for a random start (no options, or options without the start keys)."""
-    if not asks_for_start(options):
+def parse_start(options, radius: float, what: str = "reset options"):
+    """The ``(rs, θs, θd)`` that ``reset(options=...)`` (or the argument named
+    ``what``) asks for, or ``None`` for a random start (no options, or options
+    without the start keys)."""
+    if not asks_for_start(options, what):
         return None
     values = []
     for key in START_KEYS:
@@ -126,7 +132,7 @@ class DogSheepEnv(ParallelEnv):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"invalid render_mode={render_mode!r}: must be None or one of {self.metadata['render_modes']}")
         self.render_mode = render_mode
-        self._start = parse_start(start, self.params.radius) if start is not None else None
+        self._start = parse_start(start, self.params.radius, "start") if start is not None else None
         if start is not None and self._start is None:
             raise ValueError(f"start={start!r} must give all of {list(START_KEYS)}")
         self.possible_agents = list(AGENTS)

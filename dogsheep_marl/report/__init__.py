@@ -9,5 +9,5 @@ One job per module:
 * :mod:`.figures`: Table 2 / Fig. 6, Fig. 7, Fig. 8 and Fig. 2 as PNGs;
 * :mod:`.claims`: the paper's claims held against the numbers;
 * :mod:`.report`: ``results/<name>/report.md``;
-* :mod:`.ship`: the small policy-only checkpoints shipped in ``checkpoints/``.
+* :mod:`.ship`: the small policy-only checkpoints a report ships in ``<out>/checkpoints/``.
 """

@@ -1,9 +1,8 @@
 """Every run's results in one table, and statistics over seeds.
 
 A row per run directory holding a ``results.json`` (``<runs>/<model>/eta<η>/seed<s>/``):
-what the training wrote (its own 500-episode evaluation, the oracle and the
-baselines it was graded against, its budget and wall time) and, when given,
-the report's evaluations of its checkpoint (:mod:`.evaluations`).
+what the training wrote (its budget, wall time and provenance) and the
+report's grade of its checkpoint (:mod:`.evaluations`).
 """
 
 from __future__ import annotations
@@ -12,22 +11,24 @@ import csv
 import io
 import json
 import math
-import statistics
 from pathlib import Path
-
-from scipy import stats
 
 from ..atomic import atomic_path
 from ..training.loop import RESULTS
 
 COLUMNS = (
-    "model", "algorithm", "speed_ratio", "seed", "sheep_action", "timeout_reward",
+    "model", "algorithm", "speed_ratio", "seed", "sheep_action", "timeout_reward", "gamma",
     "train_episodes", "train_frames", "updates", "train_wall_seconds", "wall_seconds",
-    "escape_rate", "ci_low", "ci_high", "mean_return_own_reward", "eval_episodes",
-    "oracle_escape_rate", "fraction_of_oracle", "straight_escape_rate", "random_escape_rate",
-    "paper_escape_rate", "paper_mean_return", "large_episodes", "large_escape_rate", "large_ci_low",
-    "large_ci_high", "large_mean_return", "large_truncation_rate", "run_dir",
+    "git_commit", "git_dirty", "training_code", "grade_code",
+    "paper_episodes", "paper_escape_rate", "paper_ci_low", "paper_ci_high", "paper_mean_return",
+    "episodes", "escape_rate", "escape_ci_low", "escape_ci_high", "mean_return", "truncation_rate", "saturation_rate",
+    "oracle_escape_rate", "regret_points", "regret_points_low", "regret_points_high", "fraction_of_oracle",
+    "beats_oracle", "robust_ceiling_2", "robust_escape_rate_2", "dp_escape_probability", "dp_resolution_error",
+    "above_dp", "straight_escape_rate", "random_escape_rate", "away_escape_rate", "run_dir",
 )
+GRADE_COLUMNS = ("episodes", "escape_rate", "escape_ci_low", "escape_ci_high", "mean_return", "truncation_rate",
+                 "saturation_rate", "oracle_escape_rate", "regret_points", "regret_points_low", "regret_points_high",
+                 "fraction_of_oracle", "beats_oracle")
 
 
 def result_files(runs) -> list[Path]:
@@ -35,28 +36,38 @@ def result_files(runs) -> list[Path]:
     return sorted(Path(runs).glob(f"*/eta*/seed*/{RESULTS}"))
 
 
-def run_row(results: dict, run_dir: str, paper: dict | None = None, large: dict | None = None) -> dict:
-    """One run's row (:data:`COLUMNS`); ``run_dir`` is its folder relative to the
-    runs folder (so a committed CSV names no machine's paths); ``paper`` and
-    ``large`` are its evaluations on 500 and on N episodes under the paper's reward."""
-    ev, params = results["eval"], results["params"]
+def grade_row(grade: dict) -> dict:
+    """A grade's columns of a table row (:data:`COLUMNS`), flat."""
+    row = {k: grade[k] for k in GRADE_COLUMNS}
+    paper = grade["paper"]
+    row.update(paper_episodes=paper["episodes"], paper_escape_rate=paper["escape_rate"], paper_ci_low=paper["ci_low"],
+               paper_ci_high=paper["ci_high"], paper_mean_return=paper["mean_return"])
+    if grade["robust"] is not None:
+        row.update(robust_ceiling_2=grade["robust"]["2"]["ceiling"], robust_escape_rate_2=grade["robust"]["2"]["escape_rate"],
+                   dp_escape_probability=grade["dp"]["escape_probability"],
+                   dp_resolution_error=grade["dp"]["resolution_error"], above_dp=grade["dp"]["above_dp"])
+    if grade["baselines"] is not None:
+        row.update({f"{k}_escape_rate": v for k, v in grade["baselines"].items()})
+    return row
+
+
+def run_row(results: dict, run_dir: str, grade: dict) -> dict:
+    """One run's row (:data:`COLUMNS`): what its training wrote (budget, time,
+    provenance) and ``grade``, the report's grade of its checkpoint;
+    ``run_dir`` is its folder relative to the runs folder (so a committed CSV
+    names no machine's paths)."""
+    params, prov = results["params"], results.get("provenance", {})
+    hashes = prov.get("code_hash", {})
     row = {
         "model": results["model"], "algorithm": results["algorithm"], "speed_ratio": results["speed_ratio"],
         "seed": results["seed"], "sheep_action": params["sheep_action"], "timeout_reward": params["timeout_reward"],
+        "gamma": results["config"]["model"]["gamma"],
         "train_episodes": results["train_episodes"], "train_frames": results["train_frames"],
         "updates": results["updates"], "train_wall_seconds": results["train_wall_seconds"],
-        "wall_seconds": results["wall_seconds"], "escape_rate": ev["escape_rate"], "ci_low": ev["ci_low"],
-        "ci_high": ev["ci_high"], "mean_return_own_reward": ev["mean_return"], "eval_episodes": ev["episodes"],
-        "oracle_escape_rate": results["oracle_escape_rate"], "fraction_of_oracle": results["fraction_of_oracle"],
-        "straight_escape_rate": results["baselines"]["straight"], "random_escape_rate": results["baselines"]["random"],
-        "run_dir": run_dir,
+        "wall_seconds": results["wall_seconds"], "git_commit": prov.get("git_commit"), "git_dirty": prov.get("git_dirty"),
+        "training_code": (hashes.get("training") or "")[:12] or None, "grade_code": (hashes.get("grade") or "")[:12] or None,
+        **grade_row(grade), "run_dir": run_dir,
     }
-    if paper is not None:
-        row.update(paper_escape_rate=paper["escape_rate"], paper_mean_return=paper["mean_return"])
-    if large is not None:
-        row.update(large_episodes=large["episodes"], large_escape_rate=large["escape_rate"],
-                   large_ci_low=large["ci_low"], large_ci_high=large["ci_high"], large_mean_return=large["mean_return"],
-                   large_truncation_rate=large["truncation_rate"])
     return {c: row.get(c) for c in COLUMNS}
 
 
@@ -80,14 +91,11 @@ def read_csv(path) -> list[dict]:
 
 
 def seed_summary(values) -> dict:
-    """The mean over seeds with its 95% Student-t interval (``low = high = mean``
-    for a single seed, which has no spread to measure): ``mean, low, high, n``."""
+    """Every seed's value, their mean and their range: ``values, mean, low
+    (the smallest), high (the largest), n``. No interval is drawn from a few
+    seeds: the range is what they show, and it stays inside the metric's range."""
     values = [float(v) for v in values]
     n = len(values)
     if n == 0:
-        return {"mean": math.nan, "low": math.nan, "high": math.nan, "n": 0}
-    mean = sum(values) / n
-    if n == 1:
-        return {"mean": mean, "low": mean, "high": mean, "n": 1}
-    half = stats.t.ppf(0.975, n - 1) * statistics.stdev(values) / math.sqrt(n)
-    return {"mean": mean, "low": mean - half, "high": mean + half, "n": n}
+        return {"values": [], "mean": math.nan, "low": math.nan, "high": math.nan, "n": 0}
+    return {"values": values, "mean": sum(values) / n, "low": min(values), "high": max(values), "n": n}

@@ -1,6 +1,6 @@
 """The report's figures as PNGs (Matplotlib, Agg backend): Table 2 / Fig. 6 as
 bars, Fig. 7's trajectories, Fig. 8's improvement over the straight sheep with
-the oracle's ceiling, and Fig. 2 with the exact escapable set
+the oracle's ceiling, and Fig. 2 with the DP's escapable set
 (:func:`dogsheep_marl.analysis.plots.plot_fig2`)."""
 
 from __future__ import annotations
@@ -164,5 +164,5 @@ def fig7(columns: dict, params: GameParams, title: str, path) -> str:
 
 
 def fig2(params: GameParams, path) -> str:
-    """Fig. 2 with the exact escapable set (the oracle against the scripted dog)."""
+    """Fig. 2 with the DP's escapable set (the oracle against the scripted dog)."""
     return str(plot_fig2(params, path, pixels=400))

@@ -8,16 +8,22 @@ second evaluation is. ``key=value`` overrides (OmegaConf dot-list syntax, e.g.
 
 from __future__ import annotations
 
+import importlib.util
 import math
-from pathlib import Path
 
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from ..errors import ConfigError
+from ..resources import launcher_dir, preset_dir
 from ..training.config import PAPER_MODELS
 
-PRESET_DIR = Path(__file__).resolve().parents[2] / "configs" / "reproduce"
-LAUNCHER_DIR = PRESET_DIR.parent / "hydra" / "launcher"
+# submitit_local: the submitit plugin's own local launcher (Hydra's hydra/launcher=submitit_local, no file
+# here): slurm's launcher code with submitit's local executor, one process per run on this machine, so the
+# cluster path is tested without a cluster (docs/reproduce.md). Both need the cluster extra
+# (pip install "dogsheep-marl[cluster]": hydra-submitit-launcher).
+PLUGIN_LAUNCHERS = ("submitit_local",)
+SUBMITIT_LAUNCHERS = ("slurm", "submitit_local")
 KEYS = {
     "": ("name", "table", "improvement", "training", "evaluation", "trajectories", "ship_checkpoints",
          "n_jobs", "launcher"),
@@ -30,16 +36,16 @@ KEYS = {
 
 def available() -> list[str]:
     """The names of the shipped presets."""
-    return sorted(p.stem for p in PRESET_DIR.glob("*.yaml"))
+    return sorted(p.stem for p in preset_dir().glob("*.yaml"))
 
 
 def launchers() -> list[str]:
-    """The launcher configs a preset may name (``configs/hydra/launcher/``)."""
-    return sorted(p.stem for p in LAUNCHER_DIR.glob("*.yaml"))
+    """The launchers a preset may name: the configs in ``configs/hydra/launcher/`` and ``submitit_local``."""
+    return sorted({p.stem for p in launcher_dir().glob("*.yaml")} | set(PLUGIN_LAUNCHERS))
 
 
 def _fail(key: str, value, allowed: str):
-    raise ValueError(f"invalid preset {key}={value!r}: {allowed}")
+    raise ConfigError(f"invalid preset {key}={value!r}: {allowed}")
 
 
 def _check_keys(mapping, section: str):
@@ -48,7 +54,7 @@ def _check_keys(mapping, section: str):
     unknown = sorted(set(mapping) - set(allowed))
     missing = [k for k in allowed if k not in mapping]
     if unknown or missing:
-        raise ValueError(f"preset keys: unknown {[prefix + k for k in unknown]}, missing {[prefix + k for k in missing]}; "
+        raise ConfigError(f"preset keys: unknown {[prefix + k for k in unknown]}, missing {[prefix + k for k in missing]}; "
                          f"allowed: {[prefix + k for k in allowed]}")
 
 
@@ -110,20 +116,25 @@ def check(preset: dict) -> dict:
     if not _is_int(preset["n_jobs"], 1):
         _fail("n_jobs", preset["n_jobs"], "must be an integer >= 1 (runs trained at once)")
     if preset["launcher"] not in launchers():
-        _fail("launcher", preset["launcher"], f"must be one of {launchers()} (configs/hydra/launcher/)")
+        files = [name for name in launchers() if name not in PLUGIN_LAUNCHERS]
+        _fail("launcher", preset["launcher"], f"must be one of {files} (configs/hydra/launcher/), or 'submitit_local' "
+              "(slurm's launcher code run on this machine: the cluster path tested without a cluster)")
+    if preset["launcher"] in SUBMITIT_LAUNCHERS and importlib.util.find_spec("hydra_plugins.hydra_submitit_launcher") is None:
+        _fail("launcher", preset["launcher"], 'needs the cluster extra: pip install "dogsheep-marl[cluster]" '
+              "(hydra-submitit-launcher)")
     return preset
 
 
 def load(name: str, overrides=()) -> dict:
     """The preset ``name`` with ``key=value`` overrides applied, checked."""
     if name not in available():
-        raise ValueError(f"unknown preset {name!r}; available: {available()} (in {PRESET_DIR})")
-    cfg = OmegaConf.load(PRESET_DIR / f"{name}.yaml")
+        raise ConfigError(f"unknown preset {name!r}; available: {available()} (in {preset_dir()})")
+    cfg = OmegaConf.load(preset_dir() / f"{name}.yaml")
     for item in overrides:
         if "=" not in item:
-            raise ValueError(f"invalid preset override {item!r}: must be key=value (e.g. n_jobs=1)")
+            raise ConfigError(f"invalid preset override {item!r}: must be key=value (e.g. n_jobs=1)")
     try:
         cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides)))
     except OmegaConfBaseException as err:
-        raise ValueError(f"invalid preset override {list(overrides)}: {err}") from None
+        raise ConfigError(f"invalid preset override {list(overrides)}: {err}") from None
     return check(OmegaConf.to_container(cfg, resolve=True))

@@ -4,7 +4,7 @@
 paper's 500 episodes and on the preset's large N, the baselines and oracles on
 the same starts; :mod:`.evaluations`), writes ``runs.csv`` (every run),
 ``table2.csv``, ``fig8.csv``, the figures (:mod:`.figures`) and ``report.md``, and
-copies the seed-0 models into ``checkpoints/`` when the preset ships them.
+copies the seed-0 models into ``<out>/checkpoints/`` when the preset ships them.
 Runs the preset planned but that did not finish are listed as missing.
 """
 
@@ -15,6 +15,7 @@ import statistics
 import time
 from pathlib import Path
 
+from .. import grading
 from ..analysis.oracle import solve
 from ..atomic import atomic_path, write_json
 from ..params import GameParams
@@ -23,13 +24,15 @@ from ..training.checkpoint import load_policy
 from ..training.config import PAPER_MODELS
 from ..training.loop import CHECKPOINT, RESULTS
 from . import claims, collect, figures, ship
-from .evaluations import PAPER_EPISODES, REFERENCES, evaluate_reference, evaluate_run, paper_game, reference_policy
+from .evaluations import (FIXED_ANGLES, PAPER_EPISODES, REFERENCES, fixed_angle_ceilings, grade_reference, grade_run,
+                          paper_game, reference_policy)
 from .sweep import planned_runs, run_dir
 
 MODEL_LABELS = {"dqn": "DQN", "dqn_t": "DQN-T", "dqn_a": "DQN-A", "ddpg": "DDPG", "ddpg_t": "DDPG-T"}
 REFERENCE_LABELS = {
     "straight": "straight (baseline 1)", "random": "random (baseline 2)", "kinematic": "kinematic (§4.2)",
-    "tangent": "tangent", "oracle_attenuated": "oracle, attenuated", "oracle_continuous": "oracle, continuous",
+    "tangent": "tangent", "away_attenuated": "away, attenuated", "away_fixed": "away, fixed π/4",
+    "oracle_attenuated": "oracle, attenuated", "oracle_continuous": "oracle, continuous",
     "oracle_fixed": "oracle, fixed π/4",
 }
 ORACLE_OF = {m: f"oracle_{spec['sheep_action']}" for m, spec in PAPER_MODELS.items()}  # each model's ceiling
@@ -37,76 +40,83 @@ FIG7_MODELS = ("dqn", "ddpg")
 TIMINGS = "timings.json"  # in the runs folder: every sweep reproduce.py launched there
 
 
-def _interval(summary: dict, scale: float = 1.0, digits: int = 3) -> str:
+def _range(summary: dict, scale: float = 1.0, digits: int = 3) -> str:
+    """A summary over seeds as ``mean (min–max over n seeds)``, or one number."""
     if summary["n"] == 0:
         return "—"
     mean, low, high = (scale * summary[k] for k in ("mean", "low", "high"))
-    if summary["n"] == 1 and low == high:  # one seed, or an exact number: no interval to show
+    if summary["n"] == 1:
         return f"{mean:.{digits}f}"
-    return f"{mean:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
+    return f"{mean:.{digits}f} ({low:.{digits}f}–{high:.{digits}f})"
 
 
-def _wilson(result: dict) -> dict:
-    return {"mean": result["escape_rate"], "low": result["ci_low"], "high": result["ci_high"], "n": 1}
+def _wilson(grade: dict) -> str:
+    return f"{grade['escape_rate']:.3f} [{grade['escape_ci_low']:.3f}, {grade['escape_ci_high']:.3f}]"
 
 
-def _exact(value: float) -> dict:
-    return {"mean": value, "low": value, "high": value, "n": 1}
+def _one(value: float) -> dict:
+    return {"values": [value], "mean": value, "low": value, "high": value, "n": 1}
 
 
 class Reproduction:
-    """The numbers of one preset's runs, evaluated once and shared by the tables and figures."""
+    """The grades of one preset's runs, computed once and shared by the tables and figures."""
 
     def __init__(self, preset: dict, runs):
         self.preset, self.runs = preset, Path(runs)
         self.large, self.seed = preset["evaluation"]["large_episodes"], preset["evaluation"]["seed"]
         self.reference_dir = self.runs / "references"
-        self.rows = []
+        self.rows, self.gammas = [], {}
         for path in collect.result_files(self.runs):
             results = collect.load_results(path)
-            paper = evaluate_run(path.parent, PAPER_EPISODES, self.seed)
-            large = evaluate_run(path.parent, self.large, self.seed)
-            self.rows.append(collect.run_row(results, path.parent.relative_to(self.runs).as_posix(), paper, large))
+            grade = grade_run(path.parent, self.large, self.seed)
+            self.rows.append(collect.run_row(results, path.parent.relative_to(self.runs).as_posix(), grade))
+            self.gammas.setdefault(MODEL_LABELS[results["model"]], set()).add(results["config"]["model"]["gamma"])
         self.by_run = {(r["model"], float(r["speed_ratio"]), int(r["seed"])): r for r in self.rows}
         self.missing = [run for run in planned_runs(preset) if run not in self.by_run]
+        self.commits = sorted({str(r["git_commit"]) + ("+dirty" if r["git_dirty"] else "") for r in self.rows})
+        self.codes = sorted({(r["training_code"], r["grade_code"]) for r in self.rows}, key=str)
 
-    def reference(self, name: str, speed_ratio: float, n_episodes: int | None = None) -> dict:
-        return evaluate_reference(name, speed_ratio, n_episodes or self.large, self.seed, self.reference_dir)
+    def reference(self, name: str, speed_ratio: float) -> dict:
+        return grade_reference(name, speed_ratio, self.large, self.seed, self.reference_dir)
 
     def model_rows(self, model: str, speed_ratio: float, seeds) -> list[dict]:
         return [self.by_run[(model, speed_ratio, s)] for s in seeds if (model, speed_ratio, s) in self.by_run]
 
     # -- Table 2 / Fig. 6 -----------------------------------------------------------------------
     def table2(self) -> list[dict]:
-        """One entry per model (statistics over seeds) and per reference sheep."""
+        """One entry per model (every seed, and their range) and per reference sheep."""
         eta, seeds = self.preset["table"]["speed_ratio"], self.preset["table"]["seeds"]
         entries = []
         for model in self.preset["table"]["models"]:
             rows = self.model_rows(model, eta, seeds)
-            pick = lambda key: [r[key] for r in rows]  # noqa: E731
+            pick = lambda key: collect.seed_summary([r[key] for r in rows if r[key] is not None])  # noqa: E731
             entries.append({
                 "name": model, "label": MODEL_LABELS[model], "kind": "model", "seeds": [r["seed"] for r in rows],
-                "paper_escape": pick("paper_escape_rate"),
-                "paper": collect.seed_summary(pick("paper_escape_rate")),
-                "paper_reward": collect.seed_summary(pick("paper_mean_return")),
-                "escape": collect.seed_summary(pick("large_escape_rate")),
-                "reward": collect.seed_summary(pick("large_mean_return")),
-                "oracle": self.reference(ORACLE_OF[model], eta)["exact_escape_rate"],
+                "paper_escape": [r["paper_escape_rate"] for r in rows],
+                "paper": pick("paper_escape_rate"), "paper_reward": pick("paper_mean_return"),
+                "escape": pick("escape_rate"), "reward": pick("mean_return"), "regret": pick("regret_points"),
+                "fraction": pick("fraction_of_oracle"), "timed_out": pick("truncation_rate"),
+                "beats_oracle": sum(int(r["beats_oracle"] or 0) for r in rows),
+                "oracle": self.reference(ORACLE_OF[model], eta)["escape_rate"],
             })
         for name in REFERENCES:
-            paper, large = self.reference(name, eta, PAPER_EPISODES), self.reference(name, eta)
+            g = self.reference(name, eta)
+            escape = dict(_one(g["escape_rate"]), low=g["escape_ci_low"], high=g["escape_ci_high"])
             entries.append({
                 "name": name, "label": REFERENCE_LABELS[name], "kind": "oracle" if name.startswith("oracle") else "baseline",
-                "seeds": [], "paper_escape": [], "paper": _wilson(paper), "paper_reward": _exact(paper["mean_return"]),
-                "escape": _wilson(large), "reward": _exact(large["mean_return"]),
-                "oracle": large.get("exact_escape_rate"),
+                "seeds": [], "paper_escape": [], "paper": _one(g["paper"]["escape_rate"]),
+                "paper_reward": _one(g["paper"]["mean_return"]), "escape": escape, "reward": _one(g["mean_return"]),
+                "regret": _one(g["regret_points"]), "fraction": _one(g["fraction_of_oracle"]),
+                "timed_out": _one(g["truncation_rate"]), "beats_oracle": g["beats_oracle"],
+                "oracle": g["oracle_escape_rate"], "grade": g,
             })
         return entries
 
     # -- Fig. 8 -------------------------------------------------------------------------------
     def fig8(self) -> dict:
         """Per speed ratio: the straight sheep's escape rate, each model's
-        improvement over it (over seeds) and its oracle's improvement."""
+        improvement over it (every seed and their range, same starts) and its
+        oracle's improvement."""
         sweep = self.preset["improvement"]
         etas = sweep["speed_ratios"]
         straight = [self.reference("straight", eta)["escape_rate"] for eta in etas]
@@ -116,13 +126,18 @@ class Reproduction:
             points, per_seed, timed_out = [], [], []
             for eta, base in zip(etas, straight):
                 rows = self.model_rows(model, eta, sweep["seeds"])
-                per_seed.append([r["large_escape_rate"] - base for r in rows])
+                per_seed.append([r["escape_rate"] - base for r in rows])
                 points.append(collect.seed_summary(per_seed[-1]) if rows else None)
-                timed_out.append(statistics.fmean(r["large_truncation_rate"] for r in rows) if rows else None)
+                timed_out.append(statistics.fmean(r["truncation_rate"] for r in rows) if rows else None)
             series[label], seeds[label], timeouts[label] = points, per_seed, timed_out
             ceilings[label] = [self.reference(ORACLE_OF[model], eta)["escape_rate"] - base for eta, base in zip(etas, straight)]
         return {"speed_ratios": etas, "straight": straight, "series": series, "seeds": seeds, "ceilings": ceilings,
                 "timeouts": timeouts}
+
+    def fixed_angles(self) -> list[dict]:
+        """The oracle of each fixed angle beside the attenuated set, at Fig. 8's speed ratios and Table 2's."""
+        etas = sorted({*self.preset["improvement"]["speed_ratios"], self.preset["table"]["speed_ratio"]})
+        return fixed_angle_ceilings(etas, self.reference_dir)
 
     # -- Fig. 7 -------------------------------------------------------------------------------
     def fig7_columns(self) -> tuple[dict, GameParams]:
@@ -146,7 +161,7 @@ class Reproduction:
         return columns, params
 
 
-def _claims(table: list[dict], fig8: dict) -> list[dict]:
+def _claims(table: list[dict], fig8: dict, fixed_angles: dict, gammas: dict) -> list[dict]:
     """Every claim the finished runs can test; the others marked as not tested."""
     by = {e["name"]: e for e in table}
     have = {name for name, e in by.items() if e["kind"] != "model" or e["escape"]["n"] > 0}
@@ -156,7 +171,8 @@ def _claims(table: list[dict], fig8: dict) -> list[dict]:
     models = [m for m in MODEL_LABELS if m in have]
 
     def untested(claim, needs):
-        return {"claim": claim, "verdict": "not tested", "why": f"needs finished runs of {needs}", "evidence": []}
+        return {"claim": claim, "metric": "escape rate", "verdict": "not tested", "why": f"needs finished runs of {needs}",
+                "evidence": []}
 
     if models:
         results.append(claims.improvement_over_baselines(
@@ -180,12 +196,12 @@ def _claims(table: list[dict], fig8: dict) -> list[dict]:
     else:
         results.append(untested("DQN and DDPG both beat DQN-T, DDPG-T and DQN-A.", "DQN or DDPG and an ablation"))
     if {"dqn", "dqn_t", "dqn_a"} <= have:
-        results.append(claims.attenuation_versus_timeout(summary("dqn"), summary("dqn_t"), summary("dqn_a")))
+        results.append(claims.attenuation_versus_timeout(summary("dqn"), summary("dqn_t"), summary("dqn_a"), fixed_angles))
     else:
         results.append(untested("The attenuation mechanism helps DQN more than the time-out reward does.", "DQN, DQN-T and DQN-A"))
-    series = {k: [None if p is None else p["mean"] for p in v] for k, v in fig8["series"].items()}
-    if len(fig8["speed_ratios"]) > 1 and any(sum(v is not None for v in s) > 1 for s in series.values()):
-        results.append(claims.improvement_grows(fig8["speed_ratios"], series, fig8["ceilings"], fig8["timeouts"]))
+    if len(fig8["speed_ratios"]) > 1 and any(sum(p is not None for p in s) > 1 for s in fig8["series"].values()):
+        results.append(claims.improvement_grows(fig8["speed_ratios"], fig8["series"], fig8["ceilings"], fig8["timeouts"],
+                                                {k: sorted(v) for k, v in gammas.items()}))
     else:
         results.append(untested("The improvement over the straight sheep grows with the speed ratio η.",
                                 "models at two or more speed ratios"))
@@ -194,13 +210,46 @@ def _claims(table: list[dict], fig8: dict) -> list[dict]:
 
 def _table2_markdown(table: list[dict], large: int) -> list[str]:
     lines = [f"| sheep | seeds | escape rate, {PAPER_EPISODES} episodes | mean reward, {PAPER_EPISODES} episodes "
-             f"| escape rate, {large:,} episodes | mean reward, {large:,} episodes | its oracle |",
-             "|---|---|---|---|---|---|---|"]
+             f"| escape rate, {large:,} episodes | mean reward, {large:,} episodes | regret (points) | fraction of oracle "
+             "| oracle, same starts | timed out |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for e in table:
         seeds = ",".join(str(s) for s in e["seeds"]) if e["kind"] == "model" else "—"
         oracle = "—" if e["oracle"] is None else f"{e['oracle']:.3f}"
-        lines.append(f"| {e['label']} | {seeds} | {_interval(e['paper'])} | {_interval(e['paper_reward'])} | "
-                     f"{_interval(e['escape'])} | {_interval(e['reward'])} | {oracle} |")
+        escape = _range(e["escape"]) if e["kind"] == "model" else _wilson(e["grade"])
+        flag = f" ⚑ {e['beats_oracle']} starts beat the oracle" if e["beats_oracle"] else ""
+        fraction = "—" if e["fraction"]["n"] == 0 or e["fraction"]["mean"] is None else _range(e["fraction"])
+        lines.append(f"| {e['label']} | {seeds} | {_range(e['paper'])} | {_range(e['paper_reward'], digits=2)} | "
+                     f"{escape} | {_range(e['reward'], digits=2)} | {_range(e['regret'], digits=2)} | {fraction}{flag} | "
+                     f"{oracle} | {_range(e['timed_out'], 100, 1)}% |")
+    return lines
+
+
+def _away_note(table: list[dict]) -> list[str]:
+    """Where "always turn away from the dog" reaches a two-action set's oracle."""
+    by = {e["name"]: e for e in table}
+    lines = []
+    for action_set, model in (("attenuated", "DQN"), ("fixed", "DQN-A")):
+        away, oracle = by.get(f"away_{action_set}"), by.get(f"oracle_{action_set}")
+        if away is None or oracle is None:
+            continue
+        g = away["grade"]
+        same = g["regret_points_low"] <= 0 <= g["regret_points_high"]
+        lines.append(f"- **{model}'s ceiling and the `away` sheep**: always turning away from the dog in the {action_set} "
+                     f"set escapes {g['escape_rate']:.4f} against its oracle's {g['oracle_escape_rate']:.4f} on the same "
+                     f"starts (regret {g['regret_points']:.2f} points [{g['regret_points_low']:.2f}, "
+                     f"{g['regret_points_high']:.2f}]): "
+                     + ("the one-line rule already reaches the ceiling, so a learner reaching it has learned no more than "
+                        "that rule." if same else "the ceiling asks more than that rule."))
+    return lines
+
+
+def _fixed_angles_markdown(rows: list[dict]) -> list[str]:
+    labels = ["attenuated"] + [f"fixed {k}" for k in FIXED_ANGLES]
+    lines = ["| η | " + " | ".join(labels) + " | best fixed |", "|" + "---|" * (len(labels) + 2)]
+    for r in rows:
+        best = max((k for k in labels[1:]), key=lambda k: r[k])
+        lines.append(f"| {r['speed_ratio']:g} | " + " | ".join(f"{r[k]:.4f}" for k in labels) + f" | {best} |")
     return lines
 
 
@@ -213,7 +262,7 @@ def _fig8_markdown(fig8: dict) -> list[str]:
         cells = []
         for k in labels:
             p, timed_out = fig8["series"][k][i], fig8["timeouts"][k][i]
-            cells += ["—" if p is None else _interval(p, 100, 1), f"{100 * fig8['ceilings'][k][i]:+.1f}",
+            cells += ["—" if p is None else _range(p, 100, 1), f"{100 * fig8['ceilings'][k][i]:+.1f}",
                       "—" if timed_out is None else f"{100 * timed_out:.1f}%"]
         lines.append(f"| {eta:g} | {fig8['straight'][i]:.3f} | " + " | ".join(cells) + " |")
     return lines
@@ -241,80 +290,101 @@ def _timings_markdown(rows: list[dict], runs: Path) -> list[str]:
 
 
 def build(preset: dict, runs, out) -> Path:
-    """Evaluate, tabulate, plot and write ``<out>/report.md``; returns its path."""
+    """Grade, tabulate, plot and write ``<out>/report.md``; returns its path."""
     start = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rep = Reproduction(preset, runs)
     collect.write_csv(rep.rows, out / "runs.csv")
-    table, fig8 = rep.table2(), rep.fig8()
+    table, fig8, angles = rep.table2(), rep.fig8(), rep.fixed_angles()
     eta = preset["table"]["speed_ratio"]
-    table_columns = ("label", "kind", "seeds", "paper_escape_mean", "paper_escape_low", "paper_escape_high",
-                     "paper_reward_mean", "escape_mean", "escape_low", "escape_high", "reward_mean", "oracle")
+    table_columns = ("label", "kind", "seeds", *(f"{m}_{k}" for m in ("paper_escape", "paper_reward", "escape", "reward",
+                                                                      "regret_points", "fraction_of_oracle")
+                                                 for k in ("mean", "low", "high")), "oracle", "beats_oracle")
+    fields = {"paper_escape": "paper", "paper_reward": "paper_reward", "escape": "escape", "reward": "reward",
+              "regret_points": "regret", "fraction_of_oracle": "fraction"}
     collect.write_csv([{"label": e["label"], "kind": e["kind"], "seeds": " ".join(map(str, e["seeds"])),
-                        **{f"paper_escape_{k}": e["paper"][k] for k in ("mean", "low", "high")},
-                        "paper_reward_mean": e["paper_reward"]["mean"],
-                        **{f"escape_{k}": e["escape"][k] for k in ("mean", "low", "high")},
-                        "reward_mean": e["reward"]["mean"], "oracle": e["oracle"]} for e in table],
+                        **{f"{m}_{k}": e[f][k] for m, f in fields.items() for k in ("mean", "low", "high")},
+                        "oracle": e["oracle"], "beats_oracle": e["beats_oracle"]} for e in table],
                       out / "table2.csv", table_columns)
     fig8_rows = []
     for i, r in enumerate(fig8["speed_ratios"]):
         row = {"speed_ratio": r, "straight": fig8["straight"][i]}
         for k, points in fig8["series"].items():
             p = points[i]
-            row.update({f"{k}_mean": None if p is None else p["mean"], f"{k}_low": None if p is None else p["low"],
-                        f"{k}_high": None if p is None else p["high"], f"{k}_ceiling": fig8["ceilings"][k][i],
-                        f"{k}_timed_out": fig8["timeouts"][k][i]})
+            row.update({f"{k}_mean": None if p is None else p["mean"], f"{k}_min": None if p is None else p["low"],
+                        f"{k}_max": None if p is None else p["high"],
+                        f"{k}_seeds": None if p is None else " ".join(f"{v:.5f}" for v in p["values"]),
+                        f"{k}_ceiling": fig8["ceilings"][k][i], f"{k}_timed_out": fig8["timeouts"][k][i]})
         fig8_rows.append(row)
     collect.write_csv(fig8_rows, out / "fig8.csv", tuple(fig8_rows[0]))
+    collect.write_csv(angles, out / "fixed_angles.csv", tuple(angles[0]))
     budget = rep.rows[0]["train_episodes"] if rep.rows else "?"
     tag = f"{preset['name']} preset, {budget} training episodes per run"
-    figures.fig6(table,
-                 f"Table 2 / Fig. 6 at η = {eta:g} ({tag}); bars: {rep.large:,} episodes", out / "fig6_table2.png")
+    figures.fig6(table, f"Table 2 / Fig. 6 at η = {eta:g} ({tag}); {rep.large:,} episodes; bars: the range over seeds "
+                 "(models), 95% Wilson interval (references)", out / "fig6_table2.png")
     figures.fig8(fig8["speed_ratios"], fig8["series"], fig8["seeds"], fig8["ceilings"],
                  f"Fig. 8: improvement over the straight sheep\n({tag})", out / "fig8_improvement.png")
     columns, params = rep.fig7_columns()
     figures.fig7(columns, params, f"Fig. 7 at η = {eta:g}: the same starts for every sheep (sheep blue, dog red)",
                  out / "fig7_trajectories.png")
     figures.fig2(paper_game(eta), out / "fig2_escape_set.png")
-    shipped = _ship(rep) if preset["ship_checkpoints"] else []
-    verdicts = _claims(table, fig8)
+    shipped = _ship(rep, out) if preset["ship_checkpoints"] else []
+    by_eta = {r["speed_ratio"]: r for r in angles}
+    fixed = {k: v for k, v in by_eta[float(eta)].items() if k != "speed_ratio"}
+    verdicts = _claims(table, fig8, fixed, rep.gammas)
     write_json(out / "claims.json", verdicts)
     seconds = time.perf_counter() - start
 
     lines = [f"# Reproduction of Xu et al. (2022), `{preset['name']}` preset", "",
              f"Written by `python train/reproduce.py {preset['name']}` ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}). "
-             f"{len(rep.rows)} finished runs, {budget} training episodes each. Every sheep is evaluated by the canonical "
-             f"protocol (`dogsheep_marl.evaluation`, seed {rep.seed}) against the scripted dog (eq. 11) on the same start "
-             f"states: the paper's {PAPER_EPISODES} episodes and {rep.large:,} episodes (the smaller set is the start "
-             "of the larger), under the paper's reward (the time-out reward of eq. 20 on, for DQN-T and DDPG-T too).", ""]
+             f"{len(rep.rows)} finished runs, {budget} training episodes each. Every sheep is graded by "
+             f"`dogsheep_marl.grading.grade` (grade v{grading.GRADE_VERSION}) against the scripted dog (eq. 11), paired "
+             f"with the oracle of its own action set on the same {rep.large:,} protocol starts (seed {rep.seed}); the "
+             f"paper's {PAPER_EPISODES}-episode figure is the first {PAPER_EPISODES} of them. Rewards are the paper's "
+             "(the time-out reward of eq. 20 on, for DQN-T and DDPG-T too).", ""]
+    if len(rep.commits) > 1 or len(rep.codes) > 1:
+        lines += [f"**Mixed code**: these runs come from {len(rep.commits)} commit(s) ({', '.join(rep.commits)}) and "
+                  f"{len(rep.codes)} training/grading code version(s); see the `git_commit`, `training_code` and "
+                  "`grade_code` columns of `runs.csv`.", ""]
+    else:
+        lines += [f"Code: every run from commit {rep.commits[0] if rep.commits else '—'}.", ""]
     if rep.missing:
         lines += [f"**Missing runs** ({len(rep.missing)} planned, not finished): "
                   + ", ".join(f"{MODEL_LABELS[m]} η={e:g} seed {s}" for m, e, s in rep.missing) + ".", ""]
     lines += [f"## Table 2 / Fig. 6 at η = {eta:g}", "",
-              "Models: mean over seeds [95% Student-t interval over seeds]. Reference sheep (one deterministic policy, "
-              "or the random sheep's one seeded run): one evaluation [95% Wilson interval]. 'Its oracle': the exact "
-              "escape probability of the best sheep in the model's action set (`dogsheep_marl.analysis.oracle`). The "
-              "named sheep play exact deflections (`sheep_action=continuous`).", "",
-              *_table2_markdown(table, rep.large), "", "![Table 2 / Fig. 6](fig6_table2.png)", "",
+              "Both of the paper's metrics, escape rate and mean reward. Models: mean over seeds (smallest–largest "
+              "seed). Reference sheep: one graded policy [95% Wilson interval]. Regret: the oracle's escapes minus the "
+              "sheep's on the same starts, in points; fraction of oracle: the sheep's escapes ÷ the oracle's on those "
+              "starts (the oracle of the sheep's own action set). ⚑: starts the sheep escapes and the oracle does "
+              "not, a flag on the oracle's resolution. The named sheep play exact deflections "
+              "(`sheep_action=continuous`).", "",
+              *_table2_markdown(table, rep.large), "", *_away_note(table), "", "![Table 2 / Fig. 6](fig6_table2.png)", "",
+              "## DQN-A's fixed angle", "",
+              "The paper does not give DQN-A's fixed deflection (this project uses π/4). The oracle's escape probability "
+              "(the DP's integral over the spawn) of each fixed angle beside the attenuated set of eq. 19:", "",
+              *_fixed_angles_markdown(angles), "",
               "## Fig. 8: improvement over the straight sheep", "",
               f"Escape rate on {rep.large:,} episodes minus the straight sheep's on the same starts, in percentage "
-              "points, mean over seeds [95% interval]; the ceiling is the oracle of the model's action set on the "
-              "same starts; 'timed out': the share of those episodes the model's sheep ended by the time-out "
+              "points, mean over seeds (smallest–largest seed); the ceiling is the oracle of the model's action set on "
+              "the same starts; 'timed out': the share of those episodes the model's sheep ended by the time-out "
               "(`max_cycles`), neither escaping nor caught.", "",
               *_fig8_markdown(fig8), "", "![Fig. 8](fig8_improvement.png)", "",
               "## Fig. 7: trajectories", "",
               f"The first {preset['trajectories']} protocol starts from which the oracle escapes but the straight sheep "
               "is caught; every sheep starts from the same ones. Each episode is rotated so that its dog starts at the top.",
               "", "![Fig. 7](fig7_trajectories.png)", "",
-              "## Fig. 2 with the exact escapable set", "", "![Fig. 2](fig2_escape_set.png)", "",
-              "## The paper's claims", ""]
+              "## Fig. 2 with the escapable set", "", "![Fig. 2](fig2_escape_set.png)", "",
+              "## The paper's claims", "",
+              f"Verdicts: *holds* or *does not hold* when every seed agrees (at least {claims.MIN_SEEDS} seeds), or "
+              "when the oracle itself decides it; otherwise *not resolved*.", ""]
     for c in verdicts:
-        lines += [f"- **{c['claim']}** — *{c['verdict']}*."] + [f"  - {e}" for e in c["evidence"]] + [f"  - Why: {c['why']}"]
+        lines += [f"- **{c['claim']}** ({c['metric']}) — *{c['verdict']}*."] + [f"  - {e}" for e in c["evidence"]] \
+            + [f"  - Why: {c['why']}"]
     lines += ["", "## Time", "", *_timings_markdown(rep.rows, rep.runs),
-              f"- Evaluations and figures of this report: {seconds:.0f} s.", "", "## Files", "",
-              "- `runs.csv`: every run (training and evaluations; `run_dir` is relative to the runs folder); `table2.csv`, `fig8.csv`: the tables above; "
-              "`claims.json`: the verdicts."]
+              f"- Grades and figures of this report: {seconds:.0f} s.", "", "## Files", "",
+              "- `runs.csv`: every run (training, provenance and grade; `run_dir` is relative to the runs folder); "
+              "`table2.csv`, `fig8.csv`, `fixed_angles.csv`: the tables above; `claims.json`: the verdicts."]
     if shipped:
         lines.append("- Shipped checkpoints (policy only): " + ", ".join(f"`{p}`" for p in shipped) + ".")
     path = out / "report.md"
@@ -323,17 +393,16 @@ def build(preset: dict, runs, out) -> Path:
     return path
 
 
-SHIPPED_DIR = Path(__file__).resolve().parents[2] / "checkpoints"
-
-
-def _ship(rep: Reproduction) -> list[str]:
-    """Copy the lowest seed's run of every planned model and speed ratio into ``checkpoints/``."""
+def _ship(rep: Reproduction, out: Path) -> list[str]:
+    """Copy the lowest seed's run of every planned model and speed ratio into
+    ``<out>/checkpoints/`` (the report writes nothing outside ``out``)."""
     seed0 = min(rep.preset["table"]["seeds"] + rep.preset["improvement"]["seeds"])
     shipped = []
     for model, eta, seed in planned_runs(rep.preset):
         if seed == seed0 and (model, eta, seed) in rep.by_run:
             name = ship.shipped_name(model, eta, seed)
             folder = run_dir(rep.runs, model, eta, seed)
-            ship.strip_checkpoint(folder / CHECKPOINT, SHIPPED_DIR / name, collect.load_results(folder / RESULTS))
+            ship.strip_checkpoint(folder / CHECKPOINT, out / "checkpoints" / name, collect.load_results(folder / RESULTS),
+                                  folder.relative_to(rep.runs).as_posix())
             shipped.append(f"checkpoints/{name}")
     return shipped

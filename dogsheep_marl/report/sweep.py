@@ -2,10 +2,16 @@
 
 Every run is ``train/dqn.py`` or ``train/ddpg.py`` with one model, seed and
 speed ratio, in ``<runs>/<model>/eta<η>/seed<seed>`` (the training config's
-own layout under a preset's folder). The runs are grouped into Hydra
-``--multirun`` sweeps, one per training script and set of runs, launched by
-the preset's launcher (``configs/hydra/launcher/``: ``local``, Hydra's joblib
-launcher with ``n_jobs`` processes; ``slurm``, its submitit launcher). Every
+own layout under a preset's folder). The scripts are the package's own copies
+(:func:`dogsheep_marl.resources.train_script`: the checkout's ``train/``, or
+``dogsheep_marl/train/`` of an installed wheel), run by the current Python
+from the current directory, so a sweep runs the same installed or not. The
+runs are grouped into Hydra ``--multirun`` sweeps, one per training script and
+set of runs, launched by the preset's launcher (``configs/hydra/launcher/``:
+``local``, Hydra's joblib launcher with ``n_jobs`` processes; ``slurm``, its
+submitit launcher on a SLURM cluster; ``submitit_local``, the same submitit
+launcher code with submitit's local executor, one process per run on this
+machine: how the cluster path is tested without a cluster). Every
 sweep passes ``resume=true``: a finished run is skipped (its saved results are
 printed) and a killed one continues from its last checkpoint, so a killed
 sweep is resumed by running the same command again.
@@ -23,10 +29,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..resources import train_script
 from ..training.config import PAPER_MODELS
 
-REPO = Path(__file__).resolve().parents[2]
-SCRIPTS = {"dqn": "train/dqn.py", "ddpg": "train/ddpg.py"}  # by algorithm
 SAFE_PATH = re.compile(r"[\w/.\-]+")  # characters Hydra's override grammar takes unquoted
 
 
@@ -86,14 +91,15 @@ def run_overrides(preset: dict, algorithm: str, runs: Path) -> list[str]:
 
 
 def command(sweep: Sweep, preset: dict, runs: Path) -> list[str]:
-    """The ``python train/<algorithm>.py --multirun ...`` command line of a sweep."""
+    """The ``python train/<algorithm>.py --multirun ...`` command line of a sweep
+    (the algorithm's script is the package's own, :func:`~dogsheep_marl.resources.train_script`)."""
     launcher = [f"hydra/launcher={preset['launcher']}"]
     if preset["launcher"] == "local":
         launcher.append(f"hydra.launcher.n_jobs={preset['n_jobs']}")
     join = lambda values: ",".join(str(v) for v in values)  # noqa: E731
     # With an absolute run_dir, Hydra's job folder (sweep.dir / sweep.subdir = run_dir) is the run's own.
     return [
-        sys.executable, str(REPO / SCRIPTS[sweep.algorithm]), "--multirun", *launcher,
+        sys.executable, str(train_script(sweep.algorithm)), "--multirun", *launcher,
         f"hydra.sweep.dir={Path(runs).resolve()}", *run_overrides(preset, sweep.algorithm, runs),
         f"seed={join(sweep.seeds)}", f"model={join(sweep.models)}", f"env.speed_ratio={join(sweep.speed_ratios)}",
     ]
@@ -107,10 +113,11 @@ def run_sweeps(preset: dict, runs: Path) -> list[dict]:
         cmd = command(sweep, preset, runs)
         print("+ " + " ".join(cmd[1:]), flush=True)
         start = time.perf_counter()
-        done = subprocess.run(cmd, cwd=REPO)
+        done = subprocess.run(cmd)
         if done.returncode:
             raise RuntimeError(f"training sweep failed (exit {done.returncode}): {' '.join(cmd)}")
-        timings.append({"command": " ".join(["python", *cmd[1:]]).replace(str(REPO) + "/", ""),
+        shown = ["python", f"train/{sweep.algorithm}.py", *cmd[2:]]  # the script as the checkout names it
+        timings.append({"command": " ".join(shown).replace(str(Path.cwd()) + "/", ""),
                         "runs": len(sweep.runs()), "wall_seconds": time.perf_counter() - start})
         print(f"sweep of {timings[-1]['runs']} run(s) took {timings[-1]['wall_seconds']:.0f} s", flush=True)
     return timings

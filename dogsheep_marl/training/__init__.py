@@ -8,7 +8,7 @@ The building blocks, each in its own module:
 * :mod:`.learners`: one agent group's DQN or DDPG learner;
 * :mod:`.dog`: any dog policy as the collector's dog module;
 * :mod:`.learned`, :mod:`.checkpoint`: trained policies as plain callables, checkpoints;
-* :mod:`.loop`: the training run; :mod:`.results`, :mod:`.plot`, :mod:`.logs`: its outputs.
+* :mod:`.loop`: the training run (graded by :mod:`dogsheep_marl.grading`); :mod:`.plot`, :mod:`.logs`: its outputs.
 
 The entry scripts ``train/dqn.py`` and ``train/ddpg.py`` call :func:`main` with
 the config Hydra composes from ``configs/``.
@@ -20,8 +20,7 @@ from .dog import dog_module, make_dog_policy
 from .envs import make_env
 from .learned import LearnedDog, LearnedPolicy, LearnedSheep
 from .learners import DDPGLearner, DQNLearner, GroupLearner, make_learner
-from .loop import TrainingRun, main, train
-from .results import summary
+from .loop import TrainingRun, main, summary, train
 
 __all__ = [
     "CheckpointError", "DDPGLearner", "DQNLearner", "GroupLearner", "LearnedDog", "LearnedPolicy",

@@ -31,6 +31,7 @@ from gymnasium.spaces import Discrete
 
 from .. import evaluation, rules
 from ..atomic import atomic_write
+from ..errors import CheckpointError  # defined in errors.py; re-exported here
 from ..actions import dog_action_space, sheep_action_space
 from ..params import GameParams
 from . import models
@@ -39,10 +40,6 @@ from .learned import LEARNED_POLICIES, LearnedPolicy
 FORMAT = "dogsheep-marl/training-checkpoint"
 VERSION = 1
 REQUIRED_KEYS = ("format", "version", "group", "model", "params", "config", "policy")
-
-
-class CheckpointError(ValueError):
-    """A checkpoint that is missing, corrupt, of another format, or does not fit."""
 
 
 def save_checkpoint(path: str, payload: dict) -> None:

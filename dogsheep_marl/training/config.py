@@ -3,7 +3,8 @@
 A run is described by one nested mapping (Hydra composes it from ``configs/``;
 tests may pass a plain ``dict``). :func:`resolve_config` resolves it, checks every
 key and returns it read-only together with the :class:`GameParams` it describes.
-A bad value raises :class:`ValueError` naming the key (``model.lr``,
+A bad value raises :class:`~dogsheep_marl.errors.ConfigError` (a
+:class:`ValueError`) naming the key (``model.lr``,
 ``env.speed_ratio``, ...), the value and what is allowed.
 
 Sections:
@@ -32,6 +33,7 @@ from collections.abc import Mapping
 
 from omegaconf import DictConfig, OmegaConf
 
+from ..errors import ConfigError
 from ..params import PARAM_NAMES, GameParams
 from ..policies import DOG_POLICIES
 from .dog import CHECKPOINT_PREFIX
@@ -65,7 +67,7 @@ SECTION_KEYS = {
     "env": ENV_KEYS,
     "collector": ("kind", "frames_per_batch", "workers"),
     "budget": ("train_episodes", "eval_episodes", "eval_every", "periodic_eval_episodes",
-               "checkpoint_every", "log_every"),
+               "checkpoint_every", "log_every", "resolution_error"),
     "logger": ("backend", "progress_bar"),
 }
 TOP_KEYS = ("seed", "eval_seed", "num_threads", "run_dir", "resume", "overwrite", "model") + tuple(SECTION_KEYS)
@@ -75,7 +77,7 @@ RESUMABLE_CHANGES = ("resume", "overwrite", "run_dir", "logger.progress_bar")
 
 
 def _fail(key: str, value, allowed: str):
-    raise ValueError(f"invalid config {key}={value!r}: {allowed}")
+    raise ConfigError(f"invalid config {key}={value!r}: {allowed}")
 
 
 def _is_int(v) -> bool:
@@ -122,10 +124,10 @@ def _check_keys(mapping, allowed, where: str):
     prefix = f"{where}." if where else ""
     unknown = sorted(set(mapping) - set(allowed))
     if unknown:
-        raise ValueError(f"unknown config key(s) {[prefix + k for k in unknown]}; allowed: {sorted(allowed)}")
+        raise ConfigError(f"unknown config key(s) {[prefix + k for k in unknown]}; allowed: {sorted(allowed)}")
     missing = [k for k in allowed if k not in mapping]
     if missing:
-        raise ValueError(f"missing config key(s) {[prefix + k for k in missing]}")
+        raise ConfigError(f"missing config key(s) {[prefix + k for k in missing]}")
 
 
 def game_params(env_cfg: Mapping) -> GameParams:
@@ -133,7 +135,7 @@ def game_params(env_cfg: Mapping) -> GameParams:
     try:
         return GameParams(**{k: env_cfg[k] for k in PARAM_NAMES})
     except ValueError as err:
-        raise ValueError(f"invalid config env: {err}") from None
+        raise ConfigError(f"invalid config env: {err}") from None
 
 
 def _check_env(env) -> GameParams:
@@ -155,7 +157,7 @@ def check_learner_config(model, where: str = "model", extra_keys=()) -> None:
     algorithm, name and hyper-parameters; ``extra_keys`` are allowed besides
     (and checked by the caller)."""
     if "algorithm" not in model:
-        raise ValueError(f"missing config key(s) ['{where}.algorithm']")
+        raise ConfigError(f"missing config key(s) ['{where}.algorithm']")
     m = f"{where}."
     _check_choice(model, m, "algorithm", ALGORITHM_KEYS)
     algorithm = model["algorithm"]
@@ -224,6 +226,7 @@ def _check_sections(cfg):
         _check_int(budget, "budget.", key, 1)
     for key in ("eval_every", "checkpoint_every"):  # 0 turns them off
         _check_int(budget, "budget.", key, 0)
+    _check_bool(budget, "budget.", "resolution_error")
     log = cfg["logger"]
     _check_keys(log, SECTION_KEYS["logger"], "logger")
     _check_choice(log, "logger.", "backend", LOGGERS)
@@ -240,7 +243,7 @@ def plain_config(cfg) -> dict:
     elif isinstance(cfg, Mapping):
         plain = OmegaConf.to_container(OmegaConf.create(dict(cfg)), resolve=True)
     else:
-        raise ValueError(f"config must be a mapping, got {type(cfg).__name__}")
+        raise ConfigError(f"config must be a mapping, got {type(cfg).__name__}")
     plain.pop("hydra", None)
     return plain
 

@@ -18,6 +18,7 @@ from torch import nn
 
 from ..params import GameParams
 from ..policies import DOG_POLICIES, make_policy
+from ..errors import ConfigError
 from .checkpoint import CheckpointError, load_policy
 
 CHECKPOINT_PREFIX = "checkpoint:"
@@ -63,7 +64,7 @@ def make_dog_policy(dog, params: GameParams):
         return policy
     if dog in DOG_POLICIES:
         return make_policy(dog, params)
-    raise ValueError(f"invalid dog={dog!r}: must be one of {sorted(DOG_POLICIES)}, 'checkpoint:PATH' or a callable")
+    raise ConfigError(f"invalid dog={dog!r}: must be one of {sorted(DOG_POLICIES)}, 'checkpoint:PATH' or a callable")
 
 
 def policy_module(policy, group: str, env) -> TensorDictModule:

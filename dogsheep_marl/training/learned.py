@@ -34,6 +34,13 @@ class LearnedPolicy(Policy):
         network.load_state_dict(policy_state["state_dict"])
         return cls(network.eval(), policy_state["architecture"], params)
 
+    @property
+    def reads_relative_state_only(self) -> bool:
+        """Whether the network reads only the relative features ``(rs, Δθ)``
+        (:data:`models.OBSERVATION_FEATURES`), so the oracle's best response to it is exact."""
+        features = self.architecture.get("features")
+        return features is not None and set(features) <= set(models.OBSERVATION_FEATURES["relative"])
+
     def __call__(self, obs):
         given_numpy = not isinstance(obs, torch.Tensor)
         x = torch.as_tensor(np.asarray(obs, np.float32)) if given_numpy else obs.float()

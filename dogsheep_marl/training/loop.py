@@ -16,7 +16,8 @@ One :class:`TrainingRun` trains the sheep group's learner against a fixed dog
    protocol; every ``log_every`` episodes scalars go to the logger; every
    ``checkpoint_every`` episodes, and at the end, a checkpoint is written
    atomically.
-5. At the end, the final greedy sheep is graded (:mod:`.results`) and the run
+5. At the end, the final greedy sheep is graded (:func:`dogsheep_marl.grading.grade`:
+   paired against the oracle of its action set on the same starts) and the run
    directory gets ``results.json``, ``learning_curve.png`` and ``checkpoint.pt``.
 
 **Resuming** (``resume=true``) restores everything a checkpoint holds: networks,
@@ -31,8 +32,10 @@ snapshot: resuming it restarts the games in progress (from fresh seeds).
 accident: without ``resume=true`` or ``overwrite=true`` the run refuses to start,
 and ``resume=true`` refuses a checkpoint made with a different config.
 :func:`train` skips a *finished* run instead (its ``results.json`` made with the
-same config; ``overwrite=true`` trains it again), so rerunning a command or a
-killed sweep redoes nothing that is done.
+same config and the same training code, :func:`dogsheep_marl.provenance.code_hash`;
+``overwrite=true`` trains it again), so rerunning a command or a killed sweep
+redoes nothing that is done. A finished run whose grade is of older grading
+code is re-graded from its checkpoint, not retrained.
 """
 
 from __future__ import annotations
@@ -53,10 +56,11 @@ from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector, MultiSyncCollector
 from tqdm import tqdm
 
-from .. import evaluation
+from .. import evaluation, grading
+from ..provenance import code_hash, provenance
 from ..rules import Outcome
-from . import results as grading
 from ..atomic import write_json
+from ..errors import ConfigError
 from .checkpoint import read_checkpoint, save_checkpoint, start_from_checkpoint
 from .config import config_differences, resolve_config
 from .dog import dog_module
@@ -188,7 +192,7 @@ class TrainingRun:
                     os.unlink(path)
             return None
         if exists and not self.cfg.resume:
-            raise ValueError(f"invalid config resume=False: run_dir {self.run_dir!r} already holds a checkpoint; "
+            raise ConfigError(f"invalid config resume=False: run_dir {self.run_dir!r} already holds a checkpoint; "
                              "pass resume=true to continue it, overwrite=true to start again, or another run_dir")
         os.makedirs(self.run_dir, exist_ok=True)
         if not exists:
@@ -197,7 +201,7 @@ class TrainingRun:
         changed = config_differences(saved["config"], self.plain_cfg)
         if changed:
             details = ", ".join(f"{key}: {old!r} -> {new!r}" for key, old, new in changed)
-            raise ValueError(f"cannot resume {self.checkpoint_path!r}: it was made with a different config ({details}); "
+            raise ConfigError(f"cannot resume {self.checkpoint_path!r}: it was made with a different config ({details}); "
                              "use another run_dir for a different config")
         return saved
 
@@ -331,8 +335,14 @@ class TrainingRun:
         start = time.perf_counter()
         p, cfg = self.progress, self.cfg
         sheep = LearnedSheep(self.learner.policy_network, self.learner.architecture(), self.params)
-        graded = grading.grade(sheep, self.dog_policy, self.params, cfg.budget.eval_episodes, cfg.eval_seed,
-                               against_scripted_dog=cfg.env.dog == "scripted")
+        oracle_dog = None
+        if cfg.env.dog != "scripted" and grading.reads_relative_state_only(self.dog_policy):
+            from ..analysis.oracle import dog_from_policy
+
+            oracle_dog = dog_from_policy(self.dog_policy, self.params)
+        graded = grading.grade(sheep, self.params, self.dog_policy, cfg.budget.eval_episodes, cfg.eval_seed,
+                               oracle_dog=oracle_dog, resolution_error=cfg.budget.resolution_error,
+                               cache=oracle_dog is None)
         results = {
             "model": cfg.model.name,
             "algorithm": cfg.model.algorithm,
@@ -344,21 +354,19 @@ class TrainingRun:
             "updates": self.learner.updates,
             "wall_seconds": p.wall_seconds + time.perf_counter() - start,
             "train_wall_seconds": p.wall_seconds,
-            **graded,
+            "grade": graded,
             "dog": cfg.env.dog,
             "params": self.params.as_dict(),
             "config": self.plain_cfg,
             "learning_curve": p.history,
-            "run_dir": self.run_dir,
-            "checkpoint": self.checkpoint_path,
-            "provenance": grading.provenance(),
+            "checkpoint": CHECKPOINT,  # in the run directory; no machine path is recorded
+            "provenance": provenance(),
         }
-        learning_curve(os.path.join(self.run_dir, CURVE), p.history, results["oracle_escape_rate"],
-                       results["oracle_same_starts"], results["baselines"]["straight"],
+        learning_curve(os.path.join(self.run_dir, CURVE), p.history, graded,
                        f"{cfg.model.name} at speed ratio {self.params.speed_ratio:g}, seed {cfg.seed}")
         write_json(os.path.join(self.run_dir, RESULTS), results)
         if self.logger is not None:
-            self.logger.log_scalar("final/escape_rate", graded["eval"]["escape_rate"], step=p.episodes)
+            self.logger.log_scalar("final/escape_rate", graded["escape_rate"], step=p.episodes)
         return results
 
     def run(self) -> dict:
@@ -391,18 +399,42 @@ def train(cfg) -> dict:
     resolved, _ = resolve_config(cfg)
     done = None if resolved.overwrite else finished_results(resolved)
     if done is not None:
-        print(f"{resolved.run_dir}: already finished with this config (results.json); skipping it "
+        hashes = done.get("provenance", {}).get("code_hash", {})
+        if hashes.get("training") != code_hash("training"):
+            print(f"{resolved.run_dir}: finished, but by other training code; training it again")
+            return TrainingRun(OmegaConf.merge(cfg, {"overwrite": True})).run()
+        if hashes.get("grade") != code_hash("grade"):
+            print(f"{resolved.run_dir}: finished, graded by other grading code; grading its checkpoint again")
+            return TrainingRun(OmegaConf.merge(cfg, {"resume": True})).run()
+        print(f"{resolved.run_dir}: already finished with this config and code (results.json); skipping it "
               "(overwrite=true trains it again)")
         return done
     return TrainingRun(cfg).run()
 
 
+def summary(results: dict) -> str:
+    """The graded result in a few lines, as the training scripts print it
+    (the same numbers as ``results.json``, the report and ``dogsheep evaluate``)."""
+    params = results["params"]
+    lines = [
+        f"{results['model']} ({results['algorithm']}, sheep_action={params['sheep_action']}) "
+        f"at speed ratio {results['speed_ratio']:g}, seed {results['seed']}: "
+        f"{results['train_episodes']} training episodes, {results['train_frames']} frames, "
+        f"{results['wall_seconds']:.0f} s",
+        *grading.format_grade(results["grade"]),
+    ]
+    return "\n".join(lines)
+
+
 def main(cfg) -> dict:
     """What the entry scripts run: train, print the graded summary, and turn a
-    bad config or checkpoint into a one-line error instead of a traceback."""
+    bad config or checkpoint into a one-line error instead of a traceback
+    (any other error keeps its traceback)."""
+    from ..errors import USER_ERRORS  # ConfigError, CheckpointError, OracleTooLarge
+
     try:
         results = train(cfg)
-    except ValueError as err:
+    except USER_ERRORS as err:
         raise SystemExit(f"error: {err}") from None
-    print(grading.summary(results))
+    print(summary(results))
     return results

@@ -11,13 +11,12 @@ import matplotlib.pyplot as plt  # noqa: E402
 from ..atomic import atomic_write  # noqa: E402
 
 
-def learning_curve(path: str, history: dict, oracle: float | None, oracle_same_starts: float | None,
-                   straight: float, title: str) -> None:
+def learning_curve(path: str, history: dict, grade: dict, title: str) -> None:
     """Write a PNG of the greedy evaluations (with their 95% intervals) and the
     exploring training escape rate, with lines for the straight sheep and, if
-    known, the oracle: its escape probability, and its escape rate on the
-    evaluation's start states (what the greedy points can be compared with
-    without sampling noise)."""
+    the grade has one, the oracle on the final grade's start states (what the
+    final grade compares with, without sampling noise) and its robust part
+    (margin > 2 distance units)."""
     fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
     train = history["train"]
     if train:
@@ -28,10 +27,12 @@ def learning_curve(path: str, history: dict, oracle: float | None, oracle_same_s
         x = [r["episodes"] for r in evals]
         ax.fill_between(x, [r["ci_low"] for r in evals], [r["ci_high"] for r in evals], color="C0", alpha=0.2, lw=0)
         ax.plot(x, [r["escape_rate"] for r in evals], "o-", color="C0", ms=3, label="greedy evaluation (95% CI)")
-    if oracle is not None:
-        ax.axhline(oracle, color="C2", ls="--", label=f"oracle, escape probability {oracle:.3f}")
-    if oracle_same_starts is not None:
-        ax.axhline(oracle_same_starts, color="C2", ls=":", lw=1, label=f"oracle on the final evaluation's starts {oracle_same_starts:.3f}")
+    if grade["oracle_escape_rate"] is not None:
+        ax.axhline(grade["oracle_escape_rate"], color="C2", ls="--",
+                   label=f"oracle on the final grade's starts {grade['oracle_escape_rate']:.3f}")
+        robust = grade["robust"]["2"]["ceiling"]
+        ax.axhline(robust, color="C2", ls=":", lw=1, label=f"oracle, margin > 2 (robust part) {robust:.3f}")
+    straight = grade["baselines"]["straight"]
     ax.axhline(straight, color="C3", ls=":", label=f"straight sheep {straight:.3f}")
     ax.set_xlabel("training episodes")
     ax.set_ylabel("escape rate")

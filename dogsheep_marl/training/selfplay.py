@@ -32,7 +32,7 @@ Either side may start from a checkpoint (``selfplay.dog_init``,
 ``train/dqn.py`` against the scripted dog. The run writes ``dog.pt`` and
 ``sheep.pt`` (training checkpoints, loadable by :func:`.checkpoint.load_policy`,
 as ``env.dog=checkpoint:PATH`` of the scripted-dog training and as its ``init``),
-``results.json`` and ``selfplay_curve.png`` (:mod:`.grading`). Every
+``results.json`` and ``selfplay_curve.png`` (:mod:`dogsheep_marl.grading`). Every
 ``eval_every`` episodes both greedy policies are graded on
 ``periodic_eval_episodes`` starts.
 """
@@ -50,12 +50,12 @@ from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torchrl.collectors import Collector
 from tqdm import tqdm
 
-from .. import evaluation
+from .. import evaluation, grading
 from ..policies import ScriptedDog
-from . import grading
+from ..provenance import provenance
 from . import loop as training
-from . import results as sheep_results
 from ..atomic import write_json
+from ..errors import ConfigError
 from .checkpoint import save_checkpoint, start_from_checkpoint
 from .dog import CHECKPOINT_PREFIX, make_dog_policy
 from .envs import make_env
@@ -128,7 +128,7 @@ class SelfPlayRun:
         """Refuse to overwrite a run's outputs unless ``overwrite=true``."""
         found = [name for name in OWNED if os.path.exists(os.path.join(self.run_dir, name))]
         if found and not self.cfg.overwrite:
-            raise ValueError(f"invalid config overwrite=False: run_dir {self.run_dir!r} already holds {found}; "
+            raise ConfigError(f"invalid config overwrite=False: run_dir {self.run_dir!r} already holds {found}; "
                              "pass overwrite=true to start again, or another run_dir")
         for name in found:
             path = os.path.join(self.run_dir, name)
@@ -301,10 +301,10 @@ class SelfPlayRun:
             "budget": budget, "logger": {"backend": "none", "progress_bar": cfg["logger"]["progress_bar"]},
         }
         trained = training.TrainingRun(run).run()
-        ev = trained["eval"]
+        ev = trained["grade"]
         return {"method": f"trained {cfg['model']['algorithm']} sheep ({budget['train_episodes']} episodes)",
-                "escape_rate": ev["escape_rate"], "ci_low": ev["ci_low"], "ci_high": ev["ci_high"],
-                "run_dir": trained["run_dir"]}
+                "escape_rate": ev["escape_rate"], "ci_low": ev["escape_ci_low"], "ci_high": ev["escape_ci_high"],
+                "run_dir": BEST_RESPONSE_DIR}
 
     def grade(self) -> dict:
         """Grade the final greedy dog and sheep beside the reference dog; write
@@ -314,7 +314,8 @@ class SelfPlayRun:
         dog = grading.grade_dog(self.greedy("dog"), self.params, n, seed)
         if dog["best_response"] is None:
             dog["best_response"] = self._trained_best_response()
-        sheep = grading.grade_sheep(self.greedy("sheep"), self.params, n, seed)
+        sheep = grading.grade(self.greedy("sheep"), self.params, None, n, seed,
+                              resolution_error=cfg.budget.resolution_error)
         reference = self.reference_grade(n)
         results = {
             "kind": "selfplay",
@@ -329,17 +330,16 @@ class SelfPlayRun:
             "dog": {"model": cfg.dog_model.name, "algorithm": cfg.dog_model.algorithm,
                     "observation": cfg.dog_model.observation, "updates": self.learners["dog"].updates,
                     "trained_episodes": self.trained_episodes["dog"],
-                    "checkpoint": os.path.join(self.run_dir, CHECKPOINTS["dog"]), **dog},
+                    "checkpoint": CHECKPOINTS["dog"], **dog},
             "sheep": {"model": cfg.model.name, "algorithm": cfg.model.algorithm, "updates": self.learners["sheep"].updates,
                       "trained_episodes": self.trained_episodes["sheep"],
-                      "checkpoint": os.path.join(self.run_dir, CHECKPOINTS["sheep"]), **sheep},
+                      "checkpoint": CHECKPOINTS["sheep"], "grade": sheep},
             "reference_dog": {"dog": cfg.env.dog, **reference},
-            "targets": grading.targets(dog, reference, sheep),
+            "targets": grading.selfplay_targets(dog, reference, sheep),
             "learning_curve": p.history,
             "params": self.params.as_dict(),
             "config": self.plain_cfg,
-            "run_dir": self.run_dir,
-            "provenance": sheep_results.provenance(),
+            "provenance": provenance(),
         }
         selfplay_curve(os.path.join(self.run_dir, CURVE), p.history, results,
                        f"self-play at speed ratio {self.params.speed_ratio:g}, seed {cfg.seed}")
@@ -380,21 +380,20 @@ def summary(results: dict) -> str:
     if tg["dog_extra_escapes"] is not None:
         lines.append(f"  dog concedes {100 * tg['dog_extra_escapes']:+.1f} points vs the reference "
                      f"(target <= {100 * tg['dog_target']:.0f}: {'met' if tg['dog_target_met'] else 'not met'})")
-    ev = sheep["eval"]
-    lines.append(f"  sheep {sheep['model']} ({sheep['algorithm']}) vs the scripted dog: escape rate {ev['escape_rate']:.3f} "
-                 f"[{ev['ci_low']:.3f}, {ev['ci_high']:.3f}], oracle {sheep['oracle_escape_rate']:.3f} -> "
-                 f"{100 * sheep['fraction_of_oracle']:.1f}% (target {100 * tg['sheep_target']:.0f}%: "
-                 f"{'met' if tg['sheep_target_met'] else 'not met'})")
-    lines.append(f"  run directory: {results['run_dir']}")
+    lines.append(f"  sheep {sheep['model']} ({sheep['algorithm']}) against the scripted dog:")
+    lines += grading.format_grade(sheep["grade"], indent="    ")
     return "\n".join(lines)
 
 
 def main(cfg) -> dict:
     """What ``train/selfplay.py`` runs: train, print the summary, and turn a bad
-    config or checkpoint into a one-line error."""
+    config or checkpoint into a one-line error (any other error keeps its
+    traceback)."""
+    from ..errors import USER_ERRORS  # ConfigError, CheckpointError, OracleTooLarge
+
     try:
         results = train(cfg)
-    except ValueError as err:
+    except USER_ERRORS as err:
         raise SystemExit(f"error: {err}") from None
     print(summary(results))
     return results

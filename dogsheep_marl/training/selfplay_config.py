@@ -22,6 +22,7 @@ from collections.abc import Mapping
 
 from omegaconf import DictConfig, OmegaConf
 
+from ..errors import ConfigError
 from ..params import GameParams
 from .config import (
     _check_choice,
@@ -84,11 +85,11 @@ def _check_dog_model(model: Mapping, params: GameParams):
 
 def resolve_selfplay_config(cfg) -> tuple[DictConfig, GameParams]:
     """Resolve and check a self-play config; returns it read-only with its game
-    parameters. A bad value raises ``ValueError`` naming its key."""
+    parameters. A bad value raises ``ConfigError`` naming its key."""
     plain = plain_config(cfg)
     for key in ("dog_model", "selfplay"):
         if key not in plain:
-            raise ValueError(f"missing config key(s) [{key!r}]")
+            raise ConfigError(f"missing config key(s) [{key!r}]")
         if not isinstance(plain[key], Mapping):
             _fail(key, plain[key], "must be a mapping")
     dog_model, selfplay = plain.pop("dog_model"), plain.pop("selfplay")

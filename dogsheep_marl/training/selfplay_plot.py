@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .grading import NAMED_SHEEP, SHEEP_TARGET_FRACTION, conceded
+from ..grading import NAMED_SHEEP, TARGETS, conceded
 from ..atomic import atomic_write
 from .plot import plt
 
@@ -31,20 +31,21 @@ def selfplay_curve(path: str, history: dict, results: dict, title: str) -> None:
         colour = f"C{i}"
         if rows:
             ax_dog.plot(x, [r["dog_against_named_sheep"][name] for r in rows], "-", color=colour, lw=1, label=f"{name} sheep")
-        ax_dog.axhline(reference["against_named_sheep"][name], color=colour, ls="--", lw=0.8)
+        if name in reference["against_named_sheep"]:
+            ax_dog.axhline(reference["against_named_sheep"][name], color=colour, ls="--", lw=0.8)
     ax_dog.set_title("learned dog: escapes conceded (dashed: reference dog)", fontsize=9)
     ax_dog.set_ylabel("escape rate")
 
-    sheep = results["sheep"]
+    sheep = results["sheep"]["grade"]
     if rows:
         ax_sheep.fill_between(x, [r["sheep_ci_low"] for r in rows], [r["sheep_ci_high"] for r in rows],
                               color="C0", alpha=0.2, lw=0)
         ax_sheep.plot(x, [r["sheep_escape_rate"] for r in rows], "o-", color="C0", ms=3,
                       label="greedy sheep vs scripted dog (95% CI)")
     oracle = sheep["oracle_escape_rate"]
-    ax_sheep.axhline(oracle, color="C2", ls="--", label=f"oracle {oracle:.3f}")
-    ax_sheep.axhline(SHEEP_TARGET_FRACTION * oracle, color="C2", ls=":", lw=1,
-                     label=f"{100 * SHEEP_TARGET_FRACTION:.0f}% of the oracle")
+    ax_sheep.axhline(oracle, color="C2", ls="--", label=f"oracle on the final grade's starts {oracle:.3f}")
+    target = TARGETS["fraction_of_oracle"]
+    ax_sheep.axhline(target * oracle, color="C2", ls=":", lw=1, label=f"{100 * target:.0f}% of the oracle")
     ax_sheep.axhline(sheep["baselines"]["straight"], color="C3", ls=":", label="straight sheep")
     ax_sheep.set_title("learned sheep against the scripted dog", fontsize=9)
     for ax in (ax_dog, ax_sheep):

@@ -1,5 +1,8 @@
 # A SLURM cluster: Hydra's submitit launcher, one job (1 CPU) per run.
-# Needs `pip install hydra-submitit-launcher` (not installed here, so untested).
+# Needs the cluster extra: pip install "dogsheep-marl[cluster]" (hydra-submitit-launcher).
+# Its plugin code is tested without a cluster through hydra/launcher=submitit_local (the same
+# launcher with submitit's local executor: tests/test_install.py); what only a real cluster can
+# show (sbatch, partitions, time limits, array jobs) is in docs/reproduce.md.
 #   python train/dqn.py -m hydra/launcher=slurm hydra.launcher.partition=cpu model=dqn,dqn_t seed=0,1,2
 #   python train/reproduce.py paper launcher=slurm
 # Finished runs are skipped and killed ones resume (resume=true), so a sweep can be resubmitted as is.

@@ -1,0 +1,26 @@
+"""Shared fixtures: every test writes its caches into a temporary folder, never into ``$HOME``."""
+
+from __future__ import annotations
+
+import pytest
+
+from dogsheep_marl.analysis import oracle, oracle_cache
+
+
+@pytest.fixture(scope="session")
+def session_cache_dir(tmp_path_factory):
+    """The oracle cache shared by the whole test session (one folder, so a
+    table solved by one test is read back by the next)."""
+    return tmp_path_factory.mktemp("dogsheep-cache")
+
+
+@pytest.fixture(autouse=True)
+def caches_in_tmp(session_cache_dir, monkeypatch):
+    """``$DOGSHEEP_CACHE_DIR`` (the oracle cache, the project's only cache under
+    ``~/.cache``) points into the session's temporary folder, and the limits
+    that a user's environment may set are back at their defaults. A test module
+    may point the cache elsewhere (``tests/test_oracle.py`` gives each test its own)."""
+    monkeypatch.setenv(oracle_cache.ENV_VAR, str(session_cache_dir / "oracle"))
+    for name in (oracle_cache.MAX_MB_ENV, oracle.MAX_MB_ENV, oracle.MAX_SECONDS_ENV):
+        monkeypatch.delenv(name, raising=False)
+    return session_cache_dir

@@ -1,0 +1,77 @@
+"""Provenance: code hashes that ignore comments and docstrings, and no machine path in what ships."""
+
+from __future__ import annotations
+
+import ast
+import re
+import subprocess
+from pathlib import Path
+
+import pytest
+import torch
+
+from dogsheep_marl import provenance
+
+REPO = Path(__file__).resolve().parents[1]
+# Absolute paths of a machine: a POSIX home, root, tmp or work folder, or a Windows drive.
+MACHINE_PATH = re.compile(r"(?<![\w.])(/home/|/root/|/work/|/tmp/|/Users/|[A-Z]:\\\\)")
+
+
+def _digest(source: str) -> str:
+    return ast.dump(provenance._strip_docstrings(ast.parse(source)), include_attributes=False)
+
+
+def test_a_comment_or_docstring_does_not_change_the_code_hash_but_code_does():
+    code = 'def f(x):\n    """Twice x."""\n    return 2 * x\n'
+    assert _digest(code) == _digest('def f(x):  # doubled\n    """Two times x, documented anew."""\n\n    return 2 * x\n')
+    assert _digest(code) != _digest('def f(x):\n    """Twice x."""\n    return 3 * x\n')
+    assert _digest(code) != _digest('def f(x):\n    return "Twice x."\n')  # a returned string is code
+
+
+def test_the_code_hashes_name_the_modules_that_decide_results():
+    hashes = provenance.provenance()["code_hash"]
+    assert set(hashes) == {"training", "grade"} and hashes["training"] != hashes["grade"]
+    for group, names in provenance.CODE_GROUPS.items():
+        assert "rules.py" in names and all((provenance.PACKAGE / n).is_file() for n in names), group
+    assert "grading.py" in provenance.CODE_GROUPS["grade"] and "training/learners.py" in provenance.CODE_GROUPS["training"]
+    with pytest.raises(ValueError, match="code group"):
+        provenance.code_hash("nope")
+
+
+def _committed() -> list[Path]:
+    try:
+        out = subprocess.run(["git", "-C", str(REPO), "ls-files", "-z"], capture_output=True, check=True, text=True)
+    except (OSError, subprocess.CalledProcessError):
+        pytest.skip("not a git checkout")
+    return [REPO / p for p in out.stdout.split("\0") if p]
+
+
+def _strings(value):
+    if isinstance(value, dict):
+        for k, v in value.items():
+            yield from _strings(k)
+            yield from _strings(v)
+    elif isinstance(value, (list, tuple)):
+        for v in value:
+            yield from _strings(v)
+    elif isinstance(value, str):
+        yield value
+
+
+def test_no_committed_file_holds_a_path_of_a_machine():
+    offenders = []
+    for path in _committed():
+        if not path.is_file() or path.suffix in (".png", ".gif") or path.name == Path(__file__).name:
+            continue
+        if path.suffix == ".pt":
+            ckpt = torch.load(path, map_location="cpu", weights_only=True)
+            found = [s for s in _strings({k: v for k, v in ckpt.items() if k != "policy"}) if s.startswith("/") or MACHINE_PATH.search(s)]
+        else:
+            try:
+                text = path.read_text()
+            except UnicodeDecodeError:
+                continue
+            found = MACHINE_PATH.findall(text)
+        if found:
+            offenders.append(f"{path.relative_to(REPO)}: {found[:3]}")
+    assert not offenders, offenders
