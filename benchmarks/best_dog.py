@@ -39,6 +39,7 @@ from dogsheep_marl.rules import Outcome
 ETAS = (1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5)
 ACTION_SETS = ("continuous", "attenuated", "fixed", "discrete")
 SPAWNS = ("uniform_radius", "uniform_area")
+ROBUST = (0.5, 2.0)  # distance units, as grading.MARGINS: [eq. 11, best dog] escape percent with margin above each
 GAIN = 0.01  # distance units: a node where the best dog concedes this much less margin counts as a real gain
 
 
@@ -82,6 +83,9 @@ def compare(scripted, best, n=2048):
         e11, eb = scripted.escape_probability(spawn, n), best.escape_probability(spawn, n)
         out[spawn] = {"eq11_percent": round(100 * e11, 3), "best_percent": round(100 * eb, 3),
                       "difference_points": round(100 * (eb - e11), 3)}
+        for k in ROBUST:  # the escapes whose margin exceeds k: those that survive a DP error that large
+            out[spawn][f"robust_{k:g}"] = [round(100 * scripted.escape_probability(spawn, n, margin_above=k), 3),
+                                           round(100 * best.escape_probability(spawn, n, margin_above=k), 3)]
     esc11, escb = scripted.margin > 0, best.margin > 0
     out["nodes"] = int(differs.size)
     out["dog_differs_nodes"] = int(differs.sum())
@@ -185,12 +189,12 @@ def run_figure(args):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.colors import TwoSlopeNorm
+    from matplotlib.colors import LogNorm
 
-    etas = args.figure_etas
-    fig, axes = plt.subplots(len(etas), 2, figsize=(12, 4.6 * len(etas)), squeeze=False, constrained_layout=True)
-    for row, eta in zip(axes, etas):
-        params = GameParams(speed_ratio=eta, sheep_action=args.figure_sheep, dog_action=args.dog_action)
+    cases = [(name, float(eta)) for name, eta in (case.split(":") for case in args.cases)]
+    fig, axes = plt.subplots(len(cases), 2, figsize=(13, 4.3 * len(cases)), squeeze=False, constrained_layout=True)
+    for row, (action_set, eta) in zip(axes, cases):
+        params = GameParams(speed_ratio=eta, sheep_action=action_set, dog_action=args.dog_action)
         scripted, best, _ = both(params, args.resolution, allow_large=args.allow_large)
         grid = best.grid
         order = np.argsort(grid.dtheta)
@@ -199,17 +203,22 @@ def run_figure(args):
         s11 = oracle._dog_on_grid(oracle.scripted_dog(params), grid)[:, order]
         sb = best.dog_table[:, order]
         gain = (scripted.margin.astype(np.float64) - best.margin)[:, order]
-        shown = np.where((sb != s11) & (gain > GAIN), sb - s11, np.nan)
+        layer, angle = np.nonzero((sb != s11) & (gain > GAIN))
         ax = row[0]
-        image = ax.pcolormesh(dtheta, r, shown, cmap="coolwarm", norm=TwoSlopeNorm(0.0, -2.0, 2.0), shading="nearest")
-        fig.colorbar(image, ax=ax, label="best dog's s − eq. 11's s (where it gains > 0.01)")
-        ax.set_title(f"η = {eta:g}, {args.figure_sheep} sheep: the dogs' actions "
-                     f"({int(np.sum(np.isfinite(shown)))} of {shown.size} nodes differ)")
+        points = ax.scatter(dtheta[angle], r[layer], c=(sb - s11)[layer, angle], cmap="coolwarm", vmin=-2, vmax=2,
+                            s=6, marker="s", linewidths=0)
+        fig.colorbar(points, ax=ax, label="best dog's s − eq. 11's s")
+        ax.set_title(f"{action_set} sheep, η = {eta:g}: nodes where the dogs' actions differ\n"
+                     f"(and the best dog gains > {GAIN} units): {layer.size} of {sb.size}", fontsize=10)
         ax = row[1]
-        positive = np.where(gain > GAIN, gain, np.nan)
-        image = ax.pcolormesh(dtheta, r, positive, cmap="viridis", shading="nearest")
-        fig.colorbar(image, ax=ax, label="margin eq. 11 concedes beyond the best dog's (distance units)")
-        ax.set_title("the margin the best dog takes off; contours: m = 0")
+        shown = np.where(gain > GAIN, gain, np.nan)
+        if np.isfinite(shown).any():
+            image = ax.pcolormesh(dtheta, r, shown, cmap="viridis", shading="nearest",
+                                  norm=LogNorm(GAIN, max(float(np.nanmax(shown)), 2 * GAIN)))
+            fig.colorbar(image, ax=ax, label="m(eq. 11) − m(best dog), distance units")
+        ax.set_title(f"margin the best dog takes off (where > {GAIN}); P(escape), uniform_radius:\n"
+                     f"eq. 11 {100 * scripted.escape_probability('uniform_radius'):.2f}%, "
+                     f"best dog {100 * best.escape_probability('uniform_radius'):.2f}% (DP)", fontsize=10)
         for ax in row:
             ax.contour(dtheta, r, scripted.margin[:, order], levels=[0.0], colors="black", linewidths=1.2)
             ax.contour(dtheta, r, best.margin[:, order], levels=[0.0], colors="orange", linewidths=1.0,
@@ -218,10 +227,10 @@ def run_figure(args):
             ax.set_ylabel("rs / R")
             ax.set_xlim(-math.pi, math.pi)
             ax.set_ylim(0, 1)
-    fig.suptitle("Where the min-max dog differs from eq. 11 (black: eq. 11's escapable-set boundary, "
-                 "orange dashed: the best dog's)")
-    fig.savefig(args.out, dpi=90)
-    emit(part="figure", out=args.out, etas=list(etas), sheep_action=args.figure_sheep)
+    fig.suptitle("The min-max dog against eq. 11 over (Δθ, rs); contours m = 0: eq. 11's escapable set (black), "
+                 "the best dog's (orange, dashed)", fontsize=11)
+    fig.savefig(args.out, dpi=80)
+    emit(part="figure", out=args.out, cases=args.cases)
 
 
 def main():
@@ -237,8 +246,8 @@ def main():
     parser.add_argument("--episodes", type=int, default=20_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--repeats", type=int, default=2)
-    parser.add_argument("--figure-etas", type=float, nargs="+", default=[2.0, 4.0])
-    parser.add_argument("--figure-sheep", default="continuous")
+    parser.add_argument("--cases", nargs="+", default=["continuous:2", "continuous:4", "continuous:4.5", "fixed:4"],
+                        help="figure: SHEEP_ACTION:ETA, one row each")
     parser.add_argument("--out", default="docs/best_dog_difference.png")
     args = parser.parse_args()
     parts = {"table": run_table, "refinement": run_refinement, "rollout": run_rollout, "timing": run_timing,

@@ -1,4 +1,4 @@
-# Self-play: a learning dog against a learning sheep (issue 6).
+# Self-play: a learning dog against a learning sheep.
 #   python train/selfplay.py                                  # DQN dog vs DQN sheep at speed ratio 2
 #   python train/selfplay.py dog_model=ddpg model=ddpg        # DDPG dog (continuous) vs DDPG sheep
 #   python train/selfplay.py selfplay.schedule=alternating selfplay.phase_episodes=250

@@ -18,14 +18,40 @@ def _umask() -> int:
     return mask
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    return True
+
+
+def _remove_stale(directory: str, prefix: str) -> None:
+    """Remove the temporary files a killed writer of the same file left behind
+    (named ``<prefix><pid>-…``, their writer no longer running)."""
+    for name in os.listdir(directory):
+        if not name.startswith(prefix):
+            continue
+        pid = name[len(prefix):].split("-", 1)[0]
+        if pid.isdigit() and int(pid) != os.getpid() and not _alive(int(pid)):
+            with contextlib.suppress(OSError):
+                os.unlink(os.path.join(directory, name))
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike):
     """Yield a temporary path beside ``path``; on success it replaces ``path``
-    (``os.replace`` is atomic on one file system), on failure it is removed."""
+    (``os.replace`` is atomic on one file system), on failure it is removed.
+    The temporary file is named ``.tmp-<name>.<pid>-…``; one that a killed
+    process left is removed by the next write of the same file."""
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=os.path.splitext(path)[1])
+    prefix = f".tmp-{os.path.basename(path)}."
+    _remove_stale(directory, prefix)
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=f"{prefix}{os.getpid()}-", suffix=os.path.splitext(path)[1])
     os.close(fd)
     try:
         yield tmp

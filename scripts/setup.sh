@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Creates .venv and installs the project with its test and render extras.
-# torch is installed first, by exact version, so that pip takes the CPU wheel
-# (any other spelling, or letting torchrl pull torch in, downloads a CUDA build).
+# torch is installed first, by exact version, unless the venv already has it: where the
+# index offers a CPU wheel for that pin (as on the CI machines) pip takes it; elsewhere
+# install the CPU build first (README, "Two commands").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}

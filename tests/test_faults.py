@@ -473,6 +473,18 @@ def _landed(seen: list, before: dict, after: dict) -> str:
     return f"training, {after['episodes']} episodes on disk (the run had {before['episodes']} when started)"
 
 
+def _filled(state, length=None):
+    """A state with every replay storage cut to its filled rows: the rows past a
+    ``LazyTensorStorage``'s length are allocated, never written, and hold whatever
+    memory they were given, in the killed run as in the unkilled one."""
+    if isinstance(state, dict):
+        length = state.get("_len", length) if isinstance(state.get("_len"), int) else length
+        return {k: _filled(v, length) for k, v in state.items()}
+    if isinstance(state, torch.Tensor) and length is not None and state.ndim and state.shape[0] > length:
+        return state[:length]
+    return state
+
+
 def _assert_tensors_equal(a, b, where: str):
     if isinstance(a, torch.Tensor):
         assert isinstance(b, torch.Tensor) and torch.equal(a, b), where
@@ -524,6 +536,8 @@ def test_a_run_killed_at_five_random_points_resumes_to_the_unkilled_result(tmp_p
                                                       + ("inside the next" if kind == "inside" else f"{delay:.2f} s later"),
                          "landed": _landed(seen, before, after), **after})
         assert after["episodes"] >= before["episodes"]  # a kill never loses a finished checkpoint
+    for entry in landings:
+        print(entry)
     final_seen, code = _run_and_kill(run_dir, tmp_path / "killed.log", trigger=("never",), delay=0)
     assert code == 0, (tmp_path / "killed.log").read_text()[-3000:]
     ref = json.loads((ref_dir / "results.json").read_text())
@@ -531,14 +545,13 @@ def test_a_run_killed_at_five_random_points_resumes_to_the_unkilled_result(tmp_p
     assert {k: got[k] for k in DECIDED} == {k: ref[k] for k in DECIDED}
     a, b = read_checkpoint(str(run_dir / "checkpoint.pt")), read_checkpoint(str(ref_dir / "checkpoint.pt"))
     for key in ("policy", "learner", "rng", "env"):
-        _assert_tensors_equal(a[key], b[key], key)
+        _assert_tensors_equal(_filled(a[key]), _filled(b[key]), key)
     _assert_tensors_equal({k: v for k, v in a["progress"].items() if k != "wall_seconds"},
                           {k: v for k, v in b["progress"].items() if k != "wall_seconds"}, "progress")
     assert any("inside a checkpoint write" in entry["landed"] for entry in landings)
-    # What the kills leave behind: a write cut short leaves its temporary file (never read, never cleaned up).
+    # Nothing half-written is left behind: a write cut short leaves its temporary file, and the
+    # next write of the same file (the resumed run's checkpoints) removes it.
     leftovers = {p.name for p in run_dir.iterdir()} - {p.name for p in ref_dir.iterdir()}
-    assert all(name.startswith(".tmp-") for name in leftovers)
-    for entry in landings:
-        print(entry)
+    assert not leftovers, leftovers
     print(f"unkilled run, 5 kills and the resumed run: {time.perf_counter() - start:.0f} s "
           f"(unkilled run: {ref_writes} checkpoint writes); left behind: {sorted(leftovers)}")

@@ -1,7 +1,7 @@
 """Self-play (dogsheep_marl.training.selfplay): both sides learn, freezing, pools, checkpoints, configs.
 
 Runs are tiny (at most two hundred short episodes) so the file stays well under a minute
-on two shared cores; they show the machinery works, not the issue's results.
+on two shared cores; they show the machinery works, not the documented results.
 """
 
 from __future__ import annotations
@@ -60,7 +60,7 @@ def changed(before, learner) -> bool:
 
 
 class RandomDog:
-    """A dog drawing stay, +1 or −1 uniformly every step (the comparison the issue names)."""
+    """A dog drawing stay, +1 or −1 uniformly every step."""
 
     def __init__(self):
         self.rng = np.random.default_rng(0)

@@ -55,6 +55,14 @@ best response to *that* frozen dog. Against the real, time-varying dog it is
 neither an upper nor a lower bound in general; play the oracle sheep against
 the real dog (:func:`dogsheep_marl.evaluation.play`) to measure what it
 actually achieves, which bounds the best response from below.
+
+**The best dog.** :func:`solve_best_dog` solves the min-max margin DP, ``m(x) =
+min over dog candidates of max over sheep actions of min(gap, m(x'))``, by the
+same sweep: the best stationary deterministic dog reading ``(rs, Δθ)`` against a
+sheep that knows its rule (:class:`MinMaxDog` evaluates it between nodes by the
+same one-step look-ahead; :class:`BestDog` is its policy). ``docs/game_value.md``
+has the game's value beside eq. 11's, and where the DP's min-max value can be
+trusted (roll-outs, robust margins).
 """
 
 from __future__ import annotations
