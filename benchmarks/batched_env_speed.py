@@ -38,7 +38,7 @@ import warnings
 import torch
 
 from dogsheep_marl import rules
-from dogsheep_marl.analysis.regions import region
+from dogsheep_marl.rules import region
 from dogsheep_marl.envs.batched import BatchedDogSheepEnv, float32_columns
 from dogsheep_marl.ops import torch_ops
 from dogsheep_marl.params import GameParams

@@ -11,11 +11,13 @@ table row each; ``--json`` writes the same numbers.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import sys
 
 from . import evaluation
 from .atomic import write_json
+from .errors import USER_ERRORS, ConfigError
 from .params import GameParams
 from .rules import Outcome
 from .policies import DOG_POLICIES, SHEEP_POLICIES, make_policy
@@ -82,6 +84,20 @@ def _make_dog(name: str, params: GameParams):
     return make_policy(name, params)
 
 
+@contextlib.contextmanager
+def _input(what: str):
+    """Turn a ``ValueError`` raised while reading the command line's input (game
+    parameters, policy names, paths, checkpoints) into a :class:`ConfigError`,
+    printed as one line; a ``ValueError`` raised later, while the work runs, is a
+    bug and keeps its traceback."""
+    try:
+        yield
+    except USER_ERRORS:
+        raise
+    except ValueError as err:
+        raise ConfigError(str(err)) from err
+
+
 def _sheep_names(text: str) -> list[str]:
     names = [s.strip() for s in text.split(",") if s.strip()]
     if not names:
@@ -90,13 +106,38 @@ def _sheep_names(text: str) -> list[str]:
     return names
 
 
+DEFAULT_SHEEP = "straight,random,kinematic,tangent,oracle"
+
+
+def _leave_out_a_large_oracle(args, params: GameParams, names: list[str]) -> None:
+    """With the default sheep list, leave the oracle (its row and every row's
+    oracle columns) out when its estimated cost is over the limit, and say so."""
+    from .analysis import oracle
+
+    try:
+        oracle.check_cost(params)
+    except USER_ERRORS as err:
+        names.remove("oracle")
+        args.no_oracle = True
+        print(f"dogsheep: the oracle is left out of this table: {err}", file=sys.stderr)
+
+
 def run_evaluate(args) -> dict:
     """Grade every listed sheep (:func:`dogsheep_marl.grading.grade`) in its own
     game: the command line's, or for a checkpoint the game it was trained in."""
     from . import grading
 
-    params = _game_params(args)
-    names = _sheep_names(args.sheep)
+    with _input("evaluate"):
+        params = _game_params(args)
+        names = _sheep_names(args.sheep or DEFAULT_SHEEP)
+        if args.sheep is None and not args.no_oracle:
+            _leave_out_a_large_oracle(args, params, names)
+        if args.episodes < 1:
+            raise ValueError(f"invalid --episodes (n_episodes) {args.episodes}: must be an integer >= 1")
+        players = {}
+        for name in names:
+            sheep, sheep_params = _make_sheep(name, params)
+            players[name] = (sheep, sheep_params, _make_dog(args.dog, sheep_params))
     rows = {}
     iterator = names
     if len(names) > 1 and not args.quiet:
@@ -104,8 +145,7 @@ def run_evaluate(args) -> dict:
 
         iterator = tqdm(names, desc="grading", unit="policy", file=sys.stderr)
     for name in iterator:
-        sheep, sheep_params = _make_sheep(name, params)
-        dog = _make_dog(args.dog, sheep_params)
+        sheep, sheep_params, dog = players[name]
         rows[name] = grading.grade(sheep, sheep_params, dog, args.episodes, args.seed, backend=args.backend,
                                    oracle=not args.no_oracle, resolution_error=args.resolution_error, baselines=False)
         rows[name]["params"] = sheep_params.as_dict()
@@ -157,8 +197,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dogsheep", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     ev = sub.add_parser("evaluate", help="escape rates of sheep policies against a dog")
-    ev.add_argument("--sheep", default="straight,random,kinematic,tangent,oracle",
-                    help="comma-separated: named sheep, 'oracle', or 'checkpoint:PATH'")
+    ev.add_argument("--sheep", default=None,
+                    help=f"comma-separated: named sheep, 'oracle', or 'checkpoint:PATH' (default {DEFAULT_SHEEP}; "
+                         "the oracle is left out of the default when its estimated cost is over the limit)")
     ev.add_argument("--no-oracle", action="store_true",
                     help="skip the oracle's columns (it solves the oracle for each action set)")
     ev.add_argument("--resolution-error", action="store_true",
@@ -203,23 +244,27 @@ def build_parser() -> argparse.ArgumentParser:
 def run_plot(args) -> str:
     from .analysis import plots
 
-    if not args.out.lower().endswith(".png"):
-        raise ValueError(f"invalid output path {args.out!r}: must end in .png")
-    if args.command == "fig2":
-        plots.plot_fig2(_game_params(args), args.out)
+    with _input("plot"):
+        if not args.out.lower().endswith(".png"):
+            raise ValueError(f"invalid output path {args.out!r}: must end in .png")
+        params = _game_params(args)
+        sheep = None if args.command == "fig2" else _make_sheep(args.sheep, params)
+    if sheep is None:
+        plots.plot_fig2(params, args.out)
     else:
-        sheep, params = _make_sheep(args.sheep, _game_params(args))
-        plots.plot_escape_map(sheep, params, args.out)
+        plots.plot_escape_map(*sheep, args.out)
     return f"wrote {args.out}"
 
 
 def run_record(args) -> str:
     from .recording import play_frames, save_gif
 
-    if not args.out.lower().endswith(".gif"):
-        raise ValueError(f"invalid output path {args.out!r}: must end in .gif")
-    sheep, params = _make_sheep(args.sheep, _game_params(args))
-    frames, info = play_frames(sheep, _make_dog(args.dog, params), params, seed=args.seed)
+    with _input("record"):
+        if not args.out.lower().endswith(".gif"):
+            raise ValueError(f"invalid output path {args.out!r}: must end in .gif")
+        sheep, params = _make_sheep(args.sheep, _game_params(args))
+        dog = _make_dog(args.dog, params)
+    frames, info = play_frames(sheep, dog, params, seed=args.seed)
     save_gif(frames, args.out, fps=args.fps)
     outcome = Outcome(info["outcome"]).name.lower()
     return f"wrote {args.out}: {len(frames) - 1} steps, {outcome}"
@@ -281,7 +326,7 @@ def main(argv=None) -> int:
             print(run_record(args))
         else:
             print(run_plot(args))
-    except ValueError as err:
+    except USER_ERRORS as err:  # bad input; any other error is a bug and keeps its traceback
         parser.exit(2, f"dogsheep: error: {err}\n")
     return 0
 

@@ -28,7 +28,6 @@ import math
 import numpy as np
 
 from . import rules
-from .analysis.regions import region
 from .ops import NUMPY
 from .params import GameParams
 from .rules import Outcome, Region
@@ -89,7 +88,7 @@ def play(sheep, dog, params: GameParams, starts, backend: str = "numpy"):
     n = rs.shape[0]
     r_birth = rs.copy()
     t = np.zeros(n, np.int64)
-    birth = region(rs, rules.relative_angle(ts, td, NUMPY), p, NUMPY).astype(np.int64)
+    birth = rules.region(rs, rules.relative_angle(ts, td, NUMPY), p, NUMPY).astype(np.int64)
     code_out = np.zeros(n, np.int64)
     length = np.zeros(n, np.int64)
     ret = np.zeros(n, np.float64)

@@ -148,6 +148,23 @@ def step(rs, theta_s, theta_d, t, r_birth, delta, s, p: GameParams, xp):
     return rs2, ts2, td2, t2, code, sheep_reward(code, t2, r_birth, p, xp)
 
 
+def in_m1(rs, dtheta, p: GameParams, xp):
+    """Eq. 13: ``M1 = {r0 ≤ rs < R, |Δθ| ≤ (R − rs)·Vd/(vs·R)}``, where the dog
+    reaches the sheep's exit point first whatever the sheep does."""
+    outer = xp.logical_and(rs >= p.r0, rs < p.radius)
+    return xp.logical_and(outer, xp.abs(dtheta) <= (p.radius - rs) * p.speed_ratio / p.radius)
+
+
+def region(rs, dtheta, p: GameParams, xp):
+    """The :class:`Region` code of a state (paper §4, Fig. 2): M0 (``rs < r0``),
+    M1 (eq. 13) or Mr∖M1; every env reports it as the birth region."""
+    return xp.where(
+        rs < p.r0,
+        int(Region.M0),
+        xp.where(in_m1(rs, dtheta, p, xp), int(Region.M1), int(Region.MR_MINUS_M1)),
+    )
+
+
 def start_from_uniforms(u_r, u_theta_s, u_theta_d, p: GameParams, xp):
     """The starting ``(rs, θs, θd)`` from three U[0, 1) draws, in the spec's
     order: ``rs`` by the spawn rule, then ``θs`` and ``θd`` uniform on [−π, π)."""

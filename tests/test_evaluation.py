@@ -223,3 +223,15 @@ def test_cli_bad_input_names_what_is_wrong(argv, message, capsys):
         cli.main(["evaluate", "--quiet", *argv])
     assert exit_info.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def test_cli_keeps_the_traceback_of_an_error_that_is_not_bad_input(monkeypatch):
+    """Bad input is a one-line error; a ValueError raised while the work runs is a bug and is not hidden."""
+    from dogsheep_marl import grading
+
+    def broken(*args, **kwargs):
+        raise ValueError("a bug deep in the grade")
+
+    monkeypatch.setattr(grading, "grade", broken)
+    with pytest.raises(ValueError, match="a bug deep in the grade"):
+        cli.main(["evaluate", "--quiet", "--episodes", "10", "--sheep", "straight", "--no-oracle"])

@@ -18,7 +18,7 @@ import pytest
 
 from dogsheep_marl import GameParams, Region
 from dogsheep_marl.analysis import kinematics as kin
-from dogsheep_marl.analysis import regions
+from dogsheep_marl import rules as regions  # the regions are rules (eq. 13)
 from dogsheep_marl.ops import NUMPY
 from dogsheep_marl.policies import kinematic_deflection, scripted_dog_fraction
 from dogsheep_marl.rules import move_dog, move_sheep, relative_angle, start_from_uniforms

@@ -29,7 +29,7 @@ from scipy.optimize import brentq
 from ..ops import NUMPY, SCALAR
 from ..params import SHEEP_SPAWNS, GameParams
 from ..rules import wrap
-from .regions import in_m1, region
+from ..rules import in_m1, region
 
 __all__ = [
     "eq15_met",

@@ -15,7 +15,7 @@ from ..params import GameParams
 from ..policies import ScriptedDog
 from ..rules import Outcome, Region
 from .oracle import dog_from_policy, solve
-from .regions import region
+from ..rules import region
 
 REGION_COLOURS = {Region.M0: "#8fd18f", Region.M1: "#e88a8a", Region.MR_MINUS_M1: "#8fb4e8"}
 OUTCOME_COLOURS = {Outcome.CAPTURED: "#e88a8a", Outcome.ESCAPED: "#8fb4e8", Outcome.TRUNCATED: "#f2d16b"}

@@ -27,7 +27,7 @@ from torchrl.envs import EnvBase
 
 from .. import rules
 from ..actions import dog_action_space, sheep_action_space
-from ..analysis.regions import region
+from ..rules import region
 from ..ops import torch_ops
 from ..params import PARAM_NAMES, GameParams
 from ..rules import Outcome

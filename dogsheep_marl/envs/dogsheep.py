@@ -12,7 +12,7 @@ from pettingzoo import ParallelEnv
 
 from .. import rules
 from ..actions import dog_action_checker, dog_action_space, sheep_action_checker, sheep_action_space
-from ..analysis.regions import region
+from ..rules import region
 from ..ops import SCALAR
 from ..params import PARAM_NAMES, GameParams
 from ..rules import Outcome

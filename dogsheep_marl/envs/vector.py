@@ -21,7 +21,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .. import rules
-from ..analysis.regions import region
+from ..rules import region
 from ..ops import NUMPY
 from ..rules import Outcome
 from .dogsheep import DOG, SHEEP, START_KEYS, DogSheepEnv, asks_for_start

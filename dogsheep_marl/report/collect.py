@@ -14,6 +14,7 @@ import math
 from pathlib import Path
 
 from ..atomic import atomic_path
+from ..provenance import code_hash
 from ..training.loop import RESULTS
 
 COLUMNS = (
@@ -65,7 +66,8 @@ def run_row(results: dict, run_dir: str, grade: dict) -> dict:
         "train_episodes": results["train_episodes"], "train_frames": results["train_frames"],
         "updates": results["updates"], "train_wall_seconds": results["train_wall_seconds"],
         "wall_seconds": results["wall_seconds"], "git_commit": prov.get("git_commit"), "git_dirty": prov.get("git_dirty"),
-        "training_code": (hashes.get("training") or "")[:12] or None, "grade_code": (hashes.get("grade") or "")[:12] or None,
+        # The run's training code, and the code of the grade in this row (the report's own).
+        "training_code": (hashes.get("training") or "")[:12] or None, "grade_code": code_hash("grade")[:12],
         **grade_row(grade), "run_dir": run_dir,
     }
     return {c: row.get(c) for c in COLUMNS}

@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 from .. import grading
+from ..provenance import code_hash
 from ..analysis.oracle import solve
 from ..atomic import atomic_path, write_json
 from ..params import GameParams
@@ -74,7 +75,7 @@ class Reproduction:
         self.by_run = {(r["model"], float(r["speed_ratio"]), int(r["seed"])): r for r in self.rows}
         self.missing = [run for run in planned_runs(preset) if run not in self.by_run]
         self.commits = sorted({str(r["git_commit"]) + ("+dirty" if r["git_dirty"] else "") for r in self.rows})
-        self.codes = sorted({(r["training_code"], r["grade_code"]) for r in self.rows}, key=str)
+        self.codes = sorted({str(r["training_code"]) for r in self.rows})  # the grades are all this report's
 
     def reference(self, name: str, speed_ratio: float) -> dict:
         return grade_reference(name, speed_ratio, self.large, self.seed, self.reference_dir)
@@ -343,12 +344,14 @@ def build(preset: dict, runs, out) -> Path:
              f"with the oracle of its own action set on the same {rep.large:,} protocol starts (seed {rep.seed}); the "
              f"paper's {PAPER_EPISODES}-episode figure is the first {PAPER_EPISODES} of them. Rewards are the paper's "
              "(the time-out reward of eq. 20 on, for DQN-T and DDPG-T too).", ""]
-    if len(rep.commits) > 1 or len(rep.codes) > 1:
-        lines += [f"**Mixed code**: these runs come from {len(rep.commits)} commit(s) ({', '.join(rep.commits)}) and "
-                  f"{len(rep.codes)} training/grading code version(s); see the `git_commit`, `training_code` and "
-                  "`grade_code` columns of `runs.csv`.", ""]
+    if len(rep.codes) > 1:
+        lines += [f"**Mixed code**: these runs were trained by {len(rep.codes)} versions of the training code "
+                  f"(`training_code`: {', '.join(rep.codes)}; commits {', '.join(rep.commits)}); see the "
+                  "`git_commit` and `training_code` columns of `runs.csv`. Every grade is this report's own.", ""]
     else:
-        lines += [f"Code: every run from commit {rep.commits[0] if rep.commits else '—'}.", ""]
+        lines += [f"Code: every run trained by the same training code (`training_code` {rep.codes[0] if rep.codes else '—'}; "
+                  f"commit(s) {', '.join(rep.commits) or '—'}); every grade is this report's own "
+                  f"(`grade_code` {code_hash('grade')[:12]}).", ""]
     if rep.missing:
         lines += [f"**Missing runs** ({len(rep.missing)} planned, not finished): "
                   + ", ".join(f"{MODEL_LABELS[m]} η={e:g} seed {s}" for m, e, s in rep.missing) + ".", ""]

@@ -396,7 +396,11 @@ def train(cfg) -> dict:
     to ``results.json`` in the run directory). A finished run with the same
     config is not trained again (unless ``overwrite=true``): its saved results
     are returned."""
-    resolved, _ = resolve_config(cfg)
+    resolved, params = resolve_config(cfg)
+    if resolved.env.dog == "scripted":  # the final grade solves the oracle: refuse a huge one before training
+        from ..analysis.oracle import check_cost
+
+        check_cost(params)
     done = None if resolved.overwrite else finished_results(resolved)
     if done is not None:
         hashes = done.get("provenance", {}).get("code_hash", {})

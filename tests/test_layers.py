@@ -1,0 +1,112 @@
+"""The package's layers: rules ← envs, policies ← evaluation ← analysis ← grading ← training ← report, cli.
+
+Every import between the package's own modules is read from the source (the
+module-level ones and those inside functions alike): a module may import only
+its own layer or a lower one, and the module-level imports form no cycle.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import dogsheep_marl
+
+PACKAGE = Path(dogsheep_marl.__file__).resolve().parent
+# The lowest layer first; a module's layer is that of the longest prefix listed.
+LAYERS = [
+    ("dogsheep_marl.ops", "dogsheep_marl.params", "dogsheep_marl.rules", "dogsheep_marl.actions",
+     "dogsheep_marl.errors", "dogsheep_marl.atomic", "dogsheep_marl.resources"),
+    ("dogsheep_marl.envs", "dogsheep_marl.policies", "dogsheep_marl.dogsheep_v0", "dogsheep_marl.recording"),
+    ("dogsheep_marl.evaluation",),
+    ("dogsheep_marl.analysis",),
+    ("dogsheep_marl.grading", "dogsheep_marl.provenance", "dogsheep_marl.adapters"),
+    ("dogsheep_marl.training",),
+    ("dogsheep_marl.report", "dogsheep_marl.cli", "dogsheep_marl.__main__"),
+]
+TOP = "dogsheep_marl"  # the package's __init__: registration and lazy exports, above every layer
+
+
+def _name(path: Path) -> str:
+    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _layer(module: str) -> int:
+    if module == TOP:
+        return len(LAYERS)
+    best = None
+    for i, names in enumerate(LAYERS):
+        for prefix in names:
+            if (module == prefix or module.startswith(prefix + ".")) and (best is None or len(prefix) > best[1]):
+                best = (i, len(prefix))
+    assert best is not None, f"{module} is in no layer of tests/test_layers.py"
+    return best[0]
+
+
+def _imports(path: Path):
+    """``(imported module, at module level?)`` for every import of the package's own modules."""
+    module = _name(path)
+    package = module if path.name == "__init__.py" else module.rsplit(".", 1)[0]
+    tree = ast.parse(path.read_text())
+    top_level = {id(node) for node in tree.body}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                root = ".".join(base + ([node.module] if node.module else []))
+            else:
+                root = node.module or ""
+            names = [root] + [f"{root}.{a.name}" for a in node.names]
+        else:
+            continue
+        for name in names:
+            if name == TOP or name.startswith(TOP + "."):
+                target = name
+                while target not in MODULES and "." in target:
+                    target = target.rsplit(".", 1)[0]
+                # A package is imported before any of its modules anyway: not an edge.
+                if target in MODULES and target != module and not module.startswith(target + "."):
+                    yield target, id(node) in top_level
+
+
+MODULES = {_name(p) for p in PACKAGE.rglob("*.py")}
+
+
+def test_no_module_imports_a_higher_layer():
+    wrong = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        module = _name(path)
+        for target, _ in _imports(path):
+            if _layer(target) > _layer(module) and target != TOP:
+                wrong.append(f"{module} (layer {_layer(module)}) imports {target} (layer {_layer(target)})")
+    assert not wrong, "\n".join(sorted(set(wrong)))
+
+
+def test_the_module_level_imports_have_no_cycle():
+    graph = {}
+    for path in PACKAGE.rglob("*.py"):
+        graph[_name(path)] = {t for t, top in _imports(path) if top and t != TOP}
+    state, cycles = {}, []
+
+    def visit(node, stack):
+        state[node] = "open"
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == "open":
+                cycles.append(stack[stack.index(nxt):] + [nxt])
+            elif nxt not in state:
+                visit(nxt, stack + [nxt])
+        state[node] = "done"
+
+    for node in sorted(graph):
+        if node not in state:
+            visit(node, [node])
+    assert not cycles, cycles
+
+
+def test_the_layer_check_sees_a_violation():
+    """The checker itself: a rules module importing training would be caught."""
+    assert _layer("dogsheep_marl.rules") < _layer("dogsheep_marl.training.loop")
+    assert _layer("dogsheep_marl.analysis.oracle") < _layer("dogsheep_marl.grading") < _layer("dogsheep_marl.report.report")
