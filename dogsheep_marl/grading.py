@@ -51,8 +51,10 @@ Targets: one constant per metric, :data:`TARGETS`.
 The oracle is solved for the scripted dog of eq. 11 (``dog=None``, the
 default) or for any dog given as ``oracle_dog``, a vectorised function
 ``(rs, Δθ) -> s`` (:func:`~dogsheep_marl.analysis.oracle.dog_from_policy`).
-For a dog it cannot be solved for (one reading the time features), the oracle
-fields are ``None``.
+A dog that reads only ``(rs, Δθ)`` (:func:`reads_relative_state_only`: a
+learned relative dog, the min-max dog) gets its ``oracle_dog`` derived and
+solved uncached. For a dog it cannot be solved for (one reading the time
+features), the oracle fields are ``None``.
 """
 
 from __future__ import annotations
@@ -173,7 +175,9 @@ def grade(sheep, params: GameParams, dog=None, n_episodes: int = FINAL_EPISODES,
 
     ``dog``: a dog policy, ``None`` for eq. 11's scripted dog. ``oracle_dog``:
     for another dog, the same dog as a function ``(rs, Δθ) -> s`` for the
-    oracle (``None``: no oracle fields unless the dog is the scripted one).
+    oracle (``None``: derived from a dog that reads only ``(rs, Δθ)``, see
+    :func:`reads_relative_state_only`, and solved uncached; for any other dog,
+    no oracle fields).
     ``oracle=False`` leaves the oracle out (its fields ``None``).
     ``resolution``: the DP's (default ``"default"``). ``resolution_error``:
     measure the DP integral's error against the fine resolution (a second,
@@ -188,6 +192,10 @@ def grade(sheep, params: GameParams, dog=None, n_episodes: int = FINAL_EPISODES,
         raise ValueError(f"invalid n_episodes={n_episodes!r}: must be an integer >= 1")
     scripted = _is_scripted(dog)
     dog = ScriptedDog(params) if dog is None else dog
+    if not scripted and oracle_dog is None and oracle and reads_relative_state_only(dog):
+        # A dog reading only (rs, Δθ) (a learned relative dog, the min-max dog): its best response is
+        # solved as the DP's dog function, once, and not cached (docs/grading.md).
+        oracle_dog, cache = oracle_module.dog_from_policy(dog, params), False
     starts = evaluation.start_states(int(n_episodes), params, seed)
     if hasattr(sheep, "seed"):
         sheep.seed(seed + 1)

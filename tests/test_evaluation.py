@@ -235,3 +235,14 @@ def test_cli_keeps_the_traceback_of_an_error_that_is_not_bad_input(monkeypatch):
     monkeypatch.setattr(grading, "grade", broken)
     with pytest.raises(ValueError, match="a bug deep in the grade"):
         cli.main(["evaluate", "--quiet", "--episodes", "10", "--sheep", "straight", "--no-oracle"])
+
+
+def test_cli_leaves_a_too_large_oracle_out_of_the_default_table_and_says_so(capsys, monkeypatch):
+    monkeypatch.setenv("DOGSHEEP_ORACLE_MAX_MB", "1")  # the default game's tables are about 2 MB
+    assert cli.main(["evaluate", "--quiet", "--episodes", "50"]) == 0
+    captured = capsys.readouterr()
+    assert "the oracle is left out of this table" in captured.err and "DOGSHEEP_ORACLE_MAX_MB" in captured.err
+    assert "\noracle " not in captured.out and "straight" in captured.out
+    with pytest.raises(SystemExit) as err:  # asked for by name, it is refused in one line
+        cli.main(["evaluate", "--quiet", "--episodes", "50", "--sheep", "oracle"])
+    assert err.value.code == 2 and "too large" in capsys.readouterr().err

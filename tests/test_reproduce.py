@@ -249,8 +249,8 @@ def test_claims_give_the_verdict_the_numbers_do():
     assert "γ = 0.97" in waits["why"] and "0.95" not in waits["why"]  # the discount is read from the runs' config
     dqn = _seeds(0.80, 0.80, 0.81, 0.80, 0.79)
     margin = claims.improvement_over_baselines({"DQN": dqn}, {"straight": 0.64, "random": 0.50}, 0.90)
-    assert margin["verdict"].startswith("partly")
-    assert "over the straight sheep does not hold in points" in margin["verdict"]
+    assert margin["verdict"] == "does not hold"  # over the straight sheep, in both units
+    assert "over the straight sheep: does not hold (in points: does not hold" in margin["evidence"][-1]
     assert "No sheep can gain 40 points over the straight sheep" in margin["why"]
     both = claims.improvement_over_baselines({"DQN": dqn}, {"straight": 0.30, "random": 0.20}, 0.90)
     assert both["verdict"] == "holds"

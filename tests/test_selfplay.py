@@ -105,6 +105,9 @@ def test_results_json_grades_both_sides_beside_the_scripted_dog(tiny_run):
     sheep = saved["sheep"]["grade"]  # the one grade, against the scripted dog
     assert sheep["fraction_of_oracle"] == pytest.approx(sheep["escape_rate"] / sheep["oracle_escape_rate"])
     assert saved["targets"]["sheep_fraction_of_oracle"] == sheep["fraction_of_oracle"]
+    # The game's value is the floor: the min-max dog concedes no more than the scripted one, nor than the learned one.
+    assert 0 < saved["game_value"] <= saved["reference_dog"]["best_response"]["escape_probability"] + 1e-12
+    assert saved["game_value"] <= saved["dog"]["best_response"]["escape_probability"] + 1e-12
     assert saved["targets"]["dog_extra_escapes"] == pytest.approx(
         saved["dog"]["best_response"]["escape_probability"] - saved["reference_dog"]["best_response"]["escape_probability"])
     # Graded after the batch that crosses each multiple of eval_every (10 games finish episodes at once).

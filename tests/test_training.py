@@ -318,3 +318,11 @@ def test_writes_are_atomic(tmp_path):
         atomic_write(str(target), fail_halfway)
     assert target.read_bytes() == before
     assert os.listdir(tmp_path) == ["checkpoint.pt"]
+
+
+def test_a_game_whose_oracle_is_too_large_is_refused_before_training(tmp_path):
+    from dogsheep_marl.errors import OracleTooLarge
+
+    with pytest.raises(OracleTooLarge, match="dog_speed"):
+        train(tiny(tmp_path, "dqn", "env.dog_speed=1"))
+    assert not (tmp_path / "checkpoint.pt").exists()

@@ -570,6 +570,8 @@ class BestDog(Policy):
 
     agent = "dog"
 
+    reads_relative_state_only = True  # a function of (rs, Δθ): the oracle's best response to it is solvable
+
     def __init__(self, solution: BestDogSolution):
         super().__init__(solution.params)
         self.solution = solution

@@ -71,9 +71,12 @@ def improvement_over_baselines(models: dict, baselines: dict, ceiling: float) ->
     for label, s in models.items():
         parts = [f"{100 * (s['mean'] - r):+.1f} points ({100 * (s['mean'] / r - 1):+.0f}%) over {n}" for n, r in baselines.items()]
         lines.append(f"{label} {_seeds(s)}: " + ", ".join(parts))
-    verdicts = {v for units in per_baseline.values() for v in units.values()}
-    verdict = verdicts.pop() if len(verdicts) == 1 else "partly: " + "; ".join(
-        f"over the {n} sheep " + ", ".join(f"{v} in {u}" for u, v in units.items()) for n, units in per_baseline.items())
+    # Over one baseline the claim holds in either unit; it must hold over both baselines.
+    over = {n: HOLDS if HOLDS in units.values() else FAILS if set(units.values()) == {FAILS} else UNRESOLVED
+            for n, units in per_baseline.items()}
+    verdict = FAILS if FAILS in over.values() else HOLDS if set(over.values()) == {HOLDS} else UNRESOLVED
+    lines.append("; ".join(f"over the {n} sheep: {over[n]} (" + ", ".join(f"in {u}: {v}" for u, v in units.items()) + ")"
+                           for n, units in per_baseline.items()))
     why = (f"The best possible sheep (the oracle, {_pct(ceiling)} on the same starts) is "
            + ", ".join(f"{100 * (ceiling - r):.1f} points ({100 * (ceiling / r - 1):.0f}%) above the {n} sheep"
                        for n, r in baselines.items()) + ".")

@@ -206,6 +206,12 @@ class SelfPlayRun:
         if crossed(before, p.episodes, budget.eval_every):
             row = self._grade_row(budget.periodic_eval_episodes)
             p.history["eval"].append(row)
+            # The curve so far, at every periodic grading (the final one adds the final grades).
+            selfplay_curve(os.path.join(self.run_dir, CURVE), p.history,
+                           {"reference_dog": {"dog": self.cfg.env.dog, **self.reference_grade(budget.periodic_eval_episodes)},
+                            "game_value": self.game_value(), "oracle_escape_rate": self.scripted_oracle()},
+                           f"self-play at speed ratio {self.params.speed_ratio:g}, seed {self.cfg.seed} "
+                           f"({p.episodes} episodes so far)")
             if self.logger is not None:
                 for name in ("dog_best_response", "sheep_escape_rate"):
                     if row[name] is not None:
@@ -235,6 +241,26 @@ class SelfPlayRun:
             self._reference_grades[n_episodes] = grading.grade_dog(self.reference_dog, self.params, n_episodes,
                                                                    self.cfg.eval_seed)
         return self._reference_grades[n_episodes]
+
+    def game_value(self) -> float | None:
+        """The game's value: what the min-max dog (:func:`~dogsheep_marl.analysis.oracle.solve_best_dog`)
+        concedes to a best-responding sheep, the floor of every dog's exploitability
+        (``None`` where the cost guard refuses the solve). Solved once, cached on disk."""
+        if not hasattr(self, "_game_value"):
+            from ..analysis.oracle import solve_best_dog
+            from ..errors import OracleTooLarge
+
+            try:
+                self._game_value = float(solve_best_dog(self.params).escape_probability())
+            except OracleTooLarge:
+                self._game_value = None
+        return self._game_value
+
+    def scripted_oracle(self) -> float:
+        """The oracle's escape probability against the scripted dog (the sheep panel's ceiling line)."""
+        from ..analysis.oracle import solve
+
+        return float(solve(self.params).escape_probability())
 
     def _grade_row(self, n_episodes: int) -> dict:
         seed = self.cfg.eval_seed
@@ -336,6 +362,7 @@ class SelfPlayRun:
                       "checkpoint": CHECKPOINTS["sheep"], "grade": sheep},
             "reference_dog": {"dog": cfg.env.dog, **reference},
             "targets": grading.selfplay_targets(dog, reference, sheep),
+            "game_value": self.game_value(),
             "learning_curve": p.history,
             "params": self.params.as_dict(),
             "config": self.plain_cfg,
@@ -375,6 +402,8 @@ def summary(results: dict) -> str:
         f"  dog {dog['model']} ({dog['algorithm']}, observation={dog['observation']}): best response escapes {best(dog)}",
         f"    named sheep escape: {named(dog)}",
         f"  reference dog {ref['dog']}: best response escapes {best(ref)}",
+        "  game value (the min-max dog's, the floor): "
+        + ("not solved (too large)" if results.get("game_value") is None else f"{results['game_value']:.3f}"),
         f"    named sheep escape: {named(ref)}",
     ]
     if tg["dog_extra_escapes"] is not None:

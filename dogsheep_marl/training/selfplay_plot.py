@@ -10,9 +10,13 @@ from .plot import plt
 def selfplay_curve(path: str, history: dict, results: dict, title: str) -> None:
     """Write a PNG of two panels. Left, the dog: the escapes it concedes to its
     best response and to each named sheep at every periodic grading, with the
-    reference dog's (dashed) beside them. Right, the sheep: its greedy escape
-    rate against the scripted dog (95% interval), with the oracle's escape
-    probability and the target fraction of it."""
+    reference dog's (dashed) beside them, and the game's value (what the
+    min-max dog of ``solve_best_dog`` concedes) as the floor no dog can go
+    below: the distance to it is the dog's exploitability. Right, the sheep:
+    its greedy escape rate against the scripted dog (95% interval), with the
+    oracle's escape rate and the target fraction of it. ``results`` may be a
+    run's final results or, during training, only ``reference_dog`` and
+    ``game_value``: the panels then show what is known so far."""
     fig, (ax_dog, ax_sheep) = plt.subplots(1, 2, figsize=(11, 4.2), dpi=120)
     rows = history["eval"]
     x = [r["episodes"] for r in rows]
@@ -21,12 +25,15 @@ def selfplay_curve(path: str, history: dict, results: dict, title: str) -> None:
     best = [r["dog_best_response"] for r in rows]
     if rows and all(b is not None for b in best):
         ax_dog.plot(x, best, "o-", color="k", ms=3, label="best response (oracle)")
-    final_best = conceded(results["dog"])
+    final_best = conceded(results["dog"]) if "dog" in results else None
     if final_best is not None:
         ax_dog.plot([results["train_episodes"]], [final_best], "*", color="k", ms=9,
                     label=f"final best response: {results['dog']['best_response']['method']}")
     if best_ref is not None:
         ax_dog.axhline(best_ref, color="k", ls="--", lw=1, label=f"{reference['dog']} dog vs its oracle {best_ref:.3f}")
+    if results.get("game_value") is not None:
+        ax_dog.axhline(results["game_value"], color="C3", ls="-", lw=2, alpha=0.6,
+                       label=f"game value (min-max dog) {results['game_value']:.3f}")
     for i, name in enumerate(NAMED_SHEEP):
         colour = f"C{i}"
         if rows:
@@ -36,17 +43,19 @@ def selfplay_curve(path: str, history: dict, results: dict, title: str) -> None:
     ax_dog.set_title("learned dog: escapes conceded (dashed: reference dog)", fontsize=9)
     ax_dog.set_ylabel("escape rate")
 
-    sheep = results["sheep"]["grade"]
+    sheep = results["sheep"]["grade"] if "sheep" in results else None
     if rows:
         ax_sheep.fill_between(x, [r["sheep_ci_low"] for r in rows], [r["sheep_ci_high"] for r in rows],
                               color="C0", alpha=0.2, lw=0)
         ax_sheep.plot(x, [r["sheep_escape_rate"] for r in rows], "o-", color="C0", ms=3,
                       label="greedy sheep vs scripted dog (95% CI)")
-    oracle = sheep["oracle_escape_rate"]
-    ax_sheep.axhline(oracle, color="C2", ls="--", label=f"oracle on the final grade's starts {oracle:.3f}")
-    target = TARGETS["fraction_of_oracle"]
-    ax_sheep.axhline(target * oracle, color="C2", ls=":", lw=1, label=f"{100 * target:.0f}% of the oracle")
-    ax_sheep.axhline(sheep["baselines"]["straight"], color="C3", ls=":", label="straight sheep")
+    oracle = results.get("oracle_escape_rate") if sheep is None else sheep["oracle_escape_rate"]
+    if oracle is not None:
+        ax_sheep.axhline(oracle, color="C2", ls="--", label=f"oracle against the scripted dog {oracle:.3f}")
+        target = TARGETS["fraction_of_oracle"]
+        ax_sheep.axhline(target * oracle, color="C2", ls=":", lw=1, label=f"{100 * target:.0f}% of the oracle")
+    if sheep is not None:
+        ax_sheep.axhline(sheep["baselines"]["straight"], color="C3", ls=":", label="straight sheep")
     ax_sheep.set_title("learned sheep against the scripted dog", fontsize=9)
     for ax in (ax_dog, ax_sheep):
         ax.set_xlabel("training episodes")
