@@ -712,30 +712,11 @@ def estimate_cost(params: GameParams, resolution=None, best_dog: bool = False) -
                       n_tried=tried, causes=tuple(causes))
 
 
-def _limit(value, env: str, default: float, scale: float, name: str) -> float:
-    """A limit: ``value`` if given (in bytes or seconds), else ``$env`` (in MB
-    or seconds; ``inf`` for none), else ``default``."""
-    if value is None:
-        text = os.environ.get(env, "").strip()
-        if not text:
-            return default * scale
-        try:
-            value = float(text)
-        except ValueError:
-            raise ConfigError(f"invalid {env}={text!r}: must be a number >= 0 (or inf for no limit)") from None
-        if math.isnan(value) or value < 0:
-            raise ConfigError(f"invalid {env}={text!r}: must be a number >= 0 (or inf for no limit)")
-        return value * scale
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value) or value < 0:
-        raise ValueError(f"invalid {name}={value!r}: must be a number >= 0 (or math.inf for no limit)")
-    return float(value)
-
-
 def cost_limits(max_bytes=None, max_seconds=None) -> tuple[float, float]:
     """``(bytes, seconds)``: the arguments if given, else ``$DOGSHEEP_ORACLE_MAX_MB``
     (in MB, 10⁶ bytes) and ``$DOGSHEEP_ORACLE_MAX_SECONDS``, else 200 MB and 120 s."""
-    return (_limit(max_bytes, MAX_MB_ENV, DEFAULT_MAX_MB, MB, "max_bytes"),
-            _limit(max_seconds, MAX_SECONDS_ENV, DEFAULT_MAX_SECONDS, 1.0, "max_seconds"))
+    return (oracle_cache.limit(max_bytes, MAX_MB_ENV, DEFAULT_MAX_MB, MB, "max_bytes"),
+            oracle_cache.limit(max_seconds, MAX_SECONDS_ENV, DEFAULT_MAX_SECONDS, 1.0, "max_seconds"))
 
 
 def _refuse_if_large(params: GameParams, cost: OracleCost, limits, check_bytes=True, check_time=True,

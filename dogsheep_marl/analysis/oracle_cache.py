@@ -92,23 +92,30 @@ def load(key: str, directory: Path | None = None, shapes: dict | None = None) ->
     return arrays
 
 
-def size_cap(value: float | None = None) -> float:
-    """The cache's cap in bytes: ``value`` if given, else ``$DOGSHEEP_CACHE_MAX_MB``
-    (MB of 10⁶ bytes; ``inf`` for none), else 2000 MB."""
+def limit(value, env: str, default: float, scale: float, name: str) -> float:
+    """A limit: ``value`` if given (in bytes or seconds), else ``$env`` (in units
+    of ``scale``: MB or seconds; ``inf`` for none), else ``default`` (in those
+    units). A bad value is refused, naming where it came from."""
     if value is None:
-        text = os.environ.get(MAX_MB_ENV, "").strip()
+        text = os.environ.get(env, "").strip()
         if not text:
-            return DEFAULT_MAX_MB * MB
+            return default * scale
         try:
             value = float(text)
         except ValueError:
             value = -1.0
         if not value >= 0:  # also NaN
-            raise ConfigError(f"invalid {MAX_MB_ENV}={text!r}: must be a number of MB >= 0 (or inf for no cap)")
-        return value * MB
+            raise ConfigError(f"invalid {env}={text!r}: must be a number >= 0 (or inf for no limit)")
+        return value * scale
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
-        raise ValueError(f"invalid max_bytes={value!r}: must be a number >= 0 (or math.inf for no cap)")
+        raise ValueError(f"invalid {name}={value!r}: must be a number >= 0 (or math.inf for no limit)")
     return float(value)
+
+
+def size_cap(value: float | None = None) -> float:
+    """The cache's cap in bytes: ``value`` if given, else ``$DOGSHEEP_CACHE_MAX_MB``
+    (MB of 10⁶ bytes; ``inf`` for none), else 2000 MB."""
+    return limit(value, MAX_MB_ENV, DEFAULT_MAX_MB, MB, "max_bytes")
 
 
 def evict(directory: Path | None = None, cap: float | None = None, keep: Path | None = None) -> list[Path]:
