@@ -1,7 +1,7 @@
 """Reproduce the paper's experiments with one command: train, evaluate, tabulate, plot.
 
     python train/reproduce.py smoke                 # the pipeline in under a minute (not a result)
-    python train/reproduce.py quick                 # every table and figure in about 10 minutes on 2 cores
+    python train/reproduce.py quick                 # every table and figure at a reduced budget (docs/reproduce.md: its time)
     python train/reproduce.py paper                 # the paper's budget (see docs/reproduce.md for its time)
     python train/reproduce.py paper n_jobs=8        # preset overrides: key=value (configs/reproduce/*.yaml)
     python train/reproduce.py paper --no-train      # the report from the runs finished so far

@@ -5,7 +5,7 @@
 # (docs/reproduce.md, "Why DDPG stops leaving at eta >= 3"; the paper preset shows
 # it with 1,500 episodes too), and those 500-step episodes made its five runs take
 # 10.5 of the 17.6 minutes this preset used to take. The paper preset draws both.
-# Measured: 6.7 min on a fresh clone with the default n_jobs=2 (docs/reproduce.md).
+# Measured: 15 min with the default n_jobs=2 on a loaded 2-core machine, with the paired grade (docs/reproduce.md).
 #   python train/reproduce.py quick
 name: quick
 table:
