@@ -74,14 +74,37 @@ def _make_sheep(name: str, params: GameParams):
 def _make_dog(name: str, params: GameParams):
     """A dog policy by name: one of :data:`DOG_POLICIES`, or ``"best"``, the
     min-max dog of ``params`` (its sheep's action set; docs/game_value.md),
-    solved by the oracle module (cached like the oracle)."""
+    solved by the oracle module (cached like the oracle), or ``"checkpoint:PATH"``,
+    a learned dog (:func:`_checkpoint_dog`)."""
     if name == "best":
         from .analysis.oracle import solve_best_dog
 
         return solve_best_dog(params).dog_policy()
+    if name.startswith("checkpoint:"):
+        return _checkpoint_dog(name.split(":", 1)[1], params)
     if name not in DOG_POLICIES:
-        raise ValueError(f"unknown dog {name!r}; known: {sorted(DOG_POLICIES) + ['best']}")
+        raise ValueError(f"unknown dog {name!r}; known: {sorted(DOG_POLICIES) + ['best', 'checkpoint:PATH']}")
     return make_policy(name, params)
+
+
+DOG_GAME_FIELDS = ("radius", "dog_speed", "speed_ratio", "dog_size", "sheep_size", "dog_action")
+
+
+def _checkpoint_dog(path: str, params: GameParams):
+    """A learned dog from a checkpoint (a self-play run's ``dog.pt``), played in
+    ``params``: its game must agree with the dog's in everything the dog's
+    observations and actions depend on (the sheep's action set may differ)."""
+    from .training.checkpoint import load_policy
+
+    dog = load_policy(path)
+    if dog.agent != "dog":
+        raise ValueError(f"invalid --dog checkpoint:{path}: it holds a {dog.agent}, not a dog")
+    differ = [f"{k}={getattr(params, k)!r} (the dog's: {getattr(dog.params, k)!r})"
+              for k in DOG_GAME_FIELDS if getattr(params, k) != getattr(dog.params, k)]
+    if differ:
+        raise ValueError(f"invalid --dog checkpoint:{path}: it was trained in another game: " + ", ".join(differ)
+                         + "; pass the dog's values, e.g. --" + differ[0].split("=")[0].replace("_", "-"))
+    return dog
 
 
 @contextlib.contextmanager
@@ -205,7 +228,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--resolution-error", action="store_true",
                     help="also solve the oracle at the fine resolution, for the DP's error (slower)")
     ev.add_argument("--dog", default="scripted", help=f"one of {sorted(DOG_POLICIES) + ['best']} "
-                    "('best': the min-max dog for the sheep's action set, docs/game_value.md)")
+                    "('best': the min-max dog for the sheep's action set, docs/game_value.md), or 'checkpoint:PATH' "
+                    "(a learned dog, e.g. a self-play run's dog.pt)")
     ev.add_argument("--episodes", type=int, default=10_000)
     ev.add_argument("--seed", type=int, default=0)
     ev.add_argument("--backend", choices=evaluation.BACKENDS, default="numpy",
@@ -216,7 +240,8 @@ def build_parser() -> argparse.ArgumentParser:
     rec = sub.add_parser("record", help="record one episode of a sheep against a dog as a GIF")
     rec.add_argument("--sheep", default="tangent", help="a named sheep, 'oracle', or 'checkpoint:PATH'")
     rec.add_argument("--dog", default="scripted", help=f"one of {sorted(DOG_POLICIES) + ['best']} "
-                     "('best': the min-max dog for the sheep's action set, docs/game_value.md)")
+                     "('best': the min-max dog for the sheep's action set, docs/game_value.md), or 'checkpoint:PATH' "
+                    "(a learned dog, e.g. a self-play run's dog.pt)")
     rec.add_argument("--seed", type=int, default=0, help="the episode's start (reset seed)")
     rec.add_argument("--fps", type=int, default=20)
     rec.add_argument("--out", default="episode.gif", help="output path, ending in .gif")

@@ -269,3 +269,26 @@ def test_a_run_directory_with_outputs_is_not_overwritten_by_accident(tiny_run):
     run, _, _ = tiny_run
     with pytest.raises(ValueError, match="overwrite"):
         SelfPlayRun(config("selfplay", [f"run_dir={run.run_dir}", *TINY]))
+
+
+def test_the_cli_records_and_grades_a_learned_dog(tiny_run, tmp_path, capsys):
+    """`--dog checkpoint:dog.pt` draws the learned dog and grades sheep against it (in the dog's game)."""
+    from dogsheep_marl import cli
+
+    run, _, _ = tiny_run
+    dog = Path(run.run_dir) / "dog.pt"
+    game = []
+    for key in cli.DOG_GAME_FIELDS:
+        game += [f"--{key.replace('_', '-')}", str(getattr(run.params, key))]
+    gif = tmp_path / "dog.gif"
+    assert cli.main(["record", "--dog", f"checkpoint:{dog}", *game, "--out", str(gif)]) == 0
+    assert gif.read_bytes()[:6] in (b"GIF87a", b"GIF89a")
+    out = tmp_path / "r.json"
+    assert cli.main(["evaluate", "--quiet", "--episodes", "100", "--sheep", "straight,tangent", "--dog",
+                     f"checkpoint:{dog}", *game, "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())["results"]
+    assert set(rows) == {"straight", "tangent"} and all(0 <= r["escape_rate"] <= 1 for r in rows.values())
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as err:  # the dog's own game is required, and the mismatch is named
+        cli.main(["record", "--dog", f"checkpoint:{dog}", "--out", str(gif)])
+    assert err.value.code == 2 and "trained in another game" in capsys.readouterr().err
