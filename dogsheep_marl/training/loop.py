@@ -335,14 +335,9 @@ class TrainingRun:
         start = time.perf_counter()
         p, cfg = self.progress, self.cfg
         sheep = LearnedSheep(self.learner.policy_network, self.learner.architecture(), self.params)
-        oracle_dog = None
-        if cfg.env.dog != "scripted" and grading.reads_relative_state_only(self.dog_policy):
-            from ..analysis.oracle import dog_from_policy
-
-            oracle_dog = dog_from_policy(self.dog_policy, self.params)
+        # The grade solves the oracle against the scripted dog, or against a dog reading only (rs, Δθ).
         graded = grading.grade(sheep, self.params, self.dog_policy, cfg.budget.eval_episodes, cfg.eval_seed,
-                               oracle_dog=oracle_dog, resolution_error=cfg.budget.resolution_error,
-                               cache=oracle_dog is None)
+                               resolution_error=cfg.budget.resolution_error)
         results = {
             "model": cfg.model.name,
             "algorithm": cfg.model.algorithm,
