@@ -47,6 +47,7 @@ class GameParams:
     sheep_speed: float = field(init=False, repr=False)
     capture_distance: float = field(init=False, repr=False)
     r0: float = field(init=False, repr=False)
+    log_speed_ratio: float = field(init=False, repr=False)
 
     def __post_init__(self):
         for name in ("radius", "dog_speed", "speed_ratio"):
@@ -101,6 +102,7 @@ class GameParams:
         object.__setattr__(self, "sheep_speed", self.dog_speed / self.speed_ratio)
         object.__setattr__(self, "capture_distance", self.dog_size + self.sheep_size)
         object.__setattr__(self, "r0", self.radius / self.speed_ratio)
+        object.__setattr__(self, "log_speed_ratio", math.log(self.speed_ratio))  # eq. 20's base
 
     def replace(self, **changes) -> "GameParams":
         """A copy with some fields changed (and validated again)."""
@@ -112,3 +114,59 @@ class GameParams:
 
 
 PARAM_NAMES = tuple(f.name for f in dataclasses.fields(GameParams) if f.init)
+
+
+# The fields a batch of games must share: they choose the action sets, the spawn
+# rule and the shapes of everything (the rules branch on them in Python).
+SHARED_FIELDS = ("sheep_action", "dog_action", "sheep_spawn", "n_deflections")
+DERIVED_FIELDS = ("sheep_speed", "capture_distance", "r0", "log_speed_ratio")
+
+
+class GameBatch:
+    """The parameters of ``N`` games played at once, each game with its own.
+
+    It reads like a :class:`GameParams`: every field is an attribute, so the
+    rules (:mod:`dogsheep_marl.rules`) take it where they take one game's
+    parameters. A field on which all games agree is that one value; a field on
+    which they differ is an array of shape ``[N]`` (made by ``array``, e.g.
+    ``torch.as_tensor``), and the element-wise rules then give each game its
+    own. :data:`SHARED_FIELDS` (the action sets, the spawn rule and the
+    discrete set's size) decide shapes and branches and must be the same for
+    every game: a batch that mixes them is refused with a :class:`ValueError`.
+
+    ``games`` keeps the games' own :class:`GameParams`; :meth:`rows` is the
+    batch of some of them (the games being restarted, say).
+    """
+
+    def __init__(self, games, array):
+        games = tuple(g if isinstance(g, GameParams) else GameParams(**g) for g in games)
+        if not games:
+            raise ValueError("invalid games=(): a batch needs at least one game")
+        for name in SHARED_FIELDS:
+            values = sorted({repr(getattr(g, name)) for g in games})
+            if len(values) > 1:
+                raise ValueError(f"invalid games: {name} differs between games ({', '.join(values)}); "
+                                 f"one batch must share {list(SHARED_FIELDS)}")
+        self.games = games
+        self._array = array
+        for name in PARAM_NAMES + DERIVED_FIELDS:
+            values = [getattr(g, name) for g in games]
+            first = values[0]
+            setattr(self, name, first if all(v == first for v in values) else array(values))
+
+    @property
+    def varying(self) -> tuple[str, ...]:
+        """The fields that differ between games."""
+        return tuple(n for n in PARAM_NAMES + DERIVED_FIELDS if not isinstance(getattr(self, n), (bool, int, float, str)))
+
+    def __len__(self) -> int:
+        return len(self.games)
+
+    def rows(self, index) -> "GameBatch | GameParams":
+        """The parameters of the games ``index`` (a sequence of positions), or of all for ``None``."""
+        if index is None or not self.varying:
+            return self
+        return GameBatch([self.games[int(i)] for i in index], self._array)
+
+    def __repr__(self) -> str:
+        return f"GameBatch({len(self)} games, varying {list(self.varying)})"

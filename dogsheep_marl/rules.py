@@ -120,15 +120,19 @@ def timeout_reward(t, r_birth, p: GameParams, xp):
     ``x = t − (R − r_birth)/vs`` (steps beyond the quickest escape),
     ``−ρ·ln(x)/ln(η)`` if ``x > 1``, else 0."""
     x = t - (p.radius - r_birth) / p.sheep_speed
-    penalty = -p.timeout_scale * xp.log(xp.clip(x, 1.0, math.inf)) / math.log(p.speed_ratio)
+    penalty = -p.timeout_scale * xp.log(xp.clip(x, 1.0, math.inf)) / p.log_speed_ratio
     return xp.where(x > 1.0, penalty, 0.0)
 
 
 def sheep_reward(code, t, r_birth, p: GameParams, xp):
     """The sheep's reward for a step that ended in ``code`` at step ``t``:
     ±10 on escape or capture, otherwise the time-out reward (if enabled).
-    The dog's reward is its negative."""
-    running = timeout_reward(t, r_birth, p, xp) if p.timeout_reward else 0.0
+    The dog's reward is its negative. ``p`` may be a
+    :class:`~dogsheep_marl.params.GameBatch` whose games differ in the flag."""
+    if isinstance(p.timeout_reward, bool):
+        running = timeout_reward(t, r_birth, p, xp) if p.timeout_reward else 0.0
+    else:  # a GameBatch's per-game flags
+        running = xp.where(p.timeout_reward, timeout_reward(t, r_birth, p, xp), 0.0)
     return xp.where(
         code == int(Outcome.CAPTURED),
         CAPTURE_REWARD,

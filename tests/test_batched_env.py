@@ -519,3 +519,87 @@ def test_stepping_a_finished_game_raises_until_it_is_reset():
 def test_bad_constructor_arguments_raise(kwargs, message):
     with pytest.raises(ValueError, match=message):
         BatchedDogSheepEnv(**{"num_envs": 2, **kwargs})
+
+
+# -- games with their own parameters --------------------------------------------------------
+# Per action-set pair, the parameters that vary between the games of one batch.
+MIXED = {
+    "attenuated-continuous": [
+        dict(speed_ratio=1.5), dict(speed_ratio=4.0), dict(speed_ratio=2.5, timeout_reward=False),
+        dict(radius=150.0, dog_speed=20.0, max_cycles=40), dict(dog_size=4.0, sheep_size=3.0, timeout_scale=0.3),
+        dict(speed_ratio=0.8, timeout_reward=False),
+    ],
+    "fixed-discrete": [
+        dict(sheep_action="fixed", dog_action="discrete", fixed_deflection=f, speed_ratio=eta, max_cycles=m)
+        for f, eta, m in ((0.3, 2.0, 500), (math.pi / 2, 3.0, 25), (math.pi / 4, 1.5, 60))
+    ],
+    "continuous-continuous": [
+        dict(sheep_action="continuous", speed_ratio=eta, timeout_reward=eta < 3.5, sheep_spawn="uniform_area")
+        for eta in (1.5, 2.0, 3.0, 3.5, 4.5)
+    ],
+}
+
+
+@pytest.mark.parametrize("name", sorted(MIXED))
+def test_a_batch_of_games_with_their_own_parameters_plays_each_pettingzoo_game(name):
+    """``BatchedDogSheepEnv(games=[...])``: game ``i`` of the batch is the
+    PettingZoo game of ``games[i]``, the random starts (drawn by each game's own
+    spawn rule and radius) included, step for step."""
+    kinds = [GameParams(**kw) for kw in MIXED[name]]
+    n = 240
+    games = [kinds[i % len(kinds)] for i in range(n)]
+    env = BatchedDogSheepEnv(games=games, seed=3)
+    assert env.batch_size == torch.Size([n])
+    sizes = action_sizes(games[0])
+    rng = np.random.default_rng(11)
+    steps = max(g.max_cycles for g in games)
+    tables = {g: random_actions(sizes[g], steps, n, rng) for g in ("dog", "sheep")}
+    td = env.reset()
+    start = (env.rs.numpy().copy(), env.theta_s.numpy().copy(), env.theta_d.numpy().copy())
+    birth = td["sheep", "info", "birth_region"].reshape(n).numpy().copy()
+    radius = np.array([g.radius for g in games])
+    assert ((start[0] >= 0) & (start[0] < radius)).all()
+    running = torch.ones(n, 1, dtype=torch.bool)
+    taken = {"dog": [], "sheep": []}
+    rewards, outcomes = [], []
+    for step in range(steps):
+        for g in ("dog", "sheep"):
+            td[g, "action"] = as_action(tables[g][step], sizes[g])
+            taken[g].append(tables[g][step])
+        td["_step"] = running.clone()
+        td = env.step(td)
+        rewards.append(td["next", "sheep", "reward"].reshape(n).numpy().copy())
+        outcomes.append(td["next", "sheep", "info", "outcome"].reshape(n).numpy().copy())
+        running &= ~td["next", "done"]
+        if not running.any():
+            break
+        td = env.step_mdp(td)
+    rewards, outcomes = np.stack(rewards), np.stack(outcomes)
+    actions = {g: np.stack(v) for g, v in taken.items()}
+    seen_outcomes = set()
+    for i, p in enumerate(games):
+        (pz_rewards, positions, outcome, pz_birth), = play_pettingzoo(
+            p, tuple(s[i : i + 1] for s in start), {g: a[:, i : i + 1] for g, a in actions.items()})
+        k = len(pz_rewards)
+        assert outcomes[k - 1, i] == outcome and (outcomes[: k - 1, i] == 0).all(), i
+        assert birth[i] == pz_birth, i
+        np.testing.assert_array_equal(rewards[:k, i], np.float32(pz_rewards), err_msg=f"game {i}: {p}")
+        seen_outcomes.add(outcome)
+    assert {CAPTURED, ESCAPED} <= seen_outcomes
+
+
+def test_a_batch_refuses_games_of_different_action_sets():
+    with pytest.raises(ValueError, match="sheep_action differs"):
+        BatchedDogSheepEnv(games=[GameParams(), GameParams(sheep_action="continuous")])
+    with pytest.raises(ValueError, match="not both"):
+        BatchedDogSheepEnv(games=[GameParams()], speed_ratio=3.0)
+
+
+def test_mixed_games_observation_bounds_cover_every_game():
+    env = BatchedDogSheepEnv(games=[GameParams(speed_ratio=1.5), GameParams(speed_ratio=4.0)], seed=0)
+    check_env_specs(env)
+    spec = env.full_observation_spec_unbatched["sheep", "observation"]
+    one = BatchedDogSheepEnv(1, speed_ratio=1.5).full_observation_spec_unbatched["sheep", "observation"]
+    other = BatchedDogSheepEnv(1, speed_ratio=4.0).full_observation_spec_unbatched["sheep", "observation"]
+    assert torch.equal(spec.space.low, torch.minimum(one.space.low, other.space.low))
+    assert torch.equal(spec.space.high, torch.maximum(one.space.high, other.space.high))

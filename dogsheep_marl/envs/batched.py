@@ -29,7 +29,7 @@ from .. import rules
 from ..actions import dog_action_space, sheep_action_space
 from ..rules import region
 from ..ops import torch_ops
-from ..params import PARAM_NAMES, GameParams
+from ..params import PARAM_NAMES, GameBatch, GameParams
 from ..rules import Outcome
 from .dogsheep import DOG, SHEEP, START_KEYS, asks_for_start
 
@@ -107,7 +107,13 @@ class BatchedDogSheepEnv(EnvBase):
             ``PettingZooWrapper``) or one-hot vectors.
         return_state: add the global ``state`` at the root (as ``PettingZooWrapper``'s
             ``return_state=True``).
-        **params: every field of :class:`~dogsheep_marl.params.GameParams`.
+        games: the games' own parameters, a sequence of ``N``
+            :class:`~dogsheep_marl.params.GameParams` (or their keyword
+            mappings), instead of ``**params``: each game then runs under its
+            own (say, its own speed ratio, for population training), as one
+            :class:`~dogsheep_marl.params.GameBatch`; they must share the action
+            sets and the spawn rule. ``num_envs`` is then ``len(games)``.
+        **params: every field of :class:`~dogsheep_marl.params.GameParams`, for every game.
 
     Resets: ``env.reset()`` restarts every game; a ``"_reset"`` mask in the
     tensordict (at the root, shape ``[N, 1]``, or per group, ``[N, 1, 1]``;
@@ -145,8 +151,14 @@ class BatchedDogSheepEnv(EnvBase):
         start=None,
         categorical_actions: bool = True,
         return_state: bool = False,
+        games=None,
         **params,
     ):
+        if games is not None:
+            if params:
+                raise ValueError(f"give either games=[...] or game parameters {sorted(params)}, not both")
+            games = tuple(g if isinstance(g, GameParams) else GameParams(**g) for g in games)
+            num_envs = len(games)
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"invalid num_envs={num_envs!r}: must be an integer >= 1")
         unknown = sorted(set(params) - set(PARAM_NAMES))
@@ -159,14 +171,18 @@ class BatchedDogSheepEnv(EnvBase):
             if not isinstance(flag, bool):
                 raise ValueError(f"invalid {name}={flag!r}: must be True or False")
         super().__init__(device=device, batch_size=[num_envs], allow_done_after_reset=True)
-        self.params = GameParams(**params)
+        self.games = (GameParams(**params),) * num_envs if games is None else games
         self.num_envs = num_envs
         self.state_dtype = dtype
+        self.params = self._batch(self.games)
         self.categorical_actions = categorical_actions
         self.return_state = return_state
         self._xp = torch_ops()
-        self._action_sizes = action_sizes(self.params)
-        for name, spec in unbatched_specs(self.params, categorical_actions, return_state).items():
+        self._action_sizes = action_sizes(self.games[0])
+        specs = [unbatched_specs(g, categorical_actions, return_state) for g in dict.fromkeys(self.games)]
+        for name, spec in specs[0].items():
+            if len(specs) > 1:  # mixed games: the observation bounds cover all of them
+                spec = _widest([s[name] for s in specs])
             setattr(self, name, spec.expand(num_envs).to(self.device))
         self._start = None if start is None else self._requested_start(start, "start")
         if start is not None and self._start is None:
@@ -177,6 +193,18 @@ class BatchedDogSheepEnv(EnvBase):
         # Games are finished until the first reset, so that stepping them is refused.
         self.last_outcome = torch.full((num_envs,), int(Outcome.TRUNCATED), dtype=torch.int64, device=self.device)
         self._set_seed(seed)
+
+    def _batch(self, games) -> GameParams | GameBatch:
+        """One game's parameters if every game has the same, else their :class:`GameBatch`
+        (per-game values as ``[N]`` tensors on the env's device)."""
+        if all(g == games[0] for g in games):
+            return games[0]
+
+        def array(values):
+            floating = isinstance(values[0], float)
+            return torch.tensor(values, dtype=self.state_dtype if floating else None, device=self.device)
+
+        return GameBatch(games, array)
 
     # -- seeding and device -----------------------------------------------------------------
     def _set_seed(self, seed: int | None) -> None:
@@ -197,6 +225,7 @@ class BatchedDogSheepEnv(EnvBase):
         if self._start is not None:
             self._start = tuple(x.to(device) for x in self._start)
         super().to(device)
+        self.params = self._batch(self.games)
         self._set_seed(seed)
         return self
 
@@ -262,7 +291,7 @@ class BatchedDogSheepEnv(EnvBase):
         if not ended.any():
             return tensordict
         index = ended.nonzero().squeeze(-1)
-        obs, fresh_info, state = self._features(self._restart(index, None))
+        obs, fresh_info, state = self._features(self._restart(index, None), index)
         # Every ended game restarts, so no game is done any more and every outcome
         # is 0. The groups are rebuilt, keeping what else they hold (the actions,
         # a policy's outputs), rather than set entry by entry, which validates
@@ -297,10 +326,11 @@ class BatchedDogSheepEnv(EnvBase):
         Returns their new state, by attribute name."""
         if start is None:
             start = self._start
+        p = self._rows(index)
         if start is None:
             count = self.num_envs if index is None else index.numel()
             u = torch.rand((3, count), generator=self._rng, dtype=self.state_dtype, device=self.device)
-            start = rules.start_from_uniforms(u[0], u[1], u[2], self.params, self._xp)
+            start = rules.start_from_uniforms(u[0], u[1], u[2], p, self._xp)
         elif index is not None:
             start = tuple(x[index] for x in start)
         rs, theta_s, theta_d = start
@@ -311,7 +341,7 @@ class BatchedDogSheepEnv(EnvBase):
             "theta_d": theta_d,
             "t": torch.zeros_like(rs),
             "r_birth": rs,
-            "birth_region": region(rs, dtheta, self.params, self._xp),
+            "birth_region": region(rs, dtheta, p, self._xp),
             "last_outcome": torch.zeros_like(rs, dtype=torch.int64),
         }
         for name, value in values.items():
@@ -386,13 +416,17 @@ class BatchedDogSheepEnv(EnvBase):
         return self._output(reward)
 
     # -- output -----------------------------------------------------------------------------
-    def _features(self, games: dict | None = None):
+    def _rows(self, index):
+        """The parameters of the games ``index`` (all for ``None``)."""
+        return self.params if index is None or isinstance(self.params, GameParams) else self.params.rows(index.tolist())
+
+    def _features(self, games: dict | None = None, index=None):
         """What the agents see of some games (by default all), float32, per agent
         (the group's agent dimension left out): the observation ``[M, 7]``, the
         ``info`` entries ``[M]`` and the global state ``[M, 8]`` (``None`` unless
         ``return_state``). ``games`` holds their state by attribute name, as
-        :meth:`_restart` returns it."""
-        p, xp = self.params, self._xp
+        :meth:`_restart` returns it for the games ``index``."""
+        p, xp = self._rows(index), self._xp
         rs, theta_s, theta_d, t, r_birth, code, birth = (
             getattr(self, name) if games is None else games[name] for name in STATE_ATTRIBUTES
         )
@@ -434,6 +468,17 @@ class BatchedDogSheepEnv(EnvBase):
         # Every entry is built here with the spec's shapes, so the validation a
         # public constructor does (a tenth of a step at small N) is skipped.
         return TensorDict._new_unsafe(out, self.batch_size, device)
+
+
+def _widest(specs):
+    """The spec whose bounded entries span all of ``specs``' bounds (same keys and shapes)."""
+    out = specs[0].clone()
+    for key, spec in out.items(True, True):
+        if isinstance(spec, Bounded):
+            low = torch.stack([s[key].space.low for s in specs]).amin(0)
+            high = torch.stack([s[key].space.high for s in specs]).amax(0)
+            out[key] = Bounded(low=low, high=high, shape=spec.shape, dtype=spec.dtype)
+    return out
 
 
 def _with_rows(values, index, rows):
