@@ -320,9 +320,10 @@ class BatchedDogSheepEnv(EnvBase):
             tensordict.set("state", _with_rows(tensordict.get("state"), index, state))
         return tensordict
 
-    def _restart(self, index, start) -> dict:
+    def _restart(self, index, start, given_rows: bool = False) -> dict:
         """Puts the games ``index`` (all if ``None``) at their start: ``start``
-        (``[N]`` tensors), the constructor's ``start``, or a random draw.
+        (``[N]`` tensors, or the rows' own if ``given_rows``), the constructor's
+        ``start``, or a random draw.
         Returns their new state, by attribute name."""
         if start is None:
             start = self._start
@@ -331,7 +332,7 @@ class BatchedDogSheepEnv(EnvBase):
             count = self.num_envs if index is None else index.numel()
             u = torch.rand((3, count), generator=self._rng, dtype=self.state_dtype, device=self.device)
             start = rules.start_from_uniforms(u[0], u[1], u[2], p, self._xp)
-        elif index is not None:
+        elif index is not None and not given_rows:
             start = tuple(x[index] for x in start)
         rs, theta_s, theta_d = start
         dtheta = rules.relative_angle(theta_s, theta_d, self._xp)
@@ -414,6 +415,42 @@ class BatchedDogSheepEnv(EnvBase):
             reward = torch.where(stepping, reward, 0.0)
         self.rs, self.theta_s, self.theta_d, self.t, self.last_outcome = rs, theta_s, theta_d, t, code
         return self._output(reward)
+
+    # -- the lean path -----------------------------------------------------------------------
+    # A trainer that keeps its own batches (population training) steps the games
+    # with plain tensors: the same rules as _step, without TensorDicts, specs or
+    # checks (the caller's actions must be valid), at a tenth of the cost.
+    def advance(self, sheep_action: torch.Tensor, dog_action: torch.Tensor):
+        """Step every game with ``[N]`` actions (integers or floats in [-1, 1], as
+        the action sets say); returns the sheep's rewards and the outcome codes,
+        ``[N]``. Finished games must be restarted (:meth:`restart`) before the next step."""
+        p, xp = self.params, self._xp
+        dtheta = rules.relative_angle(self.theta_s, self.theta_d, xp)
+        delta = rules.sheep_deflection(sheep_action.to(self.state_dtype), self.rs, dtheta, p, xp)
+        frac = rules.dog_arc_fraction(dog_action.to(self.state_dtype), p, xp)
+        self.rs, self.theta_s, self.theta_d, self.t, self.last_outcome, reward = rules.step(
+            self.rs, self.theta_s, self.theta_d, self.t, self.r_birth, delta, frac, p, xp
+        )
+        return reward, self.last_outcome
+
+    def observe(self) -> torch.Tensor:
+        """Every game's observation, ``[N, 7]`` float32 (the same for both agents)."""
+        return self._features()[0]
+
+    def relative_state(self):
+        """``(rs, Δθ)`` of every game, ``[N]`` each: what eq. 11's dog reads."""
+        return self.rs, rules.relative_angle(self.theta_s, self.theta_d, self._xp)
+
+    def restart(self, index: torch.Tensor, uniforms: torch.Tensor | None = None) -> None:
+        """Restart the games ``index`` (a 1-D tensor of positions) at random starts:
+        from ``uniforms`` (``[3, len(index)]`` U[0, 1) draws, in the order of
+        :func:`~dogsheep_marl.rules.start_from_uniforms`) if given, else from the
+        env's generator."""
+        start = None
+        if uniforms is not None:
+            u = uniforms.to(self.state_dtype)
+            start = rules.start_from_uniforms(u[0], u[1], u[2], self._rows(index), self._xp)
+        self._restart(index, start, given_rows=True)
 
     # -- output -----------------------------------------------------------------------------
     def _rows(self, index):

@@ -19,7 +19,8 @@ Sections:
 * ``budget``: training and evaluation sizes, counted in episodes (the paper's unit).
 * ``logger``: ``backend`` (``csv``, ``tensorboard`` or ``none``), ``progress_bar``.
 * top level: ``seed``, ``eval_seed``, ``num_threads``, ``run_dir``, ``resume``,
-  ``overwrite``, and optionally ``init``: a checkpoint whose networks the
+  ``overwrite``, optionally ``trainer`` (``population`` or ``collector``, the
+  default when absent; see :data:`TRAINERS`) and optionally ``init``: a checkpoint whose networks the
   sheep's learner starts from (see
   :func:`~dogsheep_marl.training.checkpoint.start_from_checkpoint`; on the
   command line ``+init=PATH``). ``init: null`` is the same as no ``init``.
@@ -53,6 +54,10 @@ ACTIVATIONS = ("relu", "tanh", "elu")
 BACKENDS = ("pettingzoo", "batched")
 COLLECTORS = ("single", "multisync")
 LOGGERS = ("csv", "tensorboard", "none")
+# population: the lean stacked trainer (training/population.py, a run is a
+# one-member population); collector: TorchRL's Collector, DQNLoss and DDPGLoss
+# (training/loop.py, the PettingZoo or batched backend). Absent means collector.
+TRAINERS = ("population", "collector")
 
 ENV_KEYS = ("backend", "num_envs", "dog") + PARAM_NAMES
 COMMON_KEYS = (
@@ -252,6 +257,7 @@ def resolve_config(cfg) -> tuple[DictConfig, GameParams]:
     """Resolve and check a run's config; returns it read-only with its game parameters."""
     plain = plain_config(cfg)
     init = plain.pop("init", None)
+    trainer = plain.pop("trainer", None)
     _check_keys(plain, TOP_KEYS, "")
     for key in ("seed", "eval_seed"):
         _check_int(plain, "", key, 0)
@@ -272,6 +278,12 @@ def resolve_config(cfg) -> tuple[DictConfig, GameParams]:
         if not isinstance(init, str) or not init:
             _fail("init", init, "must be a checkpoint's path (or null)")
         plain["init"] = init
+    if trainer is not None:
+        if trainer not in TRAINERS:
+            _fail("trainer", trainer, f"must be one of {list(TRAINERS)}")
+        if trainer == "population" and init is not None:
+            _fail("init", init, "is the collector trainer's (trainer=collector); population members start afresh")
+        plain["trainer"] = trainer
     resolved = OmegaConf.create(plain)
     OmegaConf.set_readonly(resolved, True)
     return resolved, params

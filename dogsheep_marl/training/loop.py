@@ -63,7 +63,7 @@ from ..atomic import write_json
 from ..errors import ConfigError
 from .checkpoint import read_checkpoint, save_checkpoint, start_from_checkpoint
 from .config import config_differences, resolve_config
-from .dog import dog_module
+from .dog import dog_module, make_dog_policy
 from .envs import game_state, make_env, restore_game_state
 from .learned import LearnedSheep
 from .learners import make_learner
@@ -386,6 +386,23 @@ def finished_results(cfg) -> dict | None:
     return saved if same else None
 
 
+def _trainer(cfg):
+    """The run of a config: a one-member :class:`~.population.Population`
+    (``trainer=population``) or a :class:`TrainingRun` (TorchRL's collector)."""
+    if cfg.get("trainer", "collector") == "population":
+        from .population import Population
+
+        class OneMember:
+            def __init__(self, cfg):
+                self.population = Population([cfg])
+
+            def run(self):
+                return self.population.run()[0]
+
+        return OneMember(cfg)
+    return TrainingRun(cfg)
+
+
 def train(cfg) -> dict:
     """Run the training a config describes and return its results (also written
     to ``results.json`` in the run directory). A finished run with the same
@@ -401,14 +418,33 @@ def train(cfg) -> dict:
         hashes = done.get("provenance", {}).get("code_hash", {})
         if hashes.get("training") != code_hash("training"):
             print(f"{resolved.run_dir}: finished, but by other training code; training it again")
-            return TrainingRun(OmegaConf.merge(cfg, {"overwrite": True})).run()
+            return _trainer(OmegaConf.merge(cfg, {"overwrite": True, "resume": False})).run()
         if hashes.get("grade") != code_hash("grade"):
             print(f"{resolved.run_dir}: finished, graded by other grading code; grading its checkpoint again")
-            return TrainingRun(OmegaConf.merge(cfg, {"resume": True})).run()
+            return regrade(resolved, done)
         print(f"{resolved.run_dir}: already finished with this config and code (results.json); skipping it "
               "(overwrite=true trains it again)")
         return done
-    return TrainingRun(cfg).run()
+    return _trainer(cfg).run()
+
+
+def regrade(cfg, results: dict) -> dict:
+    """Grade a finished run's final policy (its checkpoint) again, keeping
+    everything else its ``results.json`` holds."""
+    from .checkpoint import load_policy
+
+    run_dir = os.path.abspath(cfg.run_dir)
+    sheep = load_policy(os.path.join(run_dir, CHECKPOINT))
+    dog = make_dog_policy(cfg.env.dog, sheep.params)
+    start = time.perf_counter()
+    graded = grading.grade(sheep, sheep.params, dog, cfg.budget.eval_episodes, cfg.eval_seed,
+                           resolution_error=cfg.budget.resolution_error)
+    results = {**results, "grade": graded, "provenance": provenance(),
+               "wall_seconds": results.get("train_wall_seconds", 0.0) + time.perf_counter() - start}
+    learning_curve(os.path.join(run_dir, CURVE), results["learning_curve"], graded,
+                   f"{results['model']} at speed ratio {sheep.params.speed_ratio:g}, seed {results['seed']}")
+    write_json(os.path.join(run_dir, RESULTS), results)
+    return results
 
 
 def summary(results: dict) -> str:
