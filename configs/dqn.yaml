@@ -12,6 +12,7 @@ defaults:
   - logger: csv
   - _self_
 
+trainer: population  # population: the stacked trainer (one member); collector: TorchRL's Collector (env.backend, collector.*)
 seed: 0           # torch, NumPy, Python and (derived) env seeds
 eval_seed: 0      # the canonical evaluation's start states (dogsheep evaluate --seed)
 num_threads: 1    # torch.set_num_threads

@@ -346,7 +346,7 @@ def test_main_gives_one_line_for_a_bad_config_and_a_traceback_for_a_bug(module, 
 # land inside the write), and when it is done. The wrapper changes no number the run computes.
 FAULT_WRAPPER = r'''
 import runpy, sys, time
-from dogsheep_marl.training import checkpoint, loop
+from dogsheep_marl.training import checkpoint, loop, population
 
 def say(*words):
     print("fault-probe:", *words, flush=True)
@@ -367,7 +367,7 @@ def announced_write(path, write, mode="wb"):
         def write(self, data):
             count = self.fh.write(data)
             self.written += len(data)
-            if not self.paused and self.written >= 65536:
+            if not self.paused and self.written >= 8192:
                 self.paused = True
                 self.fh.flush()
                 say("half", n)
@@ -380,14 +380,19 @@ def announced_write(path, write, mode="wb"):
     atomic_write(path, lambda fh: write(Pausing(fh)), mode)
     say("done", n)
 
-checkpoint.atomic_write = announced_write
-train = loop.TrainingRun.train
+checkpoint.atomic_write = population.atomic_write = announced_write
 
-def announced_train(self):
-    say("training")
-    return train(self)
+def announcing(cls):
+    train = cls.train
 
-loop.TrainingRun.train = announced_train
+    def announced_train(self):
+        say("training")
+        return train(self)
+
+    cls.train = announced_train
+
+announcing(loop.TrainingRun)
+announcing(population.Population)
 sys.argv = sys.argv[1:]
 runpy.run_path(sys.argv[0], run_name="__main__")
 '''
@@ -399,13 +404,14 @@ KILL_RUN = ["logger=none", "logger.progress_bar=false", f"budget.train_episodes=
 DECIDED = ("train_episodes", "train_frames", "updates", "grade", "learning_curve")  # not the timings
 
 
-def _training_child(run_dir: Path, log: Path):
+def _training_child(run_dir: Path, log: Path, trainer: str):
     import subprocess
     import sys
 
     from dogsheep_marl.resources import train_script
 
-    cmd = [sys.executable, "-c", FAULT_WRAPPER, str(train_script("dqn")), f"run_dir={run_dir}", "resume=true", *KILL_RUN]
+    cmd = [sys.executable, "-c", FAULT_WRAPPER, str(train_script("dqn")), f"run_dir={run_dir}", "resume=true", f"trainer={trainer}",
+           *KILL_RUN]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log.open("a"), text=True, cwd=run_dir.parent)
 
 
@@ -416,14 +422,14 @@ def _probe_lines(proc, events):
     events.put(None)
 
 
-def _run_and_kill(run_dir: Path, log: Path, trigger, delay: float) -> tuple[list, int]:
+def _run_and_kill(run_dir: Path, log: Path, trigger, delay: float, trainer: str) -> tuple[list, int]:
     """Start the run (resuming what is on disk), SIGKILL it ``delay`` seconds after the probe
     event ``trigger``; returns every probe event it printed and its exit code."""
     import queue
     import signal
     import threading
 
-    proc = _training_child(run_dir, log)
+    proc = _training_child(run_dir, log, trainer)
     events: queue.Queue = queue.Queue()
     reader = threading.Thread(target=_probe_lines, args=(proc, events), daemon=True)
     reader.start()
@@ -456,8 +462,11 @@ def _run_and_kill(run_dir: Path, log: Path, trigger, delay: float) -> tuple[list
 def _on_disk(run_dir: Path) -> dict:
     from dogsheep_marl.training.checkpoint import read_checkpoint
 
-    path = run_dir / "checkpoint.pt"
-    progress = read_checkpoint(str(path))["progress"] if path.exists() else {"episodes": 0, "finished": False}
+    path, state = run_dir / "checkpoint.pt", run_dir / "population.pt"  # the population's, while it trains
+    if state.exists():
+        progress = torch.load(state, weights_only=True)["progress"][0]
+    else:
+        progress = read_checkpoint(str(path))["progress"] if path.exists() else {"episodes": 0, "finished": False}
     return {"episodes": progress["episodes"], "finished": progress["finished"], "results": (run_dir / "results.json").exists(),
             "temp_files": sorted(p.name for p in run_dir.glob(".tmp-*"))}
 
@@ -500,10 +509,12 @@ def _assert_tensors_equal(a, b, where: str):
         assert a == b, where
 
 
-def test_a_run_killed_at_five_random_points_resumes_to_the_unkilled_result(tmp_path):
+@pytest.mark.parametrize("trainer", ["population", "collector"])
+def test_a_run_killed_at_five_random_points_resumes_to_the_unkilled_result(tmp_path, trainer):
     """SIGKILL a tiny DQN run at 5 seeded random points (a random number of checkpoint writes in,
     then inside the next write or a random time later), resume each time with the same command;
-    the result is the unkilled run's: networks, learner state, counters and grade."""
+    the result is the unkilled run's: networks, learner state, counters and grade. With either
+    trainer: a one-member population (its state in population.pt) or the collector's run."""
     import json
     import random
 
@@ -513,7 +524,7 @@ def test_a_run_killed_at_five_random_points_resumes_to_the_unkilled_result(tmp_p
     ref_dir, run_dir = tmp_path / "unkilled", tmp_path / "killed"
     ref_dir.mkdir()
     run_dir.mkdir()
-    ref_seen, code = _run_and_kill(ref_dir, tmp_path / "unkilled.log", trigger=("never",), delay=0)
+    ref_seen, code = _run_and_kill(ref_dir, tmp_path / "unkilled.log", trigger=("never",), delay=0, trainer=trainer)
     assert code == 0, (tmp_path / "unkilled.log").read_text()[-3000:]
     ref_writes = sum(e[0] == "done" for e in ref_seen)
     assert ref_writes >= 8 and not _on_disk(ref_dir)["temp_files"]
@@ -529,7 +540,7 @@ def test_a_run_killed_at_five_random_points_resumes_to_the_unkilled_result(tmp_p
             trigger, delay = ("half", str(writes + 1)), 0.0
         else:
             trigger, delay = (("done", str(writes)) if writes else ("training",)), rng.uniform(0.0, 0.4)
-        seen, code = _run_and_kill(run_dir, tmp_path / "killed.log", trigger, delay)
+        seen, code = _run_and_kill(run_dir, tmp_path / "killed.log", trigger, delay, trainer)
         after = _on_disk(run_dir)
         assert code == -9, f"attempt {attempt}: the run ended (exit {code}) before its kill ({trigger}, {delay:.2f} s)"
         landings.append({"attempt": attempt, "plan": f"{kind}: {writes} write(s) in, then "
@@ -538,13 +549,15 @@ def test_a_run_killed_at_five_random_points_resumes_to_the_unkilled_result(tmp_p
         assert after["episodes"] >= before["episodes"]  # a kill never loses a finished checkpoint
     for entry in landings:
         print(entry)
-    final_seen, code = _run_and_kill(run_dir, tmp_path / "killed.log", trigger=("never",), delay=0)
+    final_seen, code = _run_and_kill(run_dir, tmp_path / "killed.log", trigger=("never",), delay=0, trainer=trainer)
     assert code == 0, (tmp_path / "killed.log").read_text()[-3000:]
     ref = json.loads((ref_dir / "results.json").read_text())
     got = json.loads((run_dir / "results.json").read_text())
     assert {k: got[k] for k in DECIDED} == {k: ref[k] for k in DECIDED}
     a, b = read_checkpoint(str(run_dir / "checkpoint.pt")), read_checkpoint(str(ref_dir / "checkpoint.pt"))
-    for key in ("policy", "learner", "rng", "env"):
+    # A population's member checkpoint holds its final policy and progress (its learner state
+    # lived in population.pt, removed once every member is graded).
+    for key in ("policy", "learner", "rng", "env") if trainer == "collector" else ("policy",):
         _assert_tensors_equal(_filled(a[key]), _filled(b[key]), key)
     _assert_tensors_equal({k: v for k, v in a["progress"].items() if k != "wall_seconds"},
                           {k: v for k, v in b["progress"].items() if k != "wall_seconds"}, "progress")

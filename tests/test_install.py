@@ -177,20 +177,20 @@ def test_a_submitit_launcher_without_the_plugin_is_refused_naming_the_extra(monk
 def test_a_submitit_sweep_trains_both_runs_and_a_rerun_skips_them(tmp_path):
     chosen = preset.load("smoke", ["launcher=submitit_local", "improvement.speed_ratios=[2.0]"])
     runs = tmp_path / "runs"
-    (planned,) = sweep.planned_sweeps(chosen)
-    assert len(planned.runs()) == 2 and "hydra/launcher=submitit_local" in sweep.command(planned, chosen, runs)
+    planned = sweep.planned_runs(chosen)
+    assert len(planned) == 2 and "hydra/launcher=submitit_local" in sweep.command([runs / "job0.json"], chosen, runs)
     first = sweep.run_sweeps(chosen, runs)
     saved = {}
-    for model, eta, seed in planned.runs():
+    for model, eta, seed in planned:
         path = sweep.run_dir(runs, model, eta, seed) / "results.json"
         results = json.loads(path.read_text())
         assert (results["model"], results["train_episodes"]) == (model, 10)
         saved[path] = path.read_bytes()
     jobs = sorted(p for p in (runs / ".submitit").iterdir() if p.name != "%j")  # submitit also makes its template folder
-    assert len(jobs) == 2  # one submitit job per run, each with its own logs and pickled result
+    assert len(jobs) == first[0]["processes"]  # one submitit job per process, each with its own logs and pickled result
     assert all(list(job.glob("*_result.pkl")) and list(job.glob("*_log.out")) for job in jobs)
     second = sweep.run_sweeps(chosen, runs)
     assert all(path.read_bytes() == data for path, data in saved.items())  # not trained again
     logs = [p.read_text() for job in sorted((runs / ".submitit").iterdir()) if job not in jobs for p in job.glob("*_log.out")]
-    assert len(logs) == 2 and all("already finished with this config" in text for text in logs)
+    assert len(logs) == len(jobs) and all(text.count("already finished with this config") == 2 // len(jobs) for text in logs)
     print(f"submitit sweep: {first[0]['wall_seconds']:.0f} s, rerun {second[0]['wall_seconds']:.0f} s")

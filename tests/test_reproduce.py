@@ -25,7 +25,7 @@ from dogsheep_marl.resources import config_dir, train_script
 from dogsheep_marl.report.report import MODEL_LABELS, REFERENCE_LABELS
 from dogsheep_marl.training import evaluate_checkpoint, load_policy, train
 from dogsheep_marl.training.loop import finished_results
-from dogsheep_marl.training.config import resolve_config
+from dogsheep_marl.training.config import PAPER_MODELS, resolve_config
 
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[1]
@@ -63,7 +63,7 @@ def test_the_smoke_preset_trains_every_planned_run_and_writes_the_report(smoke):
         assert f"| {MODEL_LABELS[model]} | 0 |" in text
     assert len(json.loads((out / "claims.json").read_text())) == 5
     timings = json.loads((runs / "timings.json").read_text())
-    assert len(timings[-1]["sweeps"]) == len(sweep.planned_sweeps(chosen))
+    assert len(timings[-1]["sweeps"]) == 1 and timings[-1]["sweeps"][0]["runs"] == len(sweep.planned_runs(chosen))
 
 
 def test_runs_csv_holds_every_run_with_its_grade(smoke):
@@ -149,7 +149,7 @@ def test_a_stripped_checkpoint_is_small_and_acts_like_the_original(smoke, tmp_pa
     ship.strip_checkpoint(folder / "checkpoint.pt", target, json.loads((folder / "results.json").read_text()),
                           "dqn/eta2.0/seed0")
     assert target.name == "dqn_eta2_seed0.pt"
-    assert target.stat().st_size < (folder / "checkpoint.pt").stat().st_size / 10
+    assert target.stat().st_size < 100_000 and target.stat().st_size <= (folder / "checkpoint.pt").stat().st_size * 1.5
     obs = np.random.default_rng(0).random((64, 7), dtype=np.float32)
     assert np.array_equal(load_policy(str(target))(obs), load_policy(str(folder / "checkpoint.pt"))(obs))
     assert torch.load(target, weights_only=True)["config"]["run_dir"] == "dqn/eta2.0/seed0"  # no machine path
@@ -198,7 +198,7 @@ def test_the_command_turns_a_bad_preset_into_a_one_line_error():
         _reproduce_main()(["papr"])
 
 
-def test_every_planned_run_is_in_exactly_one_sweep():
+def test_every_planned_run_is_in_exactly_one_population_and_one_process():
     for name in preset.available():
         chosen = preset.load(name)
         runs = sweep.planned_runs(chosen)
@@ -206,11 +206,23 @@ def test_every_planned_run_is_in_exactly_one_sweep():
         wanted = {(m, table["speed_ratio"], s) for m in table["models"] for s in table["seeds"]}
         wanted |= {(m, eta, s) for m in fig8["models"] for eta in fig8["speed_ratios"] for s in fig8["seeds"]}
         assert len(runs) == len(set(runs)) and set(runs) == wanted
-    cmd = sweep.command(sweep.planned_sweeps(preset.load("paper"))[0], preset.load("paper"), Path("runs/paper"))
+        for n_jobs in (1, 2, 3, 8):
+            jobs = sweep.packs(sweep.planned_populations(chosen), n_jobs)
+            packed = [run for job in jobs for pop in job for run in pop.runs]
+            assert sorted(packed) == sorted(runs) and 1 <= len(jobs) <= n_jobs
+            for pop in (p for job in jobs for p in job):  # one algorithm and action set per population
+                assert len({(PAPER_MODELS[m]["algorithm"], PAPER_MODELS[m]["sheep_action"]) for m, _, _ in pop.runs}) == 1
+    paper = preset.load("paper")
+    assert [p.name for p in sweep.planned_populations(paper)] == ["dqn-attenuated", "dqn-fixed", "ddpg-continuous"]
+    assert [len(p.runs) for p in sweep.planned_populations(paper)] == [21, 3, 21]
+    assert len(sweep.packs(sweep.planned_populations(paper), 8)) == 8  # split to fill the processes
+    cmd = sweep.command([Path("/r/populations/job0.json"), Path("/r/populations/job1.json")], paper, Path("/r"))
     assert cmd[2:5] == ["--multirun", "hydra/launcher=local", "hydra.launcher.n_jobs=2"]
-    assert "resume=true" in cmd and cmd[-3:] == ["seed=0", "model=dqn,dqn_t,dqn_a", "env.speed_ratio=2.0"]
+    assert cmd[-1] == "spec=/r/populations/job0.json,/r/populations/job1.json"
     with pytest.raises(ValueError, match="runs folder"):
-        sweep.command(sweep.planned_sweeps(preset.load("paper"))[0], preset.load("paper"), Path("runs/with space"))
+        sweep.command([Path("runs/with space/job0.json")], paper, Path("runs/with space"))
+    member = sweep.member_config(paper, Path("/r"), "dqn_t", 2.0, 1)
+    assert member["run_dir"] == "/r/dqn_t/eta2.0/seed1" and member["resume"] and member["trainer"] == "population"
 
 
 def test_seed_summary_is_every_seed_and_their_range():

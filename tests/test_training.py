@@ -47,8 +47,9 @@ TINY = [
 
 
 def config(primary: str = "dqn", overrides=()):
+    """A training config; these tests are of the collector trainer (tests/test_population.py: the other)."""
     with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
-        return compose(config_name=primary, overrides=list(overrides))
+        return compose(config_name=primary, overrides=["trainer=collector", *overrides])
 
 
 def tiny(run_dir, primary: str = "dqn", *extra):

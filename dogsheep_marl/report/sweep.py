@@ -1,23 +1,25 @@
-"""The training runs a preset needs, launched as Hydra multiruns of the training scripts.
+"""The training runs a preset needs, trained as populations and launched as one Hydra multirun.
 
-Every run is ``train/dqn.py`` or ``train/ddpg.py`` with one model, seed and
-speed ratio, in ``<runs>/<model>/eta<η>/seed<seed>`` (the training config's
-own layout under a preset's folder). The scripts are the package's own copies
-(:func:`dogsheep_marl.resources.train_script`: the checkout's ``train/``, or
-``dogsheep_marl/train/`` of an installed wheel), run by the current Python
-from the current directory, so a sweep runs the same installed or not. The
-runs are grouped into Hydra ``--multirun`` sweeps, one per training script and
-set of runs, launched by the preset's launcher (``configs/hydra/launcher/``:
-``local``, Hydra's joblib launcher with ``n_jobs`` processes; ``slurm``, its
-submitit launcher on a SLURM cluster; ``submitit_local``, the same submitit
-launcher code with submitit's local executor, one process per run on this
-machine: how the cluster path is tested without a cluster). Every
-sweep passes ``resume=true``: a finished run is skipped (its saved results are
-printed) and a killed one continues from its last checkpoint, so a killed
-sweep is resumed by running the same command again.
-
-Order: the Table 2 runs first, seed by seed, then the Fig. 8 runs seed by seed,
-so a sweep cut short leaves complete seeds behind.
+Every run is what ``train/dqn.py`` or ``train/ddpg.py`` would train with one
+model, seed and speed ratio, in ``<runs>/<model>/eta<η>/seed<seed>`` (the
+training config's own layout under a preset's folder). The runs are trained
+as *populations* (:mod:`dogsheep_marl.training.population`): the runs of one
+algorithm and action set (DQN and DQN-T; DQN-A; DDPG and DDPG-T), every seed
+and speed ratio, step together in one process. :func:`packs` spreads the
+populations over ``n_jobs`` processes (splitting the largest while there are
+fewer populations than processes, then balancing an estimate of their cost),
+and each process is one job of a Hydra ``--multirun`` of ``train/population.py``
+(the package's own copy, :func:`dogsheep_marl.resources.train_script`, run
+by the current Python from the current directory), launched by the preset's
+launcher (``configs/hydra/launcher/``: ``local``, Hydra's joblib launcher with
+``n_jobs`` processes; ``slurm``, its submitit launcher on a SLURM cluster;
+``submitit_local``, the same submitit launcher code with submitit's local
+executor, one process per job on this machine: how the cluster path is tested
+without a cluster). The members' configs are composed here and written, with
+``resume=true``, into one spec file per job in ``<runs>/populations/``: a
+finished run is skipped (its saved results are printed) and a killed
+population continues from its last checkpoint, so a killed reproduction is
+resumed by running the same command again.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ SAFE_PATH = re.compile(r"[\w/.\-]+")  # characters Hydra's override grammar take
 
 @dataclass(frozen=True)
 class Sweep:
-    """One Hydra multirun: every combination of its models, seeds and speed ratios."""
+    """Every combination of some models, seeds and speed ratios of one algorithm (the preset's plan)."""
 
     algorithm: str
     models: tuple[str, ...]
@@ -46,6 +48,20 @@ class Sweep:
 
     def runs(self) -> list[tuple[str, float, int]]:
         return [(m, eta, s) for s in self.seeds for m in self.models for eta in self.speed_ratios]
+
+
+@dataclass
+class PopulationPlan:
+    """The runs one population trains: one algorithm and action set."""
+
+    name: str
+    algorithm: str
+    runs: list  # (model, speed ratio, seed)
+
+    @property
+    def cost(self) -> float:
+        """A rough estimate of its training time: episodes lengthen with η, DDPG updates two networks."""
+        return sum(eta for _, eta, _ in self.runs) * (2.0 if self.algorithm == "ddpg" else 1.0)
 
 
 def run_dir(runs: Path, model: str, speed_ratio: float, seed: int) -> Path:
@@ -90,34 +106,93 @@ def run_overrides(preset: dict, algorithm: str, runs: Path) -> list[str]:
             *preset["training"]["common"], *preset["training"][algorithm]]
 
 
-def command(sweep: Sweep, preset: dict, runs: Path) -> list[str]:
-    """The ``python train/<algorithm>.py --multirun ...`` command line of a sweep
-    (the algorithm's script is the package's own, :func:`~dogsheep_marl.resources.train_script`)."""
+def member_config(preset: dict, runs: Path, model: str, speed_ratio: float, seed: int) -> dict:
+    """A run's resolved config, as its training script composes it (plain containers)."""
+    from hydra import compose, initialize_config_dir
+
+    from ..resources import config_dir
+    from ..training.config import plain_config
+
+    algorithm = PAPER_MODELS[model]["algorithm"]
+    overrides = [*run_overrides(preset, algorithm, runs), f"model={model}", f"seed={seed}",
+                 f"env.speed_ratio={speed_ratio}"]
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        return plain_config(compose(config_name=algorithm, overrides=overrides))
+
+
+def planned_populations(preset: dict) -> list[PopulationPlan]:
+    """The preset's runs grouped into populations (one per algorithm and action set), in launch order."""
+    pops: dict[tuple[str, str], PopulationPlan] = {}
+    for model, eta, seed in planned_runs(preset):
+        spec = PAPER_MODELS[model]
+        key = (spec["algorithm"], spec["sheep_action"])
+        name = f"{spec['algorithm']}-{spec['sheep_action']}"
+        pops.setdefault(key, PopulationPlan(name, spec["algorithm"], [])).runs.append((model, eta, seed))
+    return list(pops.values())
+
+
+def packs(populations: list[PopulationPlan], n_jobs: int) -> list[list[PopulationPlan]]:
+    """The populations spread over at most ``n_jobs`` processes: while there are
+    fewer populations than processes, the costliest is split in two (by its
+    runs); then each goes, costliest first, to the process with the least work."""
+    pops = list(populations)
+    while len(pops) < n_jobs:
+        biggest = max(pops, key=lambda p: p.cost)
+        if len(biggest.runs) < 2:
+            break
+        half = len(biggest.runs) // 2
+        i = pops.index(biggest)
+        pops[i : i + 1] = [PopulationPlan(f"{biggest.name}.{k}", biggest.algorithm, part)
+                           for k, part in enumerate((biggest.runs[:half], biggest.runs[half:]))]
+    jobs: list[list[PopulationPlan]] = [[] for _ in range(min(n_jobs, len(pops)))]
+    for pop in sorted(pops, key=lambda p: -p.cost):
+        min(jobs, key=lambda job: sum(p.cost for p in job)).append(pop)
+    return jobs
+
+
+def write_specs(preset: dict, runs: Path) -> list[Path]:
+    """One spec file per process (``train/population.py``) in ``<runs>/populations/``."""
+    from ..atomic import write_json
+
+    folder = Path(runs).resolve() / "populations"
+    paths = []
+    for j, job in enumerate(packs(planned_populations(preset), preset["n_jobs"])):
+        spec = {"populations": [{"name": pop.name, "state_dir": str(folder / pop.name),
+                                 "members": [member_config(preset, runs, *run) for run in pop.runs]} for pop in job]}
+        paths.append(folder / f"job{j}.json")
+        write_json(paths[-1], spec)
+    return paths
+
+
+def command(specs: list[Path], preset: dict, runs: Path) -> list[str]:
+    """The ``python train/population.py --multirun ...`` command line that trains the spec files
+    (the script is the package's own, :func:`~dogsheep_marl.resources.train_script`)."""
+    for spec in specs:
+        if not SAFE_PATH.fullmatch(str(spec)):
+            raise ValueError(f"invalid runs folder {str(spec)!r}: Hydra overrides need a path of letters, digits and _ . - /")
     launcher = [f"hydra/launcher={preset['launcher']}"]
     if preset["launcher"] == "local":
         launcher.append(f"hydra.launcher.n_jobs={preset['n_jobs']}")
-    join = lambda values: ",".join(str(v) for v in values)  # noqa: E731
-    # With an absolute run_dir, Hydra's job folder (sweep.dir / sweep.subdir = run_dir) is the run's own.
     return [
-        sys.executable, str(train_script(sweep.algorithm)), "--multirun", *launcher,
-        f"hydra.sweep.dir={Path(runs).resolve()}", *run_overrides(preset, sweep.algorithm, runs),
-        f"seed={join(sweep.seeds)}", f"model={join(sweep.models)}", f"env.speed_ratio={join(sweep.speed_ratios)}",
+        sys.executable, str(train_script("population")), "--multirun", *launcher,
+        f"hydra.sweep.dir={Path(runs).resolve()}", "progress_bar=false", "spec=" + ",".join(str(s) for s in specs),
     ]
 
 
 def run_sweeps(preset: dict, runs: Path) -> list[dict]:
-    """Launch every sweep of a preset in turn; returns each one's command and wall time.
-    A sweep that fails raises ``RuntimeError`` naming its command."""
-    timings = []
-    for sweep in planned_sweeps(preset):
-        cmd = command(sweep, preset, runs)
-        print("+ " + " ".join(cmd[1:]), flush=True)
-        start = time.perf_counter()
-        done = subprocess.run(cmd)
-        if done.returncode:
-            raise RuntimeError(f"training sweep failed (exit {done.returncode}): {' '.join(cmd)}")
-        shown = ["python", f"train/{sweep.algorithm}.py", *cmd[2:]]  # the script as the checkout names it
-        timings.append({"command": " ".join(shown).replace(str(Path.cwd()) + "/", ""),
-                        "runs": len(sweep.runs()), "wall_seconds": time.perf_counter() - start})
-        print(f"sweep of {timings[-1]['runs']} run(s) took {timings[-1]['wall_seconds']:.0f} s", flush=True)
-    return timings
+    """Train every run of a preset (one multirun of populations); returns its command and wall time.
+    A failed multirun raises ``RuntimeError`` naming its command."""
+    specs = write_specs(preset, runs)
+    cmd = command(specs, preset, runs)
+    print("+ " + " ".join(cmd[1:]), flush=True)
+    start = time.perf_counter()
+    done = subprocess.run(cmd)
+    if done.returncode:
+        raise RuntimeError(f"training failed (exit {done.returncode}): {' '.join(cmd)}")
+    shown = ["python", "train/population.py", *cmd[2:]]  # the script as the checkout names it
+    timing = {"command": " ".join(shown).replace(str(Path.cwd()) + "/", ""),
+              "runs": len(planned_runs(preset)), "processes": len(specs),
+              "populations": [pop.name for pop in planned_populations(preset)],
+              "wall_seconds": time.perf_counter() - start}
+    print(f"{timing['runs']} run(s) in {len(specs)} process(es) took {timing['wall_seconds']:.0f} s", flush=True)
+    return [timing]

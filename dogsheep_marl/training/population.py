@@ -72,7 +72,7 @@ from torch import nn
 from tqdm import tqdm
 
 from .. import evaluation, grading
-from ..atomic import write_json
+from ..atomic import atomic_write, write_json
 from ..envs.batched import BatchedDogSheepEnv
 from ..errors import CheckpointError, ConfigError
 from ..policies import scripted_dog_fraction, scripted_dog_discrete
@@ -408,20 +408,20 @@ class Population:
         self.wall_seconds = 0.0
         self.loggers = [make_logger(cfg.logger.backend, d) for cfg, d in zip(self.cfgs, self.run_dirs)]
         self.obs = None  # the observation each member's next action reads
+        self._losses = None  # the last update's, per member (for the log rows)
+        self.final: dict[int, dict] = {}  # the finished members' final policy networks
 
     def _prepare(self) -> dict | None:
         """The saved state to resume, if any, after refusing to overwrite anything not asked to."""
         first = self.cfgs[0]
         exists = os.path.isfile(self.state_path)
-        if first.overwrite:
-            if exists:
-                os.unlink(self.state_path)
-                exists = False
-            for d in self.run_dirs:
-                _remove_outputs(d)
+        if exists and any(c.overwrite for c in self.cfgs):
+            os.unlink(self.state_path)  # a member trained afresh restarts its population
+            exists = False
         for d, cfg in zip(self.run_dirs, self.cfgs):
-            ckpt = os.path.join(d, CHECKPOINT)
-            if os.path.isfile(ckpt) and not (cfg.resume and exists) and not cfg.overwrite:
+            if cfg.overwrite:
+                _remove_outputs(d)
+            elif os.path.isfile(os.path.join(d, CHECKPOINT)) and not (cfg.resume and exists):
                 raise ConfigError(f"invalid config resume={cfg.resume}: run_dir {d!r} already holds a checkpoint; "
                                   "pass resume=true to continue it, overwrite=true to start again, or another run_dir")
             os.makedirs(d, exist_ok=True)
@@ -456,6 +456,7 @@ class Population:
             "replay": self.replay.state_dict(),
             "progress": [p.state_dict() for p in self.progress],
             "active": list(self.active),
+            "final": {str(m): sd for m, sd in self.final.items()},
             "frames": self.frames,
             "updates": self.updates,
             "update_credit": self.update_credit,
@@ -475,6 +476,7 @@ class Population:
         for p, s in zip(self.progress, saved["progress"]):
             p.load_state_dict(s)
         self.active = list(saved["active"])
+        self.final = {int(m): {k: v.cpu() for k, v in sd.items()} for m, sd in saved["final"].items()}
         self.updates = saved["updates"]
         self.frames, self.update_credit, self.wall_seconds = saved["frames"], saved["update_credit"], saved["wall_seconds"]
         for k, g in self.gen.items():
@@ -487,16 +489,20 @@ class Population:
         self._levels()
 
     def _save_state(self) -> None:
-        from ..atomic import atomic_write
-
         state = self.state_dict()
         atomic_write(self.state_path, lambda fh: torch.save(state, fh))
 
     # -- one member as a plain policy -------------------------------------------------------
     def member_policy(self, m: int) -> LearnedSheep:
-        """Member ``m``'s greedy policy as a plain network (the format of every checkpoint)."""
-        net = self.net.export_member(m, models.policy_network(self.architecture)).eval()
-        return LearnedSheep(net, self.architecture, self.params[m])
+        """Member ``m``'s greedy policy as a plain network (the format of every checkpoint):
+        its final one once it has finished (its slot goes on computing, unread, and Adam's
+        momentum moves it even with no gradient), else its current one."""
+        net = models.policy_network(self.architecture)
+        if m in self.final:
+            net.load_state_dict(self.final[m])
+        else:
+            self.net.export_member(m, net)
+        return LearnedSheep(net.eval(), self.architecture, self.params[m])
 
     def _save_member(self, m: int) -> None:
         """Member ``m``'s checkpoint: its policy, game, config and progress (a finished run's)."""
@@ -650,6 +656,7 @@ class Population:
                     if self._finish_episode(m, outcome):
                         self.progress[m].finished = True
                         self.active[m] = False
+                        self.final[m] = self.member_policy(m).network.state_dict()
                         self._save_member(m)
                 if ended:
                     self._levels()
@@ -713,6 +720,51 @@ class Population:
         return results
 
 
+def train_population(cfgs, state_dir: str, device="cpu", progress_bar: bool = False) -> list[dict]:
+    """Train the members of ``cfgs`` (run configs) as one population whose state
+    lives in ``state_dir``, and return every member's results, in order.
+
+    As :func:`.loop.train` does for one run: a member already finished with the
+    same config and training code (its ``results.json``) is not trained again,
+    only re-graded if its grade is of other grading code; the others form the
+    population. A killed population (its ``population.pt`` in ``state_dir``)
+    resumes with the members it had."""
+    from ..provenance import code_hash
+    from .loop import finished_results, regrade
+
+    resolved = [resolve_config(c)[0] for c in cfgs]
+    state_path = os.path.join(os.path.abspath(state_dir), STATE_FILE)
+    results: list[dict | None] = [None] * len(resolved)
+    if not os.path.isfile(state_path):
+        for i, cfg in enumerate(resolved):
+            done = None if cfg.overwrite else finished_results(cfg)
+            if done is None:
+                continue
+            hashes = done.get("provenance", {}).get("code_hash", {})
+            if hashes.get("training") != code_hash("training"):
+                print(f"{cfg.run_dir}: finished, but by other training code; training it again", flush=True)
+                continue  # trained again (below, with overwrite)
+            if hashes.get("grade") == code_hash("grade"):
+                print(f"{cfg.run_dir}: already finished with this config and code (results.json); skipping it "
+                      "(overwrite=true trains it again)", flush=True)
+                results[i] = done
+            else:
+                print(f"{cfg.run_dir}: finished, graded by other grading code; grading its checkpoint again", flush=True)
+                results[i] = regrade(cfg, done)
+    todo = [i for i, r in enumerate(results) if r is None]
+    if todo:
+        members = []
+        for i in todo:
+            cfg = resolved[i]
+            if not os.path.isfile(state_path) and os.path.isfile(os.path.join(cfg.run_dir, RESULTS)):
+                cfg = OmegaConf.merge(cfg, {"overwrite": True, "resume": False})  # stale: other code or config
+            members.append(cfg)
+        trained = Population(members, state_dir=state_dir, device=device, progress_bar=progress_bar).run()
+        for i, r in zip(todo, trained):
+            results[i] = r
+    return results
+
+
 def _remove_outputs(run_dir: str) -> None:
     """What ``overwrite=true`` removes from a member's run directory (as :mod:`.loop` does)."""
     import shutil
@@ -739,3 +791,46 @@ def make_scripted(params):
     from ..policies import make_policy
 
     return make_policy("scripted", params)
+
+
+def read_spec(path: str) -> list[dict]:
+    """The populations of a spec file (``train/population.py``), checked."""
+    import json
+
+    try:
+        with open(path) as fh:
+            spec = json.load(fh)
+    except (OSError, ValueError) as err:
+        raise ConfigError(f"invalid config spec={path!r}: cannot read it as JSON ({err})") from None
+    pops = spec.get("populations") if isinstance(spec, dict) else None
+    if not isinstance(pops, list) or not pops:
+        raise ConfigError(f"invalid config spec={path!r}: must hold a non-empty list 'populations'")
+    for i, pop in enumerate(pops):
+        if not isinstance(pop, dict) or set(pop) != {"name", "state_dir", "members"} or not pop["members"]:
+            raise ConfigError(f"invalid config spec={path!r}: population {i} must have exactly 'name', "
+                              "'state_dir' and a non-empty list 'members'")
+    return pops
+
+
+def main(cfg) -> list[dict]:
+    """What ``train/population.py`` runs: every population of the spec, one after
+    another, each member's grade printed; bad input is a one-line error."""
+    from ..errors import USER_ERRORS
+    from .loop import summary
+
+    torch.set_num_threads(int(cfg.num_threads))
+    results = []
+    try:
+        for pop in read_spec(str(cfg.spec)):
+            print(f"population {pop['name']}: {len(pop['members'])} member(s)", flush=True)
+            start = time.perf_counter()
+            done = train_population(pop["members"], pop["state_dir"], device=str(cfg.device),
+                                    progress_bar=bool(cfg.progress_bar))
+            print(f"population {pop['name']} took {time.perf_counter() - start:.0f} s", flush=True)
+            for r in done:
+                print(summary(r).splitlines()[0] + f"; escape {r['grade']['escape_rate']:.4f}, "
+                      f"{r['grade']['fraction_of_oracle']:.1%} of the oracle", flush=True)
+            results.extend(done)
+    except USER_ERRORS as err:
+        raise SystemExit(f"error: {err}") from None
+    return results
