@@ -151,9 +151,12 @@ def test_a_ddpg_population_trains_and_grades(tmp_path):
 
 
 def test_a_population_stopped_after_a_checkpoint_resumes_exactly(tmp_path, monkeypatch):
+    """Stopped after its third checkpoint (member b, with the smaller budget, has
+    finished and been compacted out of the stacked tensors by then), resumed:
+    every member's results and final weights are the unstopped population's."""
     def cfgs(root):
-        return [member(root / "a", "dqn", "seed=0", "resume=true"),
-                member(root / "b", "dqn", "seed=1", "env.speed_ratio=3.0", "resume=true")]
+        return [member(root / "a", "dqn", "seed=0", "env.speed_ratio=3.0", "resume=true"),
+                member(root / "b", "dqn", "seed=1", "resume=true", "budget.train_episodes=25")]
 
     reference = train_population(cfgs(tmp_path / "ref"), str(tmp_path / "ref" / "state"))
 
@@ -166,7 +169,8 @@ def test_a_population_stopped_after_a_checkpoint_resumes_exactly(tmp_path, monke
     def save_then_stop(self):
         original(self)
         saves["n"] += 1
-        if saves["n"] == 2:
+        if saves["n"] == 3:  # after b has finished and left the stacks
+            assert self.slots == [0]
             raise Stopped
 
     monkeypatch.setattr(Population, "_save_state", save_then_stop)

@@ -73,7 +73,7 @@ from tqdm import tqdm
 
 from .. import evaluation, grading
 from ..atomic import atomic_write, write_json
-from ..envs.batched import BatchedDogSheepEnv
+from ..envs.batched import STATE_ATTRIBUTES, BatchedDogSheepEnv
 from ..errors import CheckpointError, ConfigError
 from ..policies import scripted_dog_fraction, scripted_dog_discrete
 from ..ops import torch_ops
@@ -217,6 +217,11 @@ class StackedReplay:
         idx = torch.randint(self.size, (members, batch), generator=generator, device=self.data.device)
         rows = self.data[self._rows, idx]
         return {name: rows[..., sl] for name, sl in self.slices.items()}
+
+    def keep(self, idx: torch.Tensor) -> None:
+        """Keep only the memories of the members ``idx``."""
+        self.data = self.data[idx]
+        self._rows = torch.arange(idx.numel(), device=self.data.device)[:, None]
 
     def state_dict(self) -> dict:
         return {"size": self.size, "cursor": self.cursor, "data": self.data[:, : self.size].clone()}
@@ -366,6 +371,7 @@ class Population:
         self._build()
         saved = self._prepare()
         if saved is not None:
+            self._compact(saved["slots"])
             self._restore(saved)
 
     # -- set-up -----------------------------------------------------------------------------
@@ -410,6 +416,7 @@ class Population:
         self.obs = None  # the observation each member's next action reads
         self._losses = None  # the last update's, per member (for the log rows)
         self.final: dict[int, dict] = {}  # the finished members' final policy networks
+        self.slots = list(range(M))  # the member in each slot of the stacked tensors (see _compact)
 
     def _prepare(self) -> dict | None:
         """The saved state to resume, if any, after refusing to overwrite anything not asked to."""
@@ -456,14 +463,14 @@ class Population:
             "replay": self.replay.state_dict(),
             "progress": [p.state_dict() for p in self.progress],
             "active": list(self.active),
+            "slots": list(self.slots),
             "final": {str(m): sd for m, sd in self.final.items()},
             "frames": self.frames,
             "updates": self.updates,
             "update_credit": self.update_credit,
             "wall_seconds": self.wall_seconds,
             "generators": {k: g.get_state() for k, g in self.gen.items()},
-            "env": {name: getattr(env, name).clone() for name in ("rs", "theta_s", "theta_d", "t", "r_birth",
-                                                                   "birth_region", "last_outcome")},
+            "env": {name: getattr(env, name).clone() for name in STATE_ATTRIBUTES},
             "loggers": [None if lg is None else lg.state_dict() for lg in self.loggers],
         }
 
@@ -492,6 +499,31 @@ class Population:
         state = self.state_dict()
         atomic_write(self.state_path, lambda fh: torch.save(state, fh))
 
+    def _compact(self, keep) -> None:
+        """Keep only the slots ``keep`` (positions in :attr:`slots`) in every stacked
+        tensor: weights, target weights, Adam's moments, replay memories and games.
+        Finished members stop costing anything (their final policy is kept apart)."""
+        keep = list(keep)
+        if keep == list(range(len(self.slots))):
+            return
+        idx = torch.tensor(keep, dtype=torch.long, device=self.device)
+        with torch.no_grad():
+            for k, net in self.nets.items():
+                for p in net.flat_parameters() + self.targets[k].flat_parameters():
+                    p.data = p.data[idx]
+                for state in self.optimisers[k].state.values():
+                    for name in ("exp_avg", "exp_avg_sq"):
+                        state[name] = state[name][idx]
+        self.replay.keep(idx)
+        old = self.env
+        self.env = BatchedDogSheepEnv(games=[self.params[self.slots[s]] for s in keep], device=self.device, seed=self.seed)
+        for name in STATE_ATTRIBUTES:
+            setattr(self.env, name, getattr(old, name)[idx].clone())
+        if self.obs is not None:
+            self.obs = self.obs[idx]
+        self.slots = [self.slots[s] for s in keep]
+        self._levels()
+
     # -- one member as a plain policy -------------------------------------------------------
     def member_policy(self, m: int) -> LearnedSheep:
         """Member ``m``'s greedy policy as a plain network (the format of every checkpoint):
@@ -501,7 +533,7 @@ class Population:
         if m in self.final:
             net.load_state_dict(self.final[m])
         else:
-            self.net.export_member(m, net)
+            self.net.export_member(self.slots.index(m), net)
         return LearnedSheep(net.eval(), self.architecture, self.params[m])
 
     def _save_member(self, m: int) -> None:
@@ -523,25 +555,27 @@ class Population:
 
     def _act(self, obs: torch.Tensor) -> torch.Tensor:
         """Every member's exploring action for its observation ``[M, 7]``."""
+        S = len(self.slots)
         with torch.no_grad():
-            out = self.net(self._features(obs).unsqueeze(1)).squeeze(1)  # [M, n_actions]
+            out = self.net(self._features(obs).unsqueeze(1)).squeeze(1)  # [S, n_actions]
         if self.algorithm == "dqn":  # ε-greedy
-            u = torch.rand((2, self.M), generator=self.gen["explore"], device=self.device)
+            u = torch.rand((2, S), generator=self.gen["explore"], device=self.device)
             random_action = (u[1] * self.n_actions).long().clamp(max=self.n_actions - 1)
             return torch.where(u[0] < self._level, random_action, out.argmax(-1))
-        noise = torch.randn((self.M, 1), generator=self.gen["explore"], device=self.device)  # Gaussian noise
+        noise = torch.randn((S, 1), generator=self.gen["explore"], device=self.device)  # Gaussian noise
         return (out + self._level[:, None] * noise).clamp(-1.0, 1.0)
 
     def _levels(self) -> None:
-        """Every member's exploration level (ε or σ) for its finished episodes."""
+        """Every slot's exploration level (ε or σ) for its member's finished episodes."""
         c = self.mcfg
-        episodes = torch.tensor([p.episodes for p in self.progress], device=self.device)
+        episodes = torch.tensor([self.progress[m].episodes for m in self.slots], device=self.device)
         if self.algorithm == "dqn":
             level = linear_schedule(c.eps_init, c.eps_end, episodes, c.eps_annealing_episodes)
         else:
             level = linear_schedule(c.sigma_init, c.sigma_end, episodes, c.noise_annealing_episodes)
         self._level = level.float()
-        self._active_mask = torch.tensor(self.active, dtype=torch.float32, device=self.device)
+        self._active_mask = torch.tensor([self.active[m] for m in self.slots], dtype=torch.float32,
+                                         device=self.device)
 
     def _dog(self) -> torch.Tensor:
         """Eq. 11's dog, in every game at once."""
@@ -582,7 +616,7 @@ class Population:
         reward, code = self.env.advance(action.squeeze(-1) if action.dim() > 1 else action, self._dog())
         next_obs = self.env.observe()
         terminated = (code == int(Outcome.CAPTURED)) | (code == int(Outcome.ESCAPED))
-        self.replay.add(observation=obs, next_observation=next_obs, action=action.reshape(self.M, 1),
+        self.replay.add(observation=obs, next_observation=next_obs, action=action.reshape(-1, 1),
                         reward=(reward * self.reward_scale).unsqueeze(-1), terminated=terminated.unsqueeze(-1))
         self.frames += 1
         ended = (code != int(Outcome.RUNNING)).nonzero().squeeze(-1)
@@ -600,7 +634,9 @@ class Population:
                 losses = self._update()
             self.updates += n
         self._losses = losses
-        return list(zip(ended.tolist(), code[ended].tolist())) if ended.numel() else []
+        if not ended.numel():
+            return []
+        return [(self.slots[s], c) for s, c in zip(ended.tolist(), code[ended].tolist())]
 
     def _finish_episode(self, m: int, outcome: int) -> bool:
         """Count member ``m``'s finished episode; returns whether it reached its budget."""
@@ -622,7 +658,8 @@ class Population:
             p.history["train"].append({"episodes": p.episodes, "escape_rate": p.recent_escape_rate})
             scalars = {"train/escape_rate": p.recent_escape_rate, "train/frames": p.frames, "train/updates": p.updates}
             if self._losses is not None:
-                scalars.update({f"train/{k}": float(v[m]) for k, v in self._losses.items()})
+                slot = self.slots.index(m)
+                scalars.update({f"train/{k}": float(v[slot]) for k, v in self._losses.items()})
             self._log(m, scalars)
         return p.episodes >= budget.train_episodes
 
@@ -635,8 +672,8 @@ class Population:
         """Step every member until each has finished its episodes."""
         self._levels()
         if self.obs is None:
-            self.env.restart(torch.arange(self.M, device=self.device),
-                             torch.rand((3, self.M), generator=self.gen["env"], dtype=torch.float64, device=self.device))
+            self.env.restart(torch.arange(len(self.slots), device=self.device),
+                             torch.rand((3, len(self.slots)), generator=self.gen["env"], dtype=torch.float64, device=self.device))
             self.obs = self.env.observe()
         total = sum(c.budget.train_episodes for c in self.cfgs)
         done_before = sum(p.episodes for p in self.progress)
@@ -659,6 +696,9 @@ class Population:
                         self.final[m] = self.member_policy(m).network.state_dict()
                         self._save_member(m)
                 if ended:
+                    finished = sum(not self.active[m] for m in self.slots)
+                    if finished and any(self.active) and finished >= len(self.slots) / 4:
+                        self._compact([s for s, m in enumerate(self.slots) if self.active[m]])
                     self._levels()
                 lead = max(p.episodes for p in self.progress)
                 if _crossed(lead_before, lead, every) or not any(self.active):
