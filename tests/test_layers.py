@@ -16,7 +16,7 @@ PACKAGE = Path(dogsheep_marl.__file__).resolve().parent
 # The lowest layer first; a module's layer is that of the longest prefix listed.
 LAYERS = [
     ("dogsheep_marl.ops", "dogsheep_marl.params", "dogsheep_marl.rules", "dogsheep_marl.actions",
-     "dogsheep_marl.errors", "dogsheep_marl.atomic", "dogsheep_marl.resources"),
+     "dogsheep_marl.errors", "dogsheep_marl.atomic", "dogsheep_marl.resources", "dogsheep_marl.compat"),
     ("dogsheep_marl.envs", "dogsheep_marl.policies", "dogsheep_marl.dogsheep_v0", "dogsheep_marl.recording"),
     ("dogsheep_marl.evaluation",),
     ("dogsheep_marl.analysis",),

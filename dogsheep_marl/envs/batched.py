@@ -26,6 +26,7 @@ from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
 from torchrl.envs import EnvBase
 
 from .. import rules
+from ..compat import new_tensordict
 from ..actions import dog_action_space, sheep_action_space
 from ..rules import region
 from ..ops import torch_ops
@@ -314,8 +315,8 @@ class BatchedDogSheepEnv(EnvBase):
             entries.update(shared)
             info = dict(entries["info"].items())
             info.update(restarted_info)
-            entries["info"] = TensorDict._new_unsafe(info, group.batch_size, device)
-            tensordict.set(g, TensorDict._new_unsafe(entries, group.batch_size, device))
+            entries["info"] = new_tensordict(info, group.batch_size, device)
+            tensordict.set(g, new_tensordict(entries, group.batch_size, device))
         if state is not None:
             tensordict.set("state", _with_rows(tensordict.get("state"), index, state))
         return tensordict
@@ -496,15 +497,15 @@ class BatchedDogSheepEnv(EnvBase):
         info = {k: v.unsqueeze(-1) for k, v in info.items()}
         for g in GROUPS:
             group = dict(shared)
-            group["info"] = TensorDict._new_unsafe(info, per_agent, device)
+            group["info"] = new_tensordict(info, per_agent, device)
             if sheep_reward is not None:
                 group["reward"] = rewards[g]
-            out[g] = TensorDict._new_unsafe(group, per_agent, device)
+            out[g] = new_tensordict(group, per_agent, device)
         if state is not None:
             out["state"] = state
         # Every entry is built here with the spec's shapes, so the validation a
         # public constructor does (a tenth of a step at small N) is skipped.
-        return TensorDict._new_unsafe(out, self.batch_size, device)
+        return new_tensordict(out, self.batch_size, device)
 
 
 def _widest(specs):

@@ -22,6 +22,7 @@ import torch
 from torchrl.envs import EnvBase, PettingZooWrapper
 
 from .. import dogsheep_v0
+from ..compat import wrapped_env
 from ..envs.batched import GROUP_MAP, BatchedDogSheepEnv
 from ..params import GameParams
 
@@ -51,7 +52,7 @@ def make_env(params: GameParams, backend: str = "pettingzoo", num_envs: int = 1,
 
 def _game(env: EnvBase):
     """The object holding the game's state attributes."""
-    return env if isinstance(env, BatchedDogSheepEnv) else env._env  # the wrapped parallel env
+    return env if isinstance(env, BatchedDogSheepEnv) else wrapped_env(env)  # the wrapped parallel env
 
 
 def game_state(env: EnvBase) -> dict:

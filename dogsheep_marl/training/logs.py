@@ -16,6 +16,7 @@ from pathlib import Path
 from torchrl.record.loggers import Logger, get_logger
 
 from ..atomic import atomic_write
+from ..compat import csv_logger_rows
 
 LOG_DIR = "logs"
 
@@ -36,7 +37,7 @@ def restore_logger(logger: Logger | None, state: dict | None, backend: str, run_
     if backend != "csv":
         return
     scalars_dir = Path(run_dir) / LOG_DIR / "scalars"
-    kept = {str(scalars_dir / f"{name}.csv"): rows for name, rows in logger.experiment.scalars.items()}
+    kept = {str(scalars_dir / f"{name}.csv"): rows for name, rows in csv_logger_rows(logger).items()}
     for path in scalars_dir.rglob("*.csv"):
         if str(path) not in kept:
             os.unlink(path)

@@ -60,6 +60,7 @@ from .. import evaluation, grading
 from ..provenance import code_hash, provenance
 from ..rules import Outcome
 from ..atomic import write_json
+from ..compat import collector_carrier
 from ..errors import ConfigError
 from .checkpoint import read_checkpoint, save_checkpoint, start_from_checkpoint
 from .config import config_differences, resolve_config
@@ -225,7 +226,7 @@ class TrainingRun:
     def _checkpoint(self) -> None:
         env_state = None
         if isinstance(self.collector, Collector):
-            env_state = {"game": game_state(self.env), "carrier": self.collector._carrier.to_dict()}
+            env_state = {"game": game_state(self.env), "carrier": collector_carrier(self.collector).to_dict()}
         save_checkpoint(self.checkpoint_path, {
             "group": GROUP,
             "model": self.cfg.model.name,
@@ -247,7 +248,7 @@ class TrainingRun:
             restore_game_state(self.env, saved["env"]["game"])
             # The collector carries the last observation between batches; TorchRL
             # does not save it, so it is put back by hand.
-            self.collector._carrier.update_(saved["env"]["carrier"])
+            collector_carrier(self.collector).update_(saved["env"]["carrier"])
         elif isinstance(self.collector, MultiSyncCollector):
             self.collector.set_seed(derive_seed(self.cfg.seed, f"env-resumed-{self.progress.episodes}"))
         restore_logger(self.logger, saved["logger"], self.cfg.logger.backend, self.run_dir)
