@@ -69,7 +69,8 @@ def test_each_paper_model_has_a_config_with_the_papers_defaults(model):
     assert params.sheep_action == PAPER_MODELS[model]["sheep_action"]
     assert params.timeout_reward == PAPER_MODELS[model]["timeout_reward"]
     assert params == GameParams(sheep_action=params.sheep_action, timeout_reward=params.timeout_reward)
-    assert (cfg.model.gamma, cfg.model.buffer_size, len(cfg.model.hidden)) == (0.95, 10_000, 2)
+    # The paper gives DQN's discount (0.95, for Algorithm 1); DDPG's is this project's choice (docs/training.md).
+    assert (cfg.model.gamma, cfg.model.buffer_size, len(cfg.model.hidden)) == (0.95 if primary == "dqn" else 0.99, 10_000, 2)
     assert (cfg.budget.train_episodes, cfg.budget.eval_episodes) == (1500, 10_000)  # the paper's 500 are its first
     if primary == "dqn":
         assert (cfg.model.eps_init, cfg.model.eps_end) == (0.9, 0.01)

@@ -1,7 +1,9 @@
 # @package _global_
 # DDPG (paper §5.3, Algorithm 2): continuous deflections and the time-out reward.
-# Paper values: 3-layer MLPs, replay of 10,000, gamma 0.95, soft updates of both
-# target networks. The rest is not in the paper.
+# Paper values: 3-layer MLPs, replay of 10,000, soft updates of both target
+# networks. The rest is not in the paper, the discount included (its 0.95 is
+# Algorithm 1's, DQN's): gamma 0.99 here, since under 0.95 waiting for the
+# time-out costs less than a capture and DDPG learned to wait from eta = 3 on.
 model:
   name: ddpg
   algorithm: ddpg
@@ -11,7 +13,7 @@ model:
   actor_lr: 1.0e-3
   critic_lr: 1.0e-3
   batch_size: 64
-  gamma: 0.95
+  gamma: 0.99                 # not given by the paper for DDPG (0.95 is its DQN's); see docs/training.md
   tau: 0.01
   buffer_size: 10000
   updates_per_frame: 1.0
