@@ -6,8 +6,8 @@ training config's own layout under a preset's folder). The runs are trained
 as *populations* (:mod:`dogsheep_marl.training.population`): the runs of one
 algorithm and action set (DQN and DQN-T; DQN-A; DDPG and DDPG-T), every seed
 and speed ratio, step together in one process. :func:`packs` spreads the
-populations over ``n_jobs`` processes (splitting the largest while there are
-fewer populations than processes, then balancing an estimate of their cost),
+runs over ``n_jobs`` processes, balancing an estimate of their cost, and each
+process trains its share of each population as one population,
 and each process is one job of a Hydra ``--multirun`` of ``train/population.py``
 (the package's own copy, :func:`dogsheep_marl.resources.train_script`, run
 by the current Python from the current directory), launched by the preset's
@@ -132,22 +132,28 @@ def planned_populations(preset: dict) -> list[PopulationPlan]:
 
 
 def packs(populations: list[PopulationPlan], n_jobs: int) -> list[list[PopulationPlan]]:
-    """The populations spread over at most ``n_jobs`` processes: while there are
-    fewer populations than processes, the costliest is split in two (by its
-    runs); then each goes, costliest first, to the process with the least work."""
-    pops = list(populations)
-    while len(pops) < n_jobs:
-        biggest = max(pops, key=lambda p: p.cost)
-        if len(biggest.runs) < 2:
-            break
-        half = len(biggest.runs) // 2
-        i = pops.index(biggest)
-        pops[i : i + 1] = [PopulationPlan(f"{biggest.name}.{k}", biggest.algorithm, part)
-                           for k, part in enumerate((biggest.runs[:half], biggest.runs[half:]))]
-    jobs: list[list[PopulationPlan]] = [[] for _ in range(min(n_jobs, len(pops)))]
-    for pop in sorted(pops, key=lambda p: -p.cost):
-        min(jobs, key=lambda job: sum(p.cost for p in job)).append(pop)
-    return jobs
+    """The runs spread over at most ``n_jobs`` processes, balancing an estimate of
+    their cost (:attr:`PopulationPlan.cost`: each run to the least loaded process,
+    costliest first); in each process, the runs of one population form one
+    population again (named ``<population>.<process>`` where it was split)."""
+    runs = [(i, pop, run) for pop in populations for i, run in enumerate(pop.runs)]
+    cost = lambda item: PopulationPlan("", item[1].algorithm, [item[2]]).cost  # noqa: E731
+    n = max(1, min(n_jobs, len(runs)))
+    loads, jobs = [0.0] * n, [[] for _ in range(n)]
+    for item in sorted(runs, key=lambda item: -cost(item)):
+        j = loads.index(min(loads))
+        jobs[j].append(item)
+        loads[j] += cost(item)
+    packed = []
+    for j, job in enumerate(jobs):
+        plans = []
+        for pop in populations:
+            mine = [run for _, p, run in sorted((x for x in job if x[1] is pop), key=lambda x: x[0])]
+            if mine:
+                name = pop.name if len(mine) == len(pop.runs) else f"{pop.name}.{j}"
+                plans.append(PopulationPlan(name, pop.algorithm, mine))
+        packed.append(plans)
+    return [plans for plans in packed if plans]
 
 
 def write_specs(preset: dict, runs: Path) -> list[Path]:
