@@ -106,22 +106,44 @@ def _is_scripted(dog) -> bool:
     return dog is None or isinstance(dog, ScriptedDog)
 
 
-# The oracle's plays on a set of starts, by (params, solution key, n, seed): every
-# learned sheep of one game meets the same ones, so they are played once per process.
-_ORACLE_PLAYS: dict = {}
+# The scripted dog's plays that every learned sheep of one game meets alike (the
+# oracle's escapes on a set of starts, the baselines' escape rates) are kept, per
+# process in memory and on disk in the oracle's cache folder (keyed by the game,
+# the starts, the oracle's table and the grading code), so a sweep plays each once.
+_PLAYS: dict = {}
 _KEEP_PLAYS = 16
 
 
-def _oracle_play(solution, dog, params: GameParams, starts, n: int, seed: int, cacheable: bool):
-    key = (params, solution.key, n, seed)
-    if cacheable and key in _ORACLE_PLAYS:
-        return _ORACLE_PLAYS[key]
-    episodes = evaluation.play(solution.policy(), dog, params, starts)
-    if cacheable:
-        if len(_ORACLE_PLAYS) >= _KEEP_PLAYS:
-            _ORACLE_PLAYS.pop(next(iter(_ORACLE_PLAYS)))
-        _ORACLE_PLAYS[key] = episodes
-    return episodes
+def _remembered(fields: dict, compute) -> dict:
+    """``compute()`` (a dict of arrays), or what it gave before for the same ``fields``."""
+    from .analysis import oracle_cache
+    from .provenance import code_hash
+
+    key = oracle_cache.make_key({**fields, "protocol": evaluation.PROTOCOL_VERSION, "grade_code": code_hash("grade")})
+    if key in _PLAYS:
+        return _PLAYS[key]
+    arrays = oracle_cache.load(key)
+    if arrays is None:
+        arrays = compute()
+        try:
+            oracle_cache.store(key, arrays)
+        except OSError as err:  # a cache that cannot be written costs time, not the answer
+            warnings.warn(f"could not store a play in the oracle cache ({err})", RuntimeWarning, stacklevel=2)
+    if len(_PLAYS) >= _KEEP_PLAYS:
+        _PLAYS.pop(next(iter(_PLAYS)))
+    _PLAYS[key] = arrays
+    return arrays
+
+
+def _oracle_escapes(solution, dog, params: GameParams, starts, n: int, seed: int, cacheable: bool) -> np.ndarray:
+    """Which of the starts the oracle escapes from against ``dog`` (remembered for the scripted dog)."""
+    def compute():
+        return {"escaped": _escapes(evaluation.play(solution.policy(), dog, params, starts))}
+
+    if not cacheable:
+        return compute()["escaped"]
+    fields = {"play": "oracle", "params": params.as_dict(), "solution": solution.key, "n": n, "seed": seed}
+    return _remembered(fields, compute)["escaped"]
 
 
 def _resolution_error(params: GameParams, dp: float, oracle_dog, cache) -> float | None:
@@ -150,16 +172,23 @@ def _saturation_rate(sheep, params: GameParams, starts):
     return float(np.mean(np.abs(np.asarray(actions, np.float64).reshape(-1)) > SATURATED))
 
 
-def _baselines(dog, params: GameParams, starts, seed: int) -> dict:
-    continuous = params.replace(sheep_action="continuous")
-    out = {}
-    for name, sheep, game in (("straight", StraightSheep(continuous), continuous),
-                              ("random", RandomSheep(continuous), continuous),
-                              ("away", AwaySheep(params), params)):
-        if hasattr(sheep, "seed"):
-            sheep.seed(seed + 1)
-        out[name] = float(np.mean(_escapes(evaluation.play(sheep, _same_dog(dog, game), game, starts))))
-    return out
+def _baselines(dog, params: GameParams, starts, seed: int, scripted: bool) -> dict:
+    """The baselines' escape rates on the starts (remembered for the scripted dog)."""
+    def compute():
+        continuous = params.replace(sheep_action="continuous")
+        out = {}
+        for name, sheep, game in (("straight", StraightSheep(continuous), continuous),
+                                  ("random", RandomSheep(continuous), continuous),
+                                  ("away", AwaySheep(params), params)):
+            if hasattr(sheep, "seed"):
+                sheep.seed(seed + 1)
+            out[name] = np.array(np.mean(_escapes(evaluation.play(sheep, _same_dog(dog, game), game, starts))))
+        return out
+
+    n = int(starts[0].shape[0])
+    rates = compute() if not scripted else _remembered(
+        {"play": "baselines", "params": params.as_dict(), "n": n, "seed": seed}, compute)
+    return {name: float(rates[name]) for name in ("straight", "random", "away")}
 
 
 def _same_dog(dog, game: GameParams):
@@ -221,7 +250,7 @@ def grade(sheep, params: GameParams, dog=None, n_episodes: int = FINAL_EPISODES,
                                      resolution_error, cache))
     else:
         result.update(dict.fromkeys(ORACLE_FIELDS))
-    result["baselines"] = _baselines(dog, params, starts, seed) if baselines else None
+    result["baselines"] = _baselines(dog, params, starts, seed, scripted) if baselines else None
     return result
 
 
@@ -233,7 +262,7 @@ def _oracle_fields(escaped, params, dog, starts, seed, scripted, oracle_dog, res
     if not scripted and oracle_dog is None:
         return dict.fromkeys(ORACLE_FIELDS)
     solution = oracle_module.solve(params, dog=oracle_dog, resolution=resolution, cache=cache)
-    oracle_escaped = _escapes(_oracle_play(solution, dog, params, starts, escaped.size, seed, cacheable=scripted))
+    oracle_escaped = _oracle_escapes(solution, dog, params, starts, escaped.size, seed, cacheable=scripted)
     n = int(escaped.size)
     both = int(np.sum(escaped & oracle_escaped))
     only_oracle = int(np.sum(oracle_escaped & ~escaped))

@@ -57,16 +57,35 @@ def _key(**fields) -> dict:
 
 def grade_run(run_dir, n_episodes: int, seed: int) -> dict:
     """A run's trained sheep (its ``checkpoint.pt``) graded on ``n_episodes``
-    protocol starts under the paper's reward; cached in ``<run_dir>/grade_n<N>_seed<seed>.json``."""
+    protocol starts under the paper's reward; cached in ``<run_dir>/grade_n<N>_seed<seed>.json``.
+    A run whose own final grade (``results.json``) is this very grade (the same
+    checkpoint, starts and grading code, trained under the paper's reward) is
+    not graded again: a preset can grade its runs where it trains them."""
     run_dir = Path(run_dir)
     ckpt = run_dir / CHECKPOINT
-    key = _key(checkpoint_sha256=hashlib.sha256(ckpt.read_bytes()).hexdigest(), episodes=n_episodes, seed=seed)
+    sha = hashlib.sha256(ckpt.read_bytes()).hexdigest()
+    key = _key(checkpoint_sha256=sha, episodes=n_episodes, seed=seed)
 
     def compute():
+        own = _own_grade(run_dir, sha, n_episodes, seed)
+        if own is not None:
+            return own
         sheep = load_policy(str(ckpt))
         return grading.grade(sheep, sheep.params.replace(timeout_reward=True), None, n_episodes, seed)
 
     return _cached(run_dir / f"grade_n{n_episodes}_seed{seed}.json", key, compute)
+
+
+def _own_grade(run_dir: Path, sha: str, n_episodes: int, seed: int) -> dict | None:
+    path = run_dir / "results.json"
+    if not path.is_file():
+        return None
+    results = json.loads(path.read_text())
+    g = results.get("grade") or {}
+    same = (results.get("checkpoint_sha256") == sha and g.get("episodes") == n_episodes and g.get("seed") == seed
+            and results.get("dog") == "scripted" and results.get("params", {}).get("timeout_reward") is True
+            and results.get("provenance", {}).get("code_hash", {}).get("grade") == code_hash("grade"))
+    return g if same else None
 
 
 def reference_policy(name: str, speed_ratio: float):

@@ -742,6 +742,7 @@ class Population:
             "config": self.plain[m],
             "learning_curve": p.history,
             "checkpoint": CHECKPOINT,
+            "checkpoint_sha256": _sha256(os.path.join(self.run_dirs[m], CHECKPOINT)),
             "provenance": provenance(),
         }
         learning_curve(os.path.join(self.run_dirs[m], CURVE), p.history, graded,
@@ -803,6 +804,13 @@ def train_population(cfgs, state_dir: str, device="cpu", progress_bar: bool = Fa
         for i, r in zip(todo, trained):
             results[i] = r
     return results
+
+
+def _sha256(path: str) -> str:
+    import hashlib
+
+    with open(path, "rb") as fh:
+        return hashlib.sha256(fh.read()).hexdigest()
 
 
 def _remove_outputs(run_dir: str) -> None:
