@@ -13,7 +13,8 @@ improvement:                 # Fig. 8
   models: [dqn, ddpg]
   seeds: [0, 1, 2]
 training:                    # Hydra overrides of every run, and of each algorithm's runs
-  common: [budget=paper, logger.progress_bar=false]
+  # Each run's final grade is the report's (100,000 episodes, the paper's reward): graded where it trains.
+  common: [budget=paper, budget.eval_episodes=100000, logger.progress_bar=false]
   dqn: []
   ddpg: []
 evaluation:
