@@ -135,15 +135,28 @@ def _remembered(fields: dict, compute) -> dict:
     return arrays
 
 
+def _oracle_episodes(solution, dog, params: GameParams, starts, n: int, seed: int) -> dict:
+    """The oracle's episodes from the starts against the scripted dog (remembered)."""
+    def compute():
+        return dict(evaluation.play(solution.policy(), dog, params, starts))
+
+    fields = {"play": "oracle", "params": params.as_dict(), "solution": solution.key, "n": n, "seed": seed}
+    return _remembered(fields, compute)
+
+
 def _oracle_escapes(solution, dog, params: GameParams, starts, n: int, seed: int, cacheable: bool) -> np.ndarray:
     """Which of the starts the oracle escapes from against ``dog`` (remembered for the scripted dog)."""
-    def compute():
-        return {"escaped": _escapes(evaluation.play(solution.policy(), dog, params, starts))}
-
     if not cacheable:
-        return compute()["escaped"]
-    fields = {"play": "oracle", "params": params.as_dict(), "solution": solution.key, "n": n, "seed": seed}
-    return _remembered(fields, compute)["escaped"]
+        return _escapes(evaluation.play(solution.policy(), dog, params, starts))
+    return _escapes(_oracle_episodes(solution, dog, params, starts, n, seed))
+
+
+def _is_oracle_of(sheep, params: GameParams, resolution) -> bool:
+    """Whether ``sheep`` is the oracle the grade compares it with (its episodes are then the oracle's)."""
+    solution = getattr(sheep, "solution", None)
+    if not isinstance(sheep, oracle_module.OracleSheep) or solution is None:
+        return False
+    return solution.key == oracle_module.solve(params, resolution=resolution).key
 
 
 def _resolution_error(params: GameParams, dp: float, oracle_dog, cache) -> float | None:
@@ -228,7 +241,10 @@ def grade(sheep, params: GameParams, dog=None, n_episodes: int = FINAL_EPISODES,
     starts = evaluation.start_states(int(n_episodes), params, seed)
     if hasattr(sheep, "seed"):
         sheep.seed(seed + 1)
-    episodes = evaluation.play(sheep, dog, params, starts, backend)
+    if scripted and oracle and oracle_dog is None and _is_oracle_of(sheep, params, resolution):
+        episodes = _oracle_episodes(sheep.solution, dog, params, starts, int(n_episodes), seed)  # played once
+    else:
+        episodes = evaluation.play(sheep, dog, params, starts, backend)
     summary = evaluation.summarize(episodes)
     escaped = _escapes(episodes)
     n = int(escaped.size)

@@ -162,11 +162,18 @@ class GameBatch:
     def __len__(self) -> int:
         return len(self.games)
 
-    def rows(self, index) -> "GameBatch | GameParams":
-        """The parameters of the games ``index`` (a sequence of positions), or of all for ``None``."""
+    def rows(self, index) -> "GameBatch":
+        """The parameters of the games ``index`` (positions: an integer array or tensor),
+        or of all for ``None``: the varying fields indexed, the others shared."""
         if index is None or not self.varying:
             return self
-        return GameBatch([self.games[int(i)] for i in index], self._array)
+        out = object.__new__(GameBatch)
+        out.__dict__.update(self.__dict__)
+        positions = [int(i) for i in index]
+        out.games = tuple(self.games[i] for i in positions)
+        for name in self.varying:
+            setattr(out, name, getattr(self, name)[index])
+        return out
 
     def __repr__(self) -> str:
         return f"GameBatch({len(self)} games, varying {list(self.varying)})"

@@ -442,21 +442,21 @@ class BatchedDogSheepEnv(EnvBase):
         """``(rs, Δθ)`` of every game, ``[N]`` each: what eq. 11's dog reads."""
         return self.rs, rules.relative_angle(self.theta_s, self.theta_d, self._xp)
 
-    def restart(self, index: torch.Tensor, uniforms: torch.Tensor | None = None) -> None:
+    def restart(self, index: torch.Tensor, uniforms: torch.Tensor | None = None) -> torch.Tensor:
         """Restart the games ``index`` (a 1-D tensor of positions) at random starts:
         from ``uniforms`` (``[3, len(index)]`` U[0, 1) draws, in the order of
         :func:`~dogsheep_marl.rules.start_from_uniforms`) if given, else from the
-        env's generator."""
+        env's generator. Returns their new observations, ``[len(index), 7]``."""
         start = None
         if uniforms is not None:
             u = uniforms.to(self.state_dtype)
             start = rules.start_from_uniforms(u[0], u[1], u[2], self._rows(index), self._xp)
-        self._restart(index, start, given_rows=True)
+        return self._features(self._restart(index, start, given_rows=True), index)[0]
 
     # -- output -----------------------------------------------------------------------------
     def _rows(self, index):
         """The parameters of the games ``index`` (all for ``None``)."""
-        return self.params if index is None or isinstance(self.params, GameParams) else self.params.rows(index.tolist())
+        return self.params if index is None or isinstance(self.params, GameParams) else self.params.rows(index)
 
     def _features(self, games: dict | None = None, index=None):
         """What the agents see of some games (by default all), float32, per agent

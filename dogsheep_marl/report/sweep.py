@@ -6,8 +6,9 @@ training config's own layout under a preset's folder). The runs are trained
 as *populations* (:mod:`dogsheep_marl.training.population`): the runs of one
 algorithm and action set (DQN and DQN-T; DQN-A; DDPG and DDPG-T), every seed
 and speed ratio, step together in one process. :func:`packs` spreads the
-runs over ``n_jobs`` processes, balancing an estimate of their cost, and each
-process trains its share of each population as one population,
+games (a population's runs at one speed ratio) over ``n_jobs`` processes,
+balancing an estimate of their cost, and each process trains its share of
+each population as one population,
 and each process is one job of a Hydra ``--multirun`` of ``train/population.py``
 (the package's own copy, :func:`dogsheep_marl.resources.train_script`, run
 by the current Python from the current directory), launched by the preset's
@@ -50,6 +51,13 @@ class Sweep:
         return [(m, eta, s) for s in self.seeds for m in self.models for eta in self.speed_ratios]
 
 
+# Frames per unit of η for 1,500 episodes, and seconds per step per member, by
+# algorithm; seconds per step of any population ("step"). Measured: DQN about
+# 10,700 η frames, DDPG about 17,000 η; a step 1.45 ms plus 0.1 ms (DQN) or
+# 0.23 ms (DDPG) per member. Only the ratios matter (they balance the processes).
+COST_MODEL = {"dqn": (10_700, 0.10e-3), "ddpg": (17_000, 0.23e-3), "step": 1.45e-3}
+
+
 @dataclass
 class PopulationPlan:
     """The runs one population trains: one algorithm and action set."""
@@ -60,8 +68,15 @@ class PopulationPlan:
 
     @property
     def cost(self) -> float:
-        """A rough estimate of its training time: episodes lengthen with η, DDPG updates two networks."""
-        return sum(eta for _, eta, _ in self.runs) * (2.0 if self.algorithm == "ddpg" else 1.0)
+        """An estimate of its training seconds on one core at the paper's budget: its
+        members step together until the slowest is done (episodes lengthen with η),
+        and a step costs a fixed part plus a part per member (DDPG updates two
+        networks). The constants were measured on this project's 2-core machine."""
+        if not self.runs:
+            return 0.0
+        frames, per_member = COST_MODEL[self.algorithm]
+        steps = frames * max(eta for _, eta, _ in self.runs)
+        return steps * (COST_MODEL["step"] + per_member * len(self.runs))
 
 
 def run_dir(runs: Path, model: str, speed_ratio: float, seed: int) -> Path:
@@ -132,28 +147,38 @@ def planned_populations(preset: dict) -> list[PopulationPlan]:
 
 
 def packs(populations: list[PopulationPlan], n_jobs: int) -> list[list[PopulationPlan]]:
-    """The runs spread over at most ``n_jobs`` processes, balancing an estimate of
-    their cost (:attr:`PopulationPlan.cost`: each run to the least loaded process,
-    costliest first); in each process, the runs of one population form one
-    population again (named ``<population>.<process>`` where it was split)."""
-    runs = [(i, pop, run) for pop in populations for i, run in enumerate(pop.runs)]
-    cost = lambda item: PopulationPlan("", item[1].algorithm, [item[2]]).cost  # noqa: E731
-    n = max(1, min(n_jobs, len(runs)))
-    loads, jobs = [0.0] * n, [[] for _ in range(n)]
-    for item in sorted(runs, key=lambda item: -cost(item)):
-        j = loads.index(min(loads))
-        jobs[j].append(item)
-        loads[j] += cost(item)
-    packed = []
-    for j, job in enumerate(jobs):
-        plans = []
+    """The runs spread over at most ``n_jobs`` processes, balancing their estimated
+    time (:attr:`PopulationPlan.cost`). The unit placed is a *game*: the runs of one
+    population at one speed ratio (its seeds), so the plays every run of a game
+    shares in its grade (the oracle's, the baselines') are played in one process.
+    Games go, costliest first, to the process whose estimated time grows least.
+    In each process, the runs of one population form one population again (named
+    ``<population>.<process>`` where it was split)."""
+    games = []
+    for pop in populations:
+        by_eta: dict[float, list] = {}
+        for i, run in enumerate(pop.runs):
+            by_eta.setdefault(run[1], []).append((i, run))
+        games += [(pop, runs) for runs in by_eta.values()]
+
+    def plans(job, j=None):
+        out = []
         for pop in populations:
-            mine = [run for _, p, run in sorted((x for x in job if x[1] is pop), key=lambda x: x[0])]
+            mine = [run for _, run in sorted((x for game in job if game[0] is pop for x in game[1]), key=lambda x: x[0])]
             if mine:
-                name = pop.name if len(mine) == len(pop.runs) else f"{pop.name}.{j}"
-                plans.append(PopulationPlan(name, pop.algorithm, mine))
-        packed.append(plans)
-    return [plans for plans in packed if plans]
+                name = pop.name if j is None or len(mine) == len(pop.runs) else f"{pop.name}.{j}"
+                out.append(PopulationPlan(name, pop.algorithm, mine))
+        return out
+
+    def seconds(job):
+        return sum(plan.cost for plan in plans(job))
+
+    single = lambda game: PopulationPlan("", game[0].algorithm, [r for _, r in game[1]]).cost  # noqa: E731
+    jobs: list[list] = [[] for _ in range(max(1, min(n_jobs, len(games))))]
+    for game in sorted(games, key=lambda game: -single(game)):
+        j = min(range(len(jobs)), key=lambda j: (seconds(jobs[j] + [game]), j))
+        jobs[j].append(game)
+    return [plans(job, j) for j, job in enumerate(jobs) if job]
 
 
 def write_specs(preset: dict, runs: Path) -> list[Path]:

@@ -622,9 +622,10 @@ class Population:
         ended = (code != int(Outcome.RUNNING)).nonzero().squeeze(-1)
         if ended.numel():
             u = torch.rand((3, ended.numel()), generator=self.gen["env"], dtype=torch.float64, device=self.device)
-            self.env.restart(ended, u)
-            next_obs = self.env.observe()
-        self.obs = next_obs
+            self.obs = next_obs.clone()
+            self.obs[ended] = self.env.restart(ended, u)
+        else:
+            self.obs = next_obs
         losses = None
         if self.replay.size >= max(c.learning_starts, c.batch_size):
             self.update_credit += c.updates_per_frame
