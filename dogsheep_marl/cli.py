@@ -1,5 +1,5 @@
 """The ``dogsheep`` command line: evaluation tables, recordings and plots,
-training runs (``dogsheep train dqn|ddpg|selfplay [overrides]``) and the
+training runs (``dogsheep train dqn|ddpg|population|selfplay [overrides]``) and the
 reproduction (``dogsheep reproduce PRESET``), from any folder once installed.
 
 ``dogsheep evaluate --sheep straight,random,kinematic,tangent --episodes 100000``
@@ -260,7 +260,7 @@ def build_parser() -> argparse.ArgumentParser:
                               "[--no-train] (train/reproduce.py; docs/reproduce.md)")
     rep.add_argument("args", nargs=argparse.REMAINDER)
     trn = sub.add_parser("train", add_help=False,
-                         help="train one run: dqn|ddpg|selfplay [Hydra overrides ...] (train/<script>.py, "
+                         help="train one run: dqn|ddpg|population|selfplay [Hydra overrides ...] (train/<script>.py, "
                               "configs/<script>.yaml; docs/training.md)")
     trn.add_argument("args", nargs=argparse.REMAINDER)
     return parser
@@ -312,7 +312,7 @@ def run_reproduce(argv: list[str]) -> int:
     return _load_script("reproduce").main(argv, command="dogsheep reproduce")
 
 
-TRAIN_SCRIPTS = ("dqn", "ddpg", "selfplay")
+TRAIN_SCRIPTS = ("dqn", "ddpg", "population", "selfplay")
 
 
 def run_train(argv: list[str]) -> int:

@@ -145,10 +145,17 @@ def _oracle_episodes(solution, dog, params: GameParams, starts, n: int, seed: in
 
 
 def _oracle_escapes(solution, dog, params: GameParams, starts, n: int, seed: int, cacheable: bool) -> np.ndarray:
-    """Which of the starts the oracle escapes from against ``dog`` (remembered for the scripted dog)."""
+    """Which of the starts the oracle escapes from against ``dog`` (remembered for the
+    scripted dog, under the game's motion alone: the rewards change no move)."""
     if not cacheable:
         return _escapes(evaluation.play(solution.policy(), dog, params, starts))
-    return _escapes(_oracle_episodes(solution, dog, params, starts, n, seed))
+    fields = {"play": "oracle escapes", "params": _motion(params), "n": n, "seed": seed, "solution": solution.key}
+    return _remembered(fields, lambda: {"escaped": _escapes(_oracle_episodes(solution, dog, params, starts, n, seed))})["escaped"]
+
+
+def _motion(params: GameParams) -> dict:
+    """The game's fields that decide its moves and outcomes (not its rewards)."""
+    return {k: v for k, v in params.as_dict().items() if k not in ("timeout_reward", "timeout_scale")}
 
 
 def _is_oracle_of(sheep, params: GameParams, resolution) -> bool:
@@ -200,7 +207,7 @@ def _baselines(dog, params: GameParams, starts, seed: int, scripted: bool) -> di
 
     n = int(starts[0].shape[0])
     rates = compute() if not scripted else _remembered(
-        {"play": "baselines", "params": params.as_dict(), "n": n, "seed": seed}, compute)
+        {"play": "baselines", "params": _motion(params), "n": n, "seed": seed}, compute)
     return {name: float(rates[name]) for name in ("straight", "random", "away")}
 
 

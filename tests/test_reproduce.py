@@ -214,7 +214,7 @@ def test_every_planned_run_is_in_exactly_one_population_and_one_process():
                 assert len({(PAPER_MODELS[m]["algorithm"], PAPER_MODELS[m]["sheep_action"]) for m, _, _ in pop.runs}) == 1
     paper = preset.load("paper")
     assert [p.name for p in sweep.planned_populations(paper)] == ["dqn-attenuated", "dqn-fixed", "ddpg-continuous"]
-    assert [len(p.runs) for p in sweep.planned_populations(paper)] == [21, 3, 21]
+    assert [len(p.runs) for p in sweep.planned_populations(paper)] == [35, 5, 35]  # 5 seeds: 75 runs
     assert len(sweep.packs(sweep.planned_populations(paper), 8)) == 8  # split to fill the processes
     cmd = sweep.command([Path("/r/populations/job0.json"), Path("/r/populations/job1.json")], paper, Path("/r"))
     assert cmd[2:5] == ["--multirun", "hydra/launcher=local", "hydra.launcher.n_jobs=2"]

@@ -7,11 +7,11 @@ name: paper
 table:                       # Table 2 / Fig. 6
   speed_ratio: 2.0
   models: [dqn, dqn_t, dqn_a, ddpg, ddpg_t]
-  seeds: [0, 1, 2]
+  seeds: [0, 1, 2, 3, 4]
 improvement:                 # Fig. 8
   speed_ratios: [1.5, 2.0, 2.5, 3.0, 3.5, 4.0]
   models: [dqn, ddpg]
-  seeds: [0, 1, 2]
+  seeds: [0, 1, 2, 3, 4]
 training:                    # Hydra overrides of every run, and of each algorithm's runs
   # Each run's final grade is the report's (100,000 episodes, the paper's reward): graded where it trains.
   common: [budget=paper, budget.eval_episodes=100000, logger.progress_bar=false]

@@ -1,4 +1,4 @@
-# A SLURM cluster: Hydra's submitit launcher, one job (1 CPU) per run.
+# A SLURM cluster: Hydra's submitit launcher, one job (1 CPU) per process of populations (the preset's n_jobs).
 # Needs the cluster extra: pip install "dogsheep-marl[cluster]" (hydra-submitit-launcher).
 # Its plugin code is tested without a cluster through hydra/launcher=submitit_local (the same
 # launcher with submitit's local executor: tests/test_install.py); what only a real cluster can
@@ -9,11 +9,11 @@
 defaults:
   - submitit_slurm
   - _self_
-timeout_min: 60          # a paper DDPG run takes about 4 minutes on one core
+timeout_min: 60          # a paper process of populations takes about 7 minutes on one core
 cpus_per_task: 1
 mem_gb: 4
 nodes: 1
 tasks_per_node: 1
-array_parallelism: 64    # runs at once
+array_parallelism: 64    # jobs at once
 partition: null          # set hydra.launcher.partition=<yours>
 submitit_folder: ${hydra.sweep.dir}/.submitit/%j
