@@ -317,14 +317,18 @@ def hydra_config(primary: str, *overrides):
         return compose(config_name=primary, overrides=list(overrides))
 
 
-@pytest.mark.parametrize("module", ["loop", "selfplay"])
-def test_main_gives_one_line_for_a_bad_config_and_a_traceback_for_a_bug(module, tmp_path, monkeypatch):
+@pytest.mark.parametrize(("module", "extra", "buggy"), [
+    ("loop", [], ("population", "BatchedDogSheepEnv")),        # the default trainer
+    ("loop", ["trainer=collector"], ("loop", "make_env")),
+    ("selfplay", [], ("selfplay", "make_env")),
+])
+def test_main_gives_one_line_for_a_bad_config_and_a_traceback_for_a_bug(module, extra, buggy, tmp_path, monkeypatch):
     import importlib
 
     main_module = importlib.import_module(f"dogsheep_marl.training.{module}")
     primary = "dqn" if module == "loop" else "selfplay"
     with pytest.raises(SystemExit) as exit_info:
-        main_module.main(hydra_config(primary, f"run_dir={tmp_path / 'bad'}", "+learning_rate=1"))
+        main_module.main(hydra_config(primary, f"run_dir={tmp_path / 'bad'}", "+learning_rate=1", *extra))
     message = str(exit_info.value.code)
     assert message.startswith("error: unknown config key") and "\n" not in message
     assert exit_info.value.__cause__ is None and exit_info.value.__suppress_context__
@@ -332,9 +336,9 @@ def test_main_gives_one_line_for_a_bad_config_and_a_traceback_for_a_bug(module, 
     def a_bug(*args, **kwargs):
         raise ValueError("a bug deep in training")
 
-    monkeypatch.setattr(main_module, "make_env", a_bug)
+    monkeypatch.setattr(importlib.import_module(f"dogsheep_marl.training.{buggy[0]}"), buggy[1], a_bug)
     with pytest.raises(ValueError, match="a bug deep in training") as raised:
-        main_module.main(hydra_config(primary, f"run_dir={tmp_path / 'bug'}", "logger=none"))
+        main_module.main(hydra_config(primary, f"run_dir={tmp_path / 'bug'}", "logger=none", *extra))
     assert not isinstance(raised.value, USER_ERRORS)
     assert any(entry.name == "a_bug" for entry in raised.traceback)  # the traceback reaches the bug
 

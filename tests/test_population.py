@@ -191,6 +191,7 @@ def test_a_population_stopped_after_a_checkpoint_resumes_exactly(tmp_path, monke
     (["model.lr=0.01"], r"model\.lr differs between members"),
     (["model=dqn_a"], r"env\.sheep_action differs between members"),
     (["budget.eval_every=7"], r"budget\.eval_every differs"),
+    (["+init=/nowhere.pt"], r"init=.*trainer=collector"),
     (["env.dog=checkpoint:/nowhere.pt"], r"env\.dog differs"),
 ])
 def test_members_that_cannot_share_a_population_are_refused_naming_the_key(tmp_path, second, message):
@@ -207,7 +208,7 @@ def test_a_population_refuses_a_shared_run_dir_and_another_dog(tmp_path):
 
 def test_a_population_trains_on_the_gpu_where_there_is_one(tmp_path):
     if not torch.cuda.is_available():
-        pytest.skip("no GPU here (benchmarks/population_speed.py --device cuda measures a population of 1,000 on one)")
+        pytest.skip("no GPU here (benchmarks/training_speed.py --members 1000 --device cuda measures a population of 1,000 on one)")
     cfgs = [member(tmp_path / f"m{s}", "dqn", f"seed={s}", "budget.train_episodes=10") for s in range(4)]
     pop = Population(cfgs, state_dir=str(tmp_path / "state"), device="cuda")
     pop.train()

@@ -281,8 +281,6 @@ def resolve_config(cfg) -> tuple[DictConfig, GameParams]:
     if trainer is not None:
         if trainer not in TRAINERS:
             _fail("trainer", trainer, f"must be one of {list(TRAINERS)}")
-        if trainer == "population" and init is not None:
-            _fail("init", init, "is the collector trainer's (trainer=collector); population members start afresh")
         plain["trainer"] = trainer
     resolved = OmegaConf.create(plain)
     OmegaConf.set_readonly(resolved, True)

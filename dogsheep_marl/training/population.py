@@ -289,6 +289,10 @@ def compatible(cfgs) -> None:
         for key in ("eval_every", "periodic_eval_episodes", "checkpoint_every", "log_every"):
             if first.budget[key] != cfg.budget[key]:
                 raise ConfigError(f"invalid population: budget.{key} differs between members")
+    for cfg in cfgs:
+        if cfg.get("init") is not None:
+            raise ConfigError(f"invalid config init={cfg.init!r}: starting from a checkpoint's networks is the "
+                              "collector trainer's (add trainer=collector); population members start afresh")
     dirs = [os.path.abspath(c.run_dir) for c in cfgs]
     if len(set(dirs)) != len(dirs):
         raise ConfigError("invalid population: two members share a run_dir")
