@@ -75,7 +75,7 @@ from .. import evaluation, grading
 from ..atomic import atomic_write, write_json
 from ..envs.batched import STATE_ATTRIBUTES, BatchedDogSheepEnv
 from ..errors import CheckpointError, ConfigError
-from ..policies import scripted_dog_fraction, scripted_dog_discrete
+from ..policies import ScriptedDog, scripted_dog_discrete, scripted_dog_fraction
 from ..ops import torch_ops
 from ..provenance import provenance
 from ..rules import N_OBS, Outcome
@@ -302,10 +302,6 @@ def compatible(cfgs) -> None:
     if first.env.num_envs != 1:
         raise ConfigError(f"invalid config env.num_envs={first.env.num_envs!r}: a population member plays one game "
                           "at a time (the paper's way); use trainer=collector for more")
-
-
-def member_seed(seed: int) -> torch.Generator:
-    return torch.Generator().manual_seed(seed)
 
 
 class Progress:
@@ -654,7 +650,7 @@ class Population:
         p.recent.append(escaped)
         budget = cfg.budget
         if _crossed(before, p.episodes, budget.eval_every):
-            ev = evaluation.evaluate(self.member_policy(m), make_scripted(self.params[m]), self.params[m],
+            ev = evaluation.evaluate(self.member_policy(m), ScriptedDog(self.params[m]), self.params[m],
                                      budget.periodic_eval_episodes, cfg.eval_seed)
             p.history["eval"].append({"episodes": p.episodes, "frames": p.frames,
                                       **{k: ev[k] for k in ("escape_rate", "ci_low", "ci_high", "mean_return")}})
@@ -838,12 +834,6 @@ def _copy(net: StackedMLP) -> StackedMLP:
     for p in target.parameters():
         p.requires_grad_(False)
     return target
-
-
-def make_scripted(params):
-    from ..policies import make_policy
-
-    return make_policy("scripted", params)
 
 
 def read_spec(path: str) -> list[dict]:
