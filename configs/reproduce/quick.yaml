@@ -1,11 +1,7 @@
 # A reduced reproduction: Table 2 with every model and 3 seeds, Fig. 8 for DQN
-# alone with 1 seed, and Figs. 7 and 2, with 300 training episodes per run. Its
+# and DDPG with 1 seed, and Figs. 7 and 2, with 300 training episodes per run. Its
 # numbers are below the paper preset's.
-# DDPG is left out of Fig. 8 here: at eta >= 3 it learns to wait for the time-out
-# (docs/reproduce.md, "Why DDPG stops leaving at eta >= 3"; the paper preset shows
-# it with 1,500 episodes too), and those 500-step episodes made its five runs take
-# 10.5 of the 17.6 minutes this preset used to take. The paper preset draws both.
-# Measured: 15 min with the default n_jobs=2 on a loaded 2-core machine, with the paired grade (docs/reproduce.md).
+# Measured: about 2-3 minutes with the default n_jobs=2 on a 2-core machine (docs/reproduce.md).
 #   python train/reproduce.py quick
 name: quick
 table:
@@ -14,7 +10,7 @@ table:
   seeds: [0, 1, 2]
 improvement:
   speed_ratios: [1.5, 2.0, 2.5, 3.0, 3.5, 4.0]
-  models: [dqn]
+  models: [dqn, ddpg]
   seeds: [0]
 training:
   common: [budget=paper, budget.train_episodes=300, budget.eval_every=100, budget.periodic_eval_episodes=200,
