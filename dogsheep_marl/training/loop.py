@@ -139,6 +139,16 @@ class Progress:
             setattr(self, key, deque(value, maxlen=RECENT) if key == "recent" else value)
 
 
+def remove_outputs(run_dir: str) -> None:
+    """What ``overwrite=true`` removes from a run directory (:data:`OWNED`)."""
+    for name in OWNED:
+        path = os.path.join(run_dir, name)
+        if os.path.isdir(path):
+            shutil.rmtree(path)
+        elif os.path.exists(path):
+            os.unlink(path)
+
+
 def _crossed(before: int, after: int, every: int) -> bool:
     """Whether a multiple of ``every`` lies in ``(before, after]`` (never for ``every = 0``)."""
     return every > 0 and after // every > before // every
@@ -185,12 +195,7 @@ class TrainingRun:
         would overwrite a checkpoint it was not asked to."""
         exists = os.path.isfile(self.checkpoint_path)
         if exists and self.cfg.overwrite:
-            for name in OWNED:
-                path = os.path.join(self.run_dir, name)
-                if os.path.isdir(path):
-                    shutil.rmtree(path)
-                elif os.path.exists(path):
-                    os.unlink(path)
+            remove_outputs(self.run_dir)
             return None
         if exists and not self.cfg.resume:
             raise ConfigError(f"invalid config resume=False: run_dir {self.run_dir!r} already holds a checkpoint; "
@@ -387,21 +392,15 @@ def finished_results(cfg) -> dict | None:
     return saved if same else None
 
 
-def _trainer(cfg):
-    """The run of a config: a one-member :class:`~.population.Population`
-    (``trainer=population``) or a :class:`TrainingRun` (TorchRL's collector)."""
+def _run(cfg) -> dict:
+    """Train and grade the run of a config: a one-member
+    :class:`~.population.Population` (``trainer=population``) or a
+    :class:`TrainingRun` (TorchRL's collector)."""
     if cfg.get("trainer", "collector") == "population":
         from .population import Population
 
-        class OneMember:
-            def __init__(self, cfg):
-                self.population = Population([cfg])
-
-            def run(self):
-                return self.population.run()[0]
-
-        return OneMember(cfg)
-    return TrainingRun(cfg)
+        return Population([cfg]).run()[0]
+    return TrainingRun(cfg).run()
 
 
 def train(cfg) -> dict:
@@ -419,14 +418,14 @@ def train(cfg) -> dict:
         hashes = done.get("provenance", {}).get("code_hash", {})
         if hashes.get("training") != code_hash("training"):
             print(f"{resolved.run_dir}: finished, but by other training code; training it again")
-            return _trainer(OmegaConf.merge(cfg, {"overwrite": True, "resume": False})).run()
+            return _run(OmegaConf.merge(cfg, {"overwrite": True, "resume": False}))
         if hashes.get("grade") != code_hash("grade"):
             print(f"{resolved.run_dir}: finished, graded by other grading code; grading its checkpoint again")
             return regrade(resolved, done)
         print(f"{resolved.run_dir}: already finished with this config and code (results.json); skipping it "
               "(overwrite=true trains it again)")
         return done
-    return _trainer(cfg).run()
+    return _run(cfg)
 
 
 def regrade(cfg, results: dict) -> dict:

@@ -58,13 +58,10 @@ and self-play: ``trainer=collector``.
 
 from __future__ import annotations
 
-import math
 import os
 import time
-from collections import deque
 from types import SimpleNamespace
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 from omegaconf import OmegaConf
@@ -80,17 +77,17 @@ from ..ops import torch_ops
 from ..provenance import provenance
 from ..rules import N_OBS, Outcome
 from . import models
-from .checkpoint import FORMAT, VERSION, read_checkpoint, save_checkpoint
+from .checkpoint import save_checkpoint
 from .config import resolve_config
 from .learned import LearnedSheep
 from .logs import make_logger, restore_logger
+from .loop import CHECKPOINT, CURVE, RESULTS, _crossed, finished_results, regrade, remove_outputs
+from .loop import Progress as RunProgress
 from .plot import learning_curve
 
 GROUP = "sheep"
 STATE_FILE = "population.pt"
 STATE_FORMAT = "dogsheep-marl/population-state"
-CHECKPOINT, RESULTS, CURVE = "checkpoint.pt", "results.json", "learning_curve.png"
-RECENT = 100  # training episodes in a member's recent escape rate
 ACTIVATIONS = {"relu": torch.relu, "tanh": torch.tanh, "elu": F.elu}
 LOSSES = {"l2": F.mse_loss, "smooth_l1": F.smooth_l1_loss, "l1": F.l1_loss}
 # What every member of a population must share, beside the algorithm: the model
@@ -304,34 +301,13 @@ def compatible(cfgs) -> None:
                           "at a time (the paper's way); use trainer=collector for more")
 
 
-class Progress:
-    """One member's counters and histories (all saved in the population's state)."""
+class Progress(RunProgress):
+    """One member's counters and histories, as a standalone run's, plus its gradient
+    steps (all saved in the population's state)."""
 
     def __init__(self):
-        self.episodes = 0
-        self.frames = 0
-        self.escapes = 0
-        self.recent = deque(maxlen=RECENT)
-        self.history = {"train": [], "eval": []}
-        self.finished = False
+        super().__init__()
         self.updates = 0
-
-    @property
-    def recent_escape_rate(self) -> float:
-        return sum(self.recent) / len(self.recent) if self.recent else float("nan")
-
-    def state_dict(self) -> dict:
-        state = dict(vars(self))
-        state["recent"] = list(self.recent)
-        return state
-
-    def load_state_dict(self, state: dict) -> None:
-        for key, value in state.items():
-            setattr(self, key, deque(value, maxlen=RECENT) if key == "recent" else value)
-
-
-def _crossed(before: int, after: int, every: int) -> bool:
-    return every > 0 and after // every > before // every
 
 
 class Population:
@@ -427,7 +403,7 @@ class Population:
             exists = False
         for d, cfg in zip(self.run_dirs, self.cfgs):
             if cfg.overwrite:
-                _remove_outputs(d)
+                remove_outputs(d)
             elif os.path.isfile(os.path.join(d, CHECKPOINT)) and not (cfg.resume and exists):
                 raise ConfigError(f"invalid config resume={cfg.resume}: run_dir {d!r} already holds a checkpoint; "
                                   "pass resume=true to continue it, overwrite=true to start again, or another run_dir")
@@ -772,8 +748,6 @@ def train_population(cfgs, state_dir: str, device="cpu", progress_bar: bool = Fa
     population. A killed population (its ``population.pt`` in ``state_dir``)
     resumes with the members it had."""
     from ..provenance import code_hash
-    from .loop import finished_results, regrade
-
     resolved = [resolve_config(c)[0] for c in cfgs]
     state_path = os.path.join(os.path.abspath(state_dir), STATE_FILE)
     results: list[dict | None] = [None] * len(resolved)
@@ -812,18 +786,6 @@ def _sha256(path: str) -> str:
 
     with open(path, "rb") as fh:
         return hashlib.sha256(fh.read()).hexdigest()
-
-
-def _remove_outputs(run_dir: str) -> None:
-    """What ``overwrite=true`` removes from a member's run directory (as :mod:`.loop` does)."""
-    import shutil
-
-    for name in (CHECKPOINT, RESULTS, CURVE, "logs"):
-        path = os.path.join(run_dir, name)
-        if os.path.isdir(path):
-            shutil.rmtree(path)
-        elif os.path.exists(path):
-            os.unlink(path)
 
 
 def _copy(net: StackedMLP) -> StackedMLP:
