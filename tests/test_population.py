@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 from hydra import compose, initialize_config_dir
 
 from dogsheep_marl import evaluation
@@ -24,7 +25,8 @@ from dogsheep_marl.params import GameParams
 from dogsheep_marl.policies import ScriptedDog, make_policy
 from dogsheep_marl.training import load_policy, models
 from dogsheep_marl.training.population import (
-    STATE_FILE, Population, StackedMLP, StackedReplay, clip_per_member, dqn_losses, train_population,
+    STATE_FILE, Adam, Population, StackedMLP, StackedReplay, clip_per_member, ddpg_update, dqn_update, losses,
+    train_population,
 )
 
 torch.set_num_threads(1)
@@ -55,31 +57,118 @@ def test_a_member_computes_what_its_plain_network_computes():
         assert all(torch.equal(a, b) for a, b in zip(back.state_dict().values(), net.state_dict().values()))
 
 
-def test_each_member_gets_its_standalone_gradient_and_its_own_clip():
-    """The summed loss's gradient, member by member, is the member's own loss's
-    gradient; the clip scales each member as clip_grad_norm_ would alone."""
+def _stacked(plain, n_in, n_out, hidden, squash=False):
+    net = StackedMLP(len(plain), n_in, n_out, hidden, "relu", squash=squash)
+    for m, p in enumerate(plain):
+        net.load_member(m, p)
+    return net
+
+
+def _grads(net: StackedMLP, m: int, plain) -> None:
+    """Member m's written-out gradient is autograd's on its plain network."""
+    linears = [x for x in plain.modules() if isinstance(x, torch.nn.Linear)]
+    for i, linear in enumerate(linears):
+        torch.testing.assert_close(net.weight_grads[i][m], linear.weight.grad.T, rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(net.bias_grads[i][m, 0], linear.bias.grad, rtol=1e-5, atol=1e-6)
+
+
+def _batch(M, B, n_actions=None):
+    g = torch.Generator().manual_seed(3)
+    obs = torch.randn(M, B, 7, generator=g) * 3
+    action = (torch.randint(0, n_actions, (M, B, 1), generator=g).float() if n_actions
+              else torch.rand(M, B, 1, generator=g) * 2 - 1)
+    nxt = torch.randn(M, B, 7, generator=g)
+    return {"observation": obs, "features": obs, "next_observation": nxt, "next_features": nxt,
+            "action": action, "reward": torch.randn(M, B, 1, generator=g) * 10,
+            "terminated": (torch.rand(M, B, 1, generator=g) < 0.3).float()}
+
+
+@pytest.mark.parametrize(("loss", "double"), [("smooth_l1", False), ("l2", True), ("l1", False)])
+def test_the_written_out_dqn_gradient_is_autograds_member_by_member(loss, double):
+    """Each member's gradient is the standalone DQN loss's (paper Algorithm 1,
+    written here with autograd on the plain network); a finished member
+    (weight 0) gets none."""
     torch.manual_seed(1)
-    plain = [models.q_network(7, 2, [8, 8], "relu") for _ in range(2)]
-    stacked, target = StackedMLP(2, 7, 2, [8, 8], "relu"), StackedMLP(2, 7, 2, [8, 8], "relu")
-    for m, net in enumerate(plain):
-        stacked.load_member(m, net)
-        target.load_member(m, net)
-    cfg = type("C", (), {"double_dqn": False, "gamma": 0.9, "loss": "l2"})
-    batch = {"features": torch.randn(2, 16, 7) * 5, "next_features": torch.randn(2, 16, 7),
-             "action": torch.randint(0, 2, (2, 16, 1)).float(), "reward": torch.randn(2, 16, 1) * 10,
-             "terminated": (torch.rand(2, 16, 1) < 0.3).float()}
-    dqn_losses(stacked, target, batch, cfg).sum().backward()
-    clip_per_member(stacked.flat_parameters(), 1.0)
-    for m, net in enumerate(plain):
-        one = {k: v[m : m + 1] for k, v in batch.items()}
-        single, single_target = StackedMLP(1, 7, 2, [8, 8], "relu"), StackedMLP(1, 7, 2, [8, 8], "relu")
-        single.load_member(0, net)
-        single_target.load_member(0, net)
-        dqn_losses(single, single_target, one, cfg).sum().backward()
-        norm = torch.nn.utils.clip_grad_norm_(single.flat_parameters(), 1.0)
-        assert norm > 1.0  # the clip bites
-        for a, b in zip(stacked.flat_parameters(), single.flat_parameters()):
-            torch.testing.assert_close(a.grad[m], b.grad[0], rtol=1e-5, atol=1e-6)
+    M, B = 3, 16
+    plain = [models.q_network(7, 3, [8, 8], "relu") for _ in range(M)]
+    target = [models.q_network(7, 3, [8, 8], "relu") for _ in range(M)]
+    net, net_target = _stacked(plain, 7, 3, [8, 8]), _stacked(target, 7, 3, [8, 8])
+    cfg = type("C", (), {"double_dqn": double, "gamma": 0.9, "loss": loss})
+    batch = _batch(M, B, n_actions=3)
+    out = dqn_update(net, net_target, batch, cfg, torch.tensor([1.0, 1.0, 0.0]))
+    distance = {"smooth_l1": F.smooth_l1_loss, "l2": F.mse_loss, "l1": F.l1_loss}[loss]
+    for m in range(M):
+        with torch.no_grad():
+            nxt = target[m](batch["next_observation"][m])
+            best = plain[m](batch["next_observation"][m]).argmax(-1, keepdim=True) if double else nxt.argmax(-1, keepdim=True)
+            y = batch["reward"][m, :, 0] + 0.9 * (1 - batch["terminated"][m, :, 0]) * nxt.gather(-1, best)[:, 0]
+        q = plain[m](batch["observation"][m]).gather(-1, batch["action"][m].long())[:, 0]
+        value = distance(q, y)
+        plain[m].zero_grad()
+        value.backward()
+        torch.testing.assert_close(losses(out, cfg)["loss"][m], value.detach(), rtol=1e-5, atol=1e-6)
+        if m < 2:
+            _grads(net, m, plain[m])
+        else:
+            assert net.grad[m].abs().max() == 0
+
+
+def test_the_written_out_ddpg_gradients_are_autograds_member_by_member():
+    """The critic's gradient is its TD loss's alone; the actor's is −Q(s, μ(s))'s
+    through the critic (paper Algorithm 2, TorchRL's DDPGLoss), both from the
+    weights before the step."""
+    torch.manual_seed(2)
+    M, B = 2, 16
+    actors = [models.actor_network(7, 1, [8, 8], "relu") for _ in range(M)]
+    critics = [models.critic_network(7, 1, [8, 8], "relu") for _ in range(M)]
+    actor_t = [models.actor_network(7, 1, [8, 8], "relu") for _ in range(M)]
+    critic_t = [models.critic_network(7, 1, [8, 8], "relu") for _ in range(M)]
+    nets = [_stacked(actors, 7, 1, [8, 8], squash=True), _stacked(critics, 8, 1, [8, 8]),
+            _stacked(actor_t, 7, 1, [8, 8], squash=True), _stacked(critic_t, 8, 1, [8, 8])]
+    cfg = type("C", (), {"gamma": 0.99})
+    batch = _batch(M, B)
+    out = ddpg_update(*nets, batch, cfg, torch.ones(M))
+    got = losses(out, cfg)
+    for m in range(M):
+        obs, nxt = batch["observation"][m], batch["next_observation"][m]
+        with torch.no_grad():
+            y = batch["reward"][m, :, 0] + 0.99 * (1 - batch["terminated"][m, :, 0]) * \
+                critic_t[m](torch.cat([nxt, actor_t[m](nxt)], -1))[:, 0]
+        value = (critics[m](torch.cat([obs, batch["action"][m]], -1))[:, 0] - y).square().mean()
+        critics[m].zero_grad()
+        value.backward()
+        _grads(nets[1], m, critics[m])
+        for p in critics[m].parameters():
+            p.requires_grad_(False)
+        actor_loss = -critics[m](torch.cat([obs, actors[m](obs)], -1)).mean()
+        actors[m].zero_grad()
+        actor_loss.backward()
+        _grads(nets[0], m, actors[m])
+        torch.testing.assert_close(got["loss_value"][m], value.detach(), rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(got["loss_actor"][m], actor_loss.detach(), rtol=1e-5, atol=1e-6)
+
+
+def test_each_member_gets_its_own_clip_and_adam_is_torchs():
+    """The clip scales each member as clip_grad_norm_ would alone, and the
+    written-out Adam steps each member as torch.optim.Adam does."""
+    torch.manual_seed(4)
+    net = StackedMLP(3, 7, 2, [8, 8], "relu")
+    net.flat.normal_()
+    reference = [torch.nn.Parameter(net.flat[m].clone()) for m in range(3)]
+    optimisers = [torch.optim.Adam([p], lr=1e-2, foreach=False) for p in reference]
+    adam = Adam(net, lr=1e-2)
+    for _ in range(4):
+        grad = torch.randn(3, net.flat.shape[1]) * torch.tensor([[0.01], [1.0], [30.0]])
+        net.grad.copy_(grad)
+        clip_per_member(net, 1.0)
+        for m, (p, o) in enumerate(zip(reference, optimisers)):
+            p.grad = grad[m].clone()
+            torch.nn.utils.clip_grad_norm_([p], 1.0)
+            torch.testing.assert_close(net.grad[m], p.grad)
+            o.step()
+        adam.step()
+        for m, p in enumerate(reference):
+            torch.testing.assert_close(net.flat[m], p.detach(), rtol=1e-6, atol=1e-7)
 
 
 def test_each_member_samples_only_its_own_memory():
@@ -137,6 +226,8 @@ def test_a_dqn_population_learns(tmp_path):
     params = GameParams()
     random_sheep = evaluation.evaluate(make_policy("random", params, seed=0), ScriptedDog(params), params, 1000, 0)
     for r in results:
+        # the training games' outcomes are counted (ε anneals to 0.01 by episode 100)
+        assert r["train_escape_rate"] > random_sheep["escape_rate"] - 0.1
         assert r["grade"]["escape_rate"] > random_sheep["escape_rate"] + 0.1
         assert r["grade"]["escape_rate"] > r["grade"]["baselines"]["straight"]
 

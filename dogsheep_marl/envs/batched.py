@@ -436,7 +436,8 @@ class BatchedDogSheepEnv(EnvBase):
 
     def observe(self) -> torch.Tensor:
         """Every game's observation, ``[N, 7]`` float32 (the same for both agents)."""
-        return self._features()[0]
+        dtheta = rules.relative_angle(self.theta_s, self.theta_d, self._xp)
+        return float32_columns(rules.observation(self.rs, dtheta, self.t, self.r_birth, self.params, self._xp))
 
     def relative_state(self):
         """``(rs, Δθ)`` of every game, ``[N]`` each: what eq. 11's dog reads."""

@@ -11,13 +11,15 @@ one-member population is what ``train/dqn.py`` and ``train/ddpg.py`` run.
 
 Only the arithmetic is shared. The members' weights are stacked (a leading
 member dimension, :class:`StackedMLP`), so one batched matrix product acts for
-every member and one backward pass updates them all; their games are one
+every member, and the chain rule, written out, computes all their gradients at
+once (no autograd: the loop runs in ``torch.inference_mode``); their games are one
 :class:`~dogsheep_marl.envs.batched.BatchedDogSheepEnv` with per-game
 parameters, one game per member (the paper trains on one game at a time).
-Member ``m``'s loss reaches only member ``m``'s weights, the losses are summed
-over members (each its own mean over its own batch), and Adam, gradient clipping
-(per member) and the soft target updates are element-wise, so each member's
-update is its standalone update. The random draws (starts, exploration, replay
+Member ``m``'s gradient is its own loss's (its mean over its own batch) and
+reaches only its own weights, and Adam, gradient clipping (per member) and the
+soft target updates are element-wise, so each member's update is its
+standalone update (``tests/test_population.py`` checks the gradients against
+autograd on the plain networks, and Adam against ``torch.optim.Adam``). The random draws (starts, exploration, replay
 sampling) come from the population's streams: a member's statistics do not
 depend on its population, its exact trajectory does.
 
@@ -31,8 +33,8 @@ The algorithm, one step of every member's game at a time (:meth:`Population.trai
    its own replay memory (:class:`StackedReplay`);
 4. **update**: once ``learning_starts`` frames are stored, ``updates_per_frame``
    gradient steps: each member samples its own batch, TD(0) targets from its
-   target networks (:func:`dqn_losses`, :func:`ddpg_losses`), Adam, soft target
-   updates;
+   target networks and their gradients (:func:`dqn_update`,
+   :func:`ddpg_update`), the clip, Adam, soft target updates;
 5. **count**: a member that finishes its ``budget.train_episodes``-th episode is
    done: its final policy is saved to its run directory and it stops learning
    (its slot keeps computing, unread, until the population ends);
@@ -47,10 +49,11 @@ Why not TorchRL's components here (measured on this project's 2-core machine
 with one thread; ``docs/population.md``): TorchRL's ``Collector`` costs about
 1.1 ms per step of the batched env and the env's own ``step`` 0.6 ms, against
 about 0.1 ms for :meth:`~dogsheep_marl.envs.batched.BatchedDogSheepEnv.advance`;
-``DQNLoss`` takes 1.9 ms per update of one member against 0.7 ms for
-:func:`dqn_losses` with the same network; ``MultiAgentMLP`` (members as agents,
-``share_params=False``, through ``vmap``) 1.7 ms against 0.7 ms for
-:class:`StackedMLP`; and a ``ReplayBuffer`` samples the same rows for every
+``DQNLoss`` with Adam and ``SoftUpdate`` takes 1.9 ms per update of one member
+against 0.2 ms for :func:`dqn_update` with the same network, clip, Adam and
+target update (0.75 ms with the same arithmetic through autograd and
+``torch.optim.Adam``); ``MultiAgentMLP`` (members as agents,
+``share_params=False``, through ``vmap``) 1.7 ms per update; and a ``ReplayBuffer`` samples the same rows for every
 member of a stacked storage. The collector path (:mod:`.loop`, TorchRL's
 ``Collector``, ``DQNLoss`` and ``DDPGLoss``) stays, for the PettingZoo backend
 and self-play: ``trainer=collector``.
@@ -58,6 +61,7 @@ and self-play: ``trainer=collector``.
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from types import SimpleNamespace
@@ -87,49 +91,117 @@ from .plot import learning_curve
 
 GROUP = "sheep"
 STATE_FILE = "population.pt"
-STATE_FORMAT = "dogsheep-marl/population-state"
+STATE_FORMAT = "dogsheep-marl/population-state/2"
 ACTIVATIONS = {"relu": torch.relu, "tanh": torch.tanh, "elu": F.elu}
-LOSSES = {"l2": F.mse_loss, "smooth_l1": F.smooth_l1_loss, "l1": F.l1_loss}
+# Each activation's derivative, read from its output h (ELU's α = 1).
+DERIVATIVES = {"relu": lambda h: h > 0, "tanh": lambda h: 1.0 - h.square(),
+               "elu": lambda h: torch.where(h > 0, 1.0, h + 1.0)}
 # What every member of a population must share, beside the algorithm: the model
 # keys (but its name) and the env keys that fix the action set and the shapes.
 SHARED_ENV_KEYS = ("sheep_action", "dog_action", "n_deflections", "sheep_spawn", "dog", "num_envs")
 
 
 # -- the networks ---------------------------------------------------------------------------
-class StackedMLP(nn.Module):
-    """``M`` independent MLPs of one shape, their weights stacked: input
-    ``[M, B, n_in]`` → output ``[M, B, n_out]``, member ``m`` computed by its
-    own weights only (``torch.baddbmm``). Each member is initialised as
+class StackedMLP:
+    """``M`` independent MLPs of one shape: input ``[M, B, n_in]`` → output
+    ``[M, B, n_out]``, member ``m`` computed by its own weights only
+    (``torch.baddbmm``). Member ``m``'s parameters are row ``m`` of one tensor
+    :attr:`flat` ``[M, P]`` (the layers' weights and biases are views of it), its
+    gradient row ``m`` of :attr:`grad`, so that Adam, the clip, the soft target
+    update, compaction and checkpoints each act on one tensor.
+
+    The gradient is written out (:meth:`backward`, the chain rule of an MLP,
+    three matrix products per layer) instead of left to autograd, whose
+    bookkeeping costs several times the arithmetic of a 64-unit network: a
+    one-member update is 0.2 ms this way against 0.75 ms through autograd on this
+    project's 2-core machine (``docs/population.md``). ``tests/test_population.py``
+    checks it against autograd on the plain networks. Each member is initialised as
     :func:`dogsheep_marl.training.models.mlp` initialises one (PyTorch's
-    ``nn.Linear`` default), and :meth:`load_member` / :meth:`export_member`
-    move one member's weights in and out of that plain network."""
+    ``nn.Linear`` default), and :meth:`load_member` / :meth:`export_member` move
+    one member's weights in and out of that plain network."""
 
-    def __init__(self, members: int, n_in: int, n_out: int, hidden, activation: str, squash: bool = False):
-        super().__init__()
+    def __init__(self, members: int, n_in: int, n_out: int, hidden, activation: str, squash: bool = False,
+                 device="cpu"):
+        if activation not in ACTIVATIONS:
+            raise ConfigError(f"invalid config activation={activation!r}: must be one of {sorted(ACTIVATIONS)}")
         widths = [n_in, *hidden, n_out]
-        self.weights = nn.ParameterList(nn.Parameter(torch.zeros(members, a, b)) for a, b in zip(widths, widths[1:]))
-        self.biases = nn.ParameterList(nn.Parameter(torch.zeros(members, 1, b)) for b in widths[1:])
-        self.activation = ACTIVATIONS[activation]
+        self.shapes = list(zip(widths, widths[1:]))
+        self.activation = activation
         self.squash = squash  # tanh on the output: DDPG's actor, actions in (-1, 1)
+        size = sum(a * b + b for a, b in self.shapes)
+        self.flat = torch.zeros(members, size, device=device)
+        self.grad = torch.zeros_like(self.flat)
+        self._views()
 
-    def forward(self, x: torch.Tensor, detach: bool = False) -> torch.Tensor:
-        """``detach``: use the weights without letting gradients reach them
-        (DDPG's actor loss reads the critic this way)."""
-        layers = self.flat_parameters()
-        last = len(layers) // 2 - 1
-        for i, (w, b) in enumerate(zip(layers[: last + 1], layers[last + 1 :])):
-            if detach:
-                w, b = w.detach(), b.detach()
+    def _views(self) -> None:
+        """The layers' weights ``[M, a, b]`` and biases ``[M, 1, b]``, as views of :attr:`flat` (and of :attr:`grad`)."""
+        self.weights, self.biases, self.weight_grads, self.bias_grads = [], [], [], []
+        M, start = self.flat.shape[0], 0
+        for a, b in self.shapes:
+            for flat, out in ((self.flat, self.weights), (self.grad, self.weight_grads)):
+                out.append(flat[:, start : start + a * b].view(M, a, b))
+            start += a * b
+            for flat, out in ((self.flat, self.biases), (self.grad, self.bias_grads)):
+                out.append(flat[:, start : start + b].view(M, 1, b))
+            start += b
+
+    @property
+    def members(self) -> int:
+        return self.flat.shape[0]
+
+    def forward(self, x: torch.Tensor, cache: list | None = None) -> torch.Tensor:
+        """The members' outputs for ``x`` ``[M, B, n_in]``; ``cache``, a list, receives
+        every layer's input and the output, for :meth:`backward`."""
+        act, last = ACTIVATIONS[self.activation], len(self.shapes) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
+            if cache is not None:
+                cache.append(x)
             x = torch.baddbmm(b, x, w)
             if i < last:
-                x = self.activation(x)
-        return torch.tanh(x) if self.squash else x
+                x = act(x)
+        if self.squash:
+            x = torch.tanh(x)
+        if cache is not None:
+            cache.append(x)
+        return x
 
-    def flat_parameters(self) -> list[torch.Tensor]:
-        """The weights and biases, layer by layer (cached: ``parameters()`` walks the modules)."""
-        if not hasattr(self, "_flat"):
-            self._flat = [*self.weights, *self.biases]
-        return self._flat
+    __call__ = forward
+
+    def backward(self, cache: list, d_out: torch.Tensor, grads: bool = True,
+                 input_grad: bool = False) -> torch.Tensor | None:
+        """The chain rule through the network of a :meth:`forward` whose ``cache``
+        this is: ``d_out`` is ∂loss/∂output ``[M, B, n_out]``; with ``grads`` the
+        parameters' gradients are written into :attr:`grad` (replacing what was
+        there); with ``input_grad`` returns ∂loss/∂input ``[M, B, n_in]``."""
+        derivative = DERIVATIVES[self.activation]
+        d = d_out * (1.0 - cache[-1].square()) if self.squash else d_out
+        for i in range(len(self.shapes) - 1, -1, -1):
+            x = cache[i]  # the layer's input: the previous layer's activation (or the network's input)
+            if grads:
+                self.weight_grads[i].baddbmm_(x.transpose(1, 2), d, beta=0.0)
+                self.bias_grads[i].copy_(d.sum(1, keepdim=True))
+            if i == 0:
+                return torch.bmm(d, self.weights[0].transpose(1, 2)) if input_grad else None
+            d = torch.bmm(d, self.weights[i].transpose(1, 2)) * derivative(x)
+
+    def copy(self) -> "StackedMLP":
+        """An independent copy (a target network)."""
+        other = object.__new__(StackedMLP)
+        other.shapes, other.activation, other.squash = self.shapes, self.activation, self.squash
+        other.flat, other.grad = self.flat.clone(), torch.zeros_like(self.grad)
+        other._views()
+        return other
+
+    def keep(self, idx: torch.Tensor) -> None:
+        """Keep only the members ``idx``."""
+        self.flat, self.grad = self.flat[idx].contiguous(), self.grad[idx].contiguous()
+        self._views()
+
+    def state_dict(self) -> dict:
+        return {"flat": self.flat.clone()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.flat.copy_(state["flat"])
 
     @staticmethod
     def _linears(net: nn.Module) -> list[nn.Linear]:
@@ -151,33 +223,51 @@ class StackedMLP(nn.Module):
         return net
 
 
-def clip_per_member(params, max_norm: float | None) -> None:
+def clip_per_member(net: StackedMLP, max_norm: float | None) -> None:
     """``torch.nn.utils.clip_grad_norm_`` for each member on its own: member
-    ``m``'s gradients (the slices ``[m]``) are scaled so their joint norm is at
-    most ``max_norm``."""
-    if max_norm is None:
-        return
-    if params[0].shape[0] == 1:  # one member: the same clip in TorchRL's and PyTorch's own (fewer ops)
-        torch.nn.utils.clip_grad_norm_(params, max_norm, foreach=True)
-        return
-    norms = torch.stack([p.grad.flatten(1).square().sum(1) for p in params]).sum(0).sqrt()
-    scale = (max_norm / (norms + 1e-6)).clamp(max=1.0)
-    for p in params:
-        p.grad.mul_(scale.view(-1, *[1] * (p.dim() - 1)))
+    ``m``'s gradient (row ``m`` of :attr:`StackedMLP.grad`) is scaled so its norm
+    is at most ``max_norm``."""
+    if max_norm is not None:
+        norms = torch.linalg.vector_norm(net.grad, dim=1, keepdim=True)
+        net.grad.mul_((max_norm / (norms + 1e-6)).clamp_(max=1.0))
 
 
-def soft_update(target: nn.Module, online: nn.Module, tau: float) -> None:
+def soft_update(target: StackedMLP, online: StackedMLP, tau: float) -> None:
     """``target ← (1 − τ)·target + τ·online`` (TorchRL's ``SoftUpdate``)."""
-    with torch.no_grad():
-        torch._foreach_lerp_(list(target.parameters()), list(online.parameters()), tau)
+    target.flat.lerp_(online.flat, tau)
 
 
-def adam(params, lr: float) -> torch.optim.Adam:
-    """Adam (element-wise, so each member's slice is its own optimiser), fused where the device has it."""
-    try:
-        return torch.optim.Adam(params, lr=lr, fused=True)
-    except (RuntimeError, TypeError):
-        return torch.optim.Adam(params, lr=lr)
+class Adam:
+    """``torch.optim.Adam`` (PyTorch's defaults: β = (0.9, 0.999), ε = 1e-8, no
+    weight decay), on a :class:`StackedMLP`'s one parameter tensor. It is
+    element-wise, so each member's row is its own optimiser; the step count is
+    the population's (its members update together). Written out because
+    ``torch.optim``'s per-call overhead is about 0.1 ms, half a one-member update;
+    ``tests/test_population.py`` checks it against ``torch.optim.Adam``."""
+
+    def __init__(self, net: StackedMLP, lr: float, betas=(0.9, 0.999), eps: float = 1e-8):
+        self.net, self.lr, self.betas, self.eps = net, lr, betas, eps
+        self.exp_avg, self.exp_avg_sq = torch.zeros_like(net.flat), torch.zeros_like(net.flat)
+        self.steps = 0
+
+    def step(self) -> None:
+        (b1, b2), g = self.betas, self.net.grad
+        self.steps += 1
+        self.exp_avg.lerp_(g, 1.0 - b1)
+        self.exp_avg_sq.mul_(b2).addcmul_(g, g, value=1.0 - b2)
+        denom = self.exp_avg_sq.sqrt().div_(math.sqrt(1.0 - b2 ** self.steps)).add_(self.eps)
+        self.net.flat.addcdiv_(self.exp_avg, denom, value=-self.lr / (1.0 - b1 ** self.steps))
+
+    def keep(self, idx: torch.Tensor) -> None:
+        self.exp_avg, self.exp_avg_sq = self.exp_avg[idx].contiguous(), self.exp_avg_sq[idx].contiguous()
+
+    def state_dict(self) -> dict:
+        return {"exp_avg": self.exp_avg.clone(), "exp_avg_sq": self.exp_avg_sq.clone(), "steps": self.steps}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.exp_avg.copy_(state["exp_avg"])
+        self.exp_avg_sq.copy_(state["exp_avg_sq"])
+        self.steps = int(state["steps"])
 
 
 # -- the replay memories --------------------------------------------------------------------
@@ -228,39 +318,75 @@ class StackedReplay:
         self.data[:, : self.size] = state["data"].to(self.data.device)
 
 
-# -- the losses -----------------------------------------------------------------------------
-def dqn_losses(net: StackedMLP, target: StackedMLP, batch: dict, cfg) -> torch.Tensor:
-    """DQN's TD(0) loss (paper Algorithm 1), per member ``[M]``: the
+# -- the losses and their gradients -----------------------------------------------------------
+# Each distance (``model.loss``) as (value, ∂value/∂d) of the TD error d = q − y,
+# element-wise (PyTorch's ``F.mse_loss``, ``F.smooth_l1_loss`` with β = 1, ``F.l1_loss``).
+LOSSES = {
+    "l2": (lambda d: d.square(), lambda d: 2.0 * d),
+    "smooth_l1": (lambda d: torch.where(d.abs() < 1.0, 0.5 * d.square(), d.abs() - 0.5), lambda d: d.clamp(-1.0, 1.0)),
+    "l1": (lambda d: d.abs(), torch.sign),
+}
+
+
+def dqn_update(net: StackedMLP, target: StackedMLP, batch: dict, cfg, weight: torch.Tensor) -> torch.Tensor:
+    """DQN's TD(0) loss (paper Algorithm 1) and its gradient, per member: the
     ``cfg.loss`` distance between ``Q(s, a)`` and
     ``y = r + γ·(1 − terminated)·max_a' Q_target(s', a')`` (double DQN:
-    ``Q_target(s', argmax_a' Q(s', a'))``), averaged over the member's batch.
-    A truncated game (the time-out) bootstraps; an escape or a capture does not."""
-    q = net(batch["features"]).gather(-1, batch["action"].long()).squeeze(-1)
+    ``Q_target(s', argmax_a' Q(s', a'))``), averaged over the member's batch. A
+    truncated game (the time-out) bootstraps; an escape or a capture does not.
+    Writes ``weight[m]`` × member ``m``'s gradient into ``net.grad`` (``weight``:
+    1 for a training member, 0 for a finished one) and returns the TD errors
+    ``q − y`` ``[M, B]`` (:func:`losses` makes the logged loss of them)."""
     with torch.no_grad():
         next_q = target(batch["next_features"])
         if cfg.double_dqn:
-            best = net(batch["next_features"]).argmax(-1, keepdim=True)
-            next_value = next_q.gather(-1, best).squeeze(-1)
+            next_value = next_q.gather(-1, net(batch["next_features"]).argmax(-1, keepdim=True)).squeeze(-1)
         else:
             next_value = next_q.max(-1).values
         y = batch["reward"].squeeze(-1) + cfg.gamma * (1.0 - batch["terminated"].squeeze(-1)) * next_value
-    return LOSSES[cfg.loss](q, y, reduction="none").mean(-1)
+        cache: list = []
+        q_all = net(batch["features"], cache)
+        action = batch["action"].long()
+        d = q_all.gather(-1, action).squeeze(-1) - y
+        slope = LOSSES[cfg.loss][1]
+        scale = weight[:, None] / d.shape[-1]  # the mean over the batch
+        net.backward(cache, torch.zeros_like(q_all).scatter_(-1, action, (slope(d) * scale).unsqueeze(-1)))
+        return {"td_error": d}
 
 
-def ddpg_losses(actor, critic, actor_target, critic_target, batch: dict, cfg) -> tuple[torch.Tensor, torch.Tensor]:
-    """DDPG's losses (paper Algorithm 2), per member ``[M]``: the critic's
-    squared TD(0) error against ``y = r + γ·(1 − terminated)·Q'(s', μ'(s'))``
-    and the actor's ``−Q(s, μ(s))``, read through the critic without letting
-    its gradient reach the critic (as TorchRL's ``DDPGLoss``)."""
-    obs, nxt = batch["observation"], batch["next_observation"]
+def ddpg_update(actor: StackedMLP, critic: StackedMLP, actor_target: StackedMLP, critic_target: StackedMLP,
+                batch: dict, cfg, weight: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """DDPG's losses (paper Algorithm 2) and their gradients, per member: the
+    critic's squared TD(0) error against ``y = r + γ·(1 − terminated)·Q'(s', μ'(s'))``
+    and the actor's ``−Q(s, μ(s))``, whose gradient reaches the actor through the
+    critic but not the critic (as TorchRL's ``DDPGLoss``), both read from the
+    weights before either step. Writes the gradients (scaled by ``weight``, as
+    :func:`dqn_update`) into ``critic.grad`` and ``actor.grad``; returns the
+    critic's TD errors and the actor's ``Q(s, μ(s))``, ``[M, B]`` each."""
+    obs = batch["observation"]
     with torch.no_grad():
         next_action = actor_target(batch["next_features"])
         y = batch["reward"].squeeze(-1) + cfg.gamma * (1.0 - batch["terminated"].squeeze(-1)) * critic_target(
-            torch.cat([nxt, next_action], -1)).squeeze(-1)
-    q = critic(torch.cat([obs, batch["action"]], -1)).squeeze(-1)
-    value_loss = (q - y).square().mean(-1)
-    actor_loss = -critic(torch.cat([obs, actor(batch["features"])], -1), detach=True).squeeze(-1).mean(-1)
-    return value_loss, actor_loss
+            torch.cat([batch["next_observation"], next_action], -1)).squeeze(-1)
+        scale = (weight[:, None] / obs.shape[1]).unsqueeze(-1)  # the mean over the batch, [M, 1, 1]
+        cache: list = []
+        d = critic(torch.cat([obs, batch["action"]], -1), cache) - y.unsqueeze(-1)
+        critic.backward(cache, 2.0 * d * scale)
+        actor_cache, critic_cache = [], []
+        action = actor(batch["features"], actor_cache)
+        q = critic(torch.cat([obs, action], -1), critic_cache)
+        d_input = critic.backward(critic_cache, (-scale).expand_as(q), grads=False, input_grad=True)
+        actor.backward(actor_cache, d_input[..., obs.shape[-1]:])
+        return {"td_error": d.squeeze(-1), "actor_q": q.squeeze(-1)}
+
+
+def losses(update: dict, cfg) -> dict[str, torch.Tensor]:
+    """The losses of an update (what :func:`dqn_update` or :func:`ddpg_update`
+    returned), per member ``[M]``, as TorchRL's losses name them: computed only
+    for a log row, not at every update."""
+    if "actor_q" in update:
+        return {"loss_value": update["td_error"].square().mean(-1), "loss_actor": -update["actor_q"].mean(-1)}
+    return {"loss": LOSSES[cfg.loss][0](update["td_error"]).mean(-1)}
 
 
 def linear_schedule(start: float, end: float, episodes: torch.Tensor, over: int) -> torch.Tensor:
@@ -336,6 +462,9 @@ class Population:
         self.algorithm = self.mcfg.algorithm
         self.device = torch.device(device)
         torch.set_num_threads(first.num_threads)
+        # Adam's moments of dead units decay into denormal floats, which cost several times
+        # a normal one per operation on the CPU; flushed to zero they cost nothing.
+        torch.set_flush_denormal(True)
         self.run_dirs = [os.path.abspath(c.run_dir) for c in self.cfgs]
         self.state_dir = os.path.abspath(state_dir or self.run_dirs[0])
         self.state_path = os.path.join(self.state_dir, STATE_FILE)
@@ -361,24 +490,22 @@ class Population:
         arch = models.architecture(vars(c), N_OBS, self.n_actions)
         self.architecture = arch
         if self.algorithm == "dqn":
-            self.net = StackedMLP(M, self.n_features, self.n_actions, c.hidden, c.activation).to(dev)
+            self.net = StackedMLP(M, self.n_features, self.n_actions, c.hidden, c.activation, device=dev)
             self.nets = {"q": self.net}
         else:
-            self.net = StackedMLP(M, self.n_features, 1, c.actor_hidden, c.activation, squash=True).to(dev)
-            self.critic = StackedMLP(M, N_OBS + 1, 1, c.hidden, c.activation).to(dev)
+            self.net = StackedMLP(M, self.n_features, 1, c.actor_hidden, c.activation, squash=True, device=dev)
+            self.critic = StackedMLP(M, N_OBS + 1, 1, c.hidden, c.activation, device=dev)
             self.nets = {"actor": self.net, "critic": self.critic}
         for m, cfg in enumerate(self.cfgs):  # member m starts from the weights its own seed gives
             torch.manual_seed(cfg.seed)
             self.net.load_member(m, models.policy_network(arch))
             if self.algorithm == "ddpg":
                 self.critic.load_member(m, models.critic_network(N_OBS, 1, c.hidden, c.activation))
-        self.targets = {k: _copy(net) for k, net in self.nets.items()}
-        self._params = {k: net.flat_parameters() for k, net in self.nets.items()}
+        self.targets = {k: net.copy() for k, net in self.nets.items()}
         if self.algorithm == "dqn":
-            self.optimisers = {"q": adam(self.net.parameters(), c.lr)}
+            self.optimisers = {"q": Adam(self.net, c.lr)}
         else:
-            self.optimisers = {"actor": adam(self.net.parameters(), c.actor_lr),
-                               "critic": adam(self.critic.parameters(), c.critic_lr)}
+            self.optimisers = {"actor": Adam(self.net, c.actor_lr), "critic": Adam(self.critic, c.critic_lr)}
         fields = {"observation": N_OBS, "next_observation": N_OBS, "action": 1, "reward": 1, "terminated": 1}
         self.replay = StackedReplay(M, c.buffer_size, fields, dev)
         self.reward_scale = c.reward_scale
@@ -483,13 +610,10 @@ class Population:
         if keep == list(range(len(self.slots))):
             return
         idx = torch.tensor(keep, dtype=torch.long, device=self.device)
-        with torch.no_grad():
-            for k, net in self.nets.items():
-                for p in net.flat_parameters() + self.targets[k].flat_parameters():
-                    p.data = p.data[idx]
-                for state in self.optimisers[k].state.values():
-                    for name in ("exp_avg", "exp_avg_sq"):
-                        state[name] = state[name][idx]
+        for k, net in self.nets.items():
+            net.keep(idx)
+            self.targets[k].keep(idx)
+            self.optimisers[k].keep(idx)
         self.replay.keep(idx)
         old = self.env
         self.env = BatchedDogSheepEnv(games=[self.params[self.slots[s]] for s in keep], device=self.device, seed=self.seed)
@@ -560,28 +684,21 @@ class Population:
         return rule(dtheta, self.env.params, torch_ops())
 
     def _update(self) -> dict:
-        """One gradient step of every member; returns the losses' means over active members."""
+        """One gradient step of every member; returns what its update function returned."""
         c = self.mcfg
         batch = self.replay.sample(c.batch_size, self.gen["sample"])
         batch["features"] = self._features(batch["observation"])
         batch["next_features"] = self._features(batch["next_observation"])
-        active = self._active_mask
         if self.algorithm == "dqn":
-            losses = {"loss": dqn_losses(self.net, self.targets["q"], batch, c)}
-            total = (losses["loss"] * active).sum()
+            out = dqn_update(self.net, self.targets["q"], batch, c, self._active_mask)
         else:
-            value, actor = ddpg_losses(self.net, self.critic, self.targets["actor"], self.targets["critic"], batch, c)
-            losses = {"loss_value": value, "loss_actor": actor}
-            total = ((value + actor) * active).sum()
-        for o in self.optimisers.values():
-            o.zero_grad()
-        total.backward()
+            out = ddpg_update(self.net, self.critic, self.targets["actor"], self.targets["critic"], batch, c,
+                              self._active_mask)
         for k, o in self.optimisers.items():
-            clip_per_member(self._params[k], c.max_grad_norm)
+            clip_per_member(self.nets[k], c.max_grad_norm)
             o.step()
-        for k, net in self.nets.items():
-            soft_update(self.targets[k], net, c.tau)
-        return {k: v.detach() for k, v in losses.items()}
+            soft_update(self.targets[k], self.nets[k], c.tau)
+        return out
 
     def _step(self) -> list[tuple[int, int]]:
         """One step of every game, stored and learned from; returns ``(member, outcome)``
@@ -596,24 +713,24 @@ class Population:
                         reward=(reward * self.reward_scale).unsqueeze(-1), terminated=terminated.unsqueeze(-1))
         self.frames += 1
         ended = (code != int(Outcome.RUNNING)).nonzero().squeeze(-1)
+        # Read before the restart: it resets the env's outcome codes, which ``code`` shares.
+        finished = [(self.slots[s], o) for s, o in zip(ended.tolist(), code[ended].tolist())] if ended.numel() else []
         if ended.numel():
             u = torch.rand((3, ended.numel()), generator=self.gen["env"], dtype=torch.float64, device=self.device)
             self.obs = next_obs.clone()
             self.obs[ended] = self.env.restart(ended, u)
         else:
             self.obs = next_obs
-        losses = None
+        last = None
         if self.replay.size >= max(c.learning_starts, c.batch_size):
             self.update_credit += c.updates_per_frame
             n = int(self.update_credit)
             self.update_credit -= n
             for _ in range(n):
-                losses = self._update()
+                last = self._update()
             self.updates += n
-        self._losses = losses
-        if not ended.numel():
-            return []
-        return [(self.slots[s], c) for s, c in zip(ended.tolist(), code[ended].tolist())]
+        self._losses = last
+        return finished
 
     def _finish_episode(self, m: int, outcome: int) -> bool:
         """Count member ``m``'s finished episode; returns whether it reached its budget."""
@@ -636,7 +753,7 @@ class Population:
             scalars = {"train/escape_rate": p.recent_escape_rate, "train/frames": p.frames, "train/updates": p.updates}
             if self._losses is not None:
                 slot = self.slots.index(m)
-                scalars.update({f"train/{k}": float(v[slot]) for k, v in self._losses.items()})
+                scalars.update({f"train/{k}": float(v[slot]) for k, v in losses(self._losses, self.mcfg).items()})
             self._log(m, scalars)
         return p.episodes >= budget.train_episodes
 
@@ -659,37 +776,41 @@ class Population:
                    desc=name)
         every = self.cfgs[0].budget.checkpoint_every
         start = time.perf_counter()
-        try:
-            while any(self.active):
-                lead_before = max(p.episodes for p in self.progress)
-                ended = self._step()
-                for m, outcome in ended:
-                    if not self.active[m]:
+        # No autograd anywhere (the gradients are written out): inference mode skips its
+        # bookkeeping on every operation, about a quarter of a one-member step.
+        with torch.inference_mode():
+            try:
+                while any(self.active):
+                    ended = self._step()
+                    if not ended:
                         continue
-                    bar.update(1)
-                    if self._finish_episode(m, outcome):
-                        self.progress[m].finished = True
-                        self.active[m] = False
-                        self.final[m] = self.member_policy(m).network.state_dict()
-                        self._save_member(m)
-                if ended:
+                    lead_before = max(p.episodes for p in self.progress)
+                    for m, outcome in ended:
+                        if not self.active[m]:
+                            continue
+                        bar.update(1)
+                        if self._finish_episode(m, outcome):
+                            self.progress[m].finished = True
+                            self.active[m] = False
+                            self.final[m] = self.member_policy(m).network.state_dict()
+                            self._save_member(m)
                     finished = sum(not self.active[m] for m in self.slots)
                     if finished and any(self.active) and finished >= len(self.slots) / 4:
                         self._compact([s for s, m in enumerate(self.slots) if self.active[m]])
                     self._levels()
-                lead = max(p.episodes for p in self.progress)
-                if _crossed(lead_before, lead, every) or not any(self.active):
-                    self.wall_seconds += time.perf_counter() - start
-                    start = time.perf_counter()
-                    self._save_state()
-                if self.M == 1:
-                    p = self.progress[0]
-                    last = p.history["eval"][-1]["escape_rate"] if p.history["eval"] else float("nan")
-                    bar.set_postfix(escape=f"{p.recent_escape_rate:.2f}", eval=f"{last:.2f}", refresh=False)
-                else:
-                    bar.set_postfix(training=sum(self.active), refresh=False)
-        finally:
-            bar.close()
+                    lead = max(p.episodes for p in self.progress)
+                    if _crossed(lead_before, lead, every) or not any(self.active):
+                        self.wall_seconds += time.perf_counter() - start
+                        start = time.perf_counter()
+                        self._save_state()
+                    if self.M == 1:
+                        p = self.progress[0]
+                        last = p.history["eval"][-1]["escape_rate"] if p.history["eval"] else float("nan")
+                        bar.set_postfix(escape=f"{p.recent_escape_rate:.2f}", eval=f"{last:.2f}", refresh=False)
+                    else:
+                        bar.set_postfix(training=sum(self.active), refresh=False)
+            finally:
+                bar.close()
         self.wall_seconds += time.perf_counter() - start
 
     # -- grading ----------------------------------------------------------------------------
@@ -786,16 +907,6 @@ def _sha256(path: str) -> str:
 
     with open(path, "rb") as fh:
         return hashlib.sha256(fh.read()).hexdigest()
-
-
-def _copy(net: StackedMLP) -> StackedMLP:
-    import copy
-
-    target = copy.deepcopy(net)
-    target.__dict__.pop("_flat", None)
-    for p in target.parameters():
-        p.requires_grad_(False)
-    return target
 
 
 def read_spec(path: str) -> list[dict]:
