@@ -7,6 +7,16 @@ A bad value raises :class:`~dogsheep_marl.errors.ConfigError` (a
 :class:`ValueError`) naming the key (``model.lr``,
 ``env.speed_ratio``, ...), the value and what is allowed.
 
+Checking has two steps. The schemas (:mod:`.schema`: ``RunSchema``, with
+``DQNModelSchema`` or ``DDPGModelSchema`` chosen by ``model.algorithm``), through
+OmegaConf, refuse unknown and missing keys and wrong types (an int is accepted
+for a float; a bool is not an int; ``null`` only where allowed). The checks
+written here then check values: ranges (``model.lr > 0``, counts >= 1, finite
+numbers), choices (``activation``, ``env.backend``, ``trainer``, ...),
+consistency (:data:`PAPER_MODELS`, the algorithm's action sets, ``buffer_size >=
+batch_size``, ``frames_per_batch``, ``resume`` with ``overwrite``) and the game's
+(:class:`GameParams`). The schemas only check: the config keeps its own keys.
+
 Sections:
 
 * ``env``: every :class:`GameParams` field, plus ``backend`` (``pettingzoo`` or
@@ -38,6 +48,17 @@ from ..errors import ConfigError
 from ..params import PARAM_NAMES, GameParams
 from ..policies import DOG_POLICIES
 from .dog import CHECKPOINT_PREFIX
+from .schema import (
+    MODEL_SCHEMAS,
+    BudgetSchema,
+    CollectorSchema,
+    EnvSchema,
+    LoggerSchema,
+    ModelSchema,
+    RunSchema,
+    check_schema,
+    keys,
+)
 
 # The paper's five models (§5–6, Table 1): the algorithm and the environment
 # settings that define each. A run named after one of them must use them.
@@ -59,23 +80,13 @@ LOGGERS = ("csv", "tensorboard", "none")
 # (training/loop.py, the PettingZoo or batched backend). Absent means collector.
 TRAINERS = ("population", "collector")
 
-ENV_KEYS = ("backend", "num_envs", "dog") + PARAM_NAMES
-COMMON_KEYS = (
-    "name", "algorithm", "hidden", "activation", "batch_size", "gamma", "tau",
-    "buffer_size", "updates_per_frame", "learning_starts", "max_grad_norm", "reward_scale",
-)
-ALGORITHM_KEYS = {
-    "dqn": ("lr", "loss", "double_dqn", "eps_init", "eps_end", "eps_annealing_episodes"),
-    "ddpg": ("actor_lr", "critic_lr", "actor_hidden", "sigma_init", "sigma_end", "noise_annealing_episodes"),
-}
-SECTION_KEYS = {
-    "env": ENV_KEYS,
-    "collector": ("kind", "frames_per_batch", "workers"),
-    "budget": ("train_episodes", "eval_episodes", "eval_every", "periodic_eval_episodes",
-               "checkpoint_every", "log_every", "resolution_error"),
-    "logger": ("backend", "progress_bar"),
-}
-TOP_KEYS = ("seed", "eval_seed", "num_threads", "run_dir", "resume", "overwrite", "model") + tuple(SECTION_KEYS)
+# Each section's keys, as its schema (:mod:`.schema`) declares them.
+ENV_KEYS = keys(EnvSchema)  # backend, num_envs, dog and every GameParams field (tests/test_config.py)
+COMMON_KEYS = keys(ModelSchema)
+ALGORITHM_KEYS = {a: tuple(k for k in keys(s) if k not in COMMON_KEYS) for a, s in MODEL_SCHEMAS.items()}
+SECTION_KEYS = {"env": ENV_KEYS, "collector": keys(CollectorSchema), "budget": keys(BudgetSchema),
+                "logger": keys(LoggerSchema)}
+TOP_KEYS = tuple(k for k in keys(RunSchema) if k not in ("trainer", "init"))
 # Keys that may change between a run and its resumption: how it is watched and
 # how it was started and where it lives, not what it computes.
 RESUMABLE_CHANGES = ("resume", "overwrite", "run_dir", "logger.progress_bar")
@@ -85,18 +96,14 @@ def _fail(key: str, value, allowed: str):
     raise ConfigError(f"invalid config {key}={value!r}: {allowed}")
 
 
-def _is_int(v) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
+# The checks below are of values only: the schema has checked the keys and types.
 def _is_real(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def _check_int(cfg, section: str, key: str, lowest: int):
-    v = cfg[key]
-    if not _is_int(v) or v < lowest:
-        _fail(f"{section}{key}", v, f"must be an integer >= {lowest}")
+    if cfg[key] < lowest:
+        _fail(f"{section}{key}", cfg[key], f"must be an integer >= {lowest}")
 
 
 def _check_real(cfg, section: str, key: str, low: float, high: float = math.inf, low_open=False, high_open=False):
@@ -108,11 +115,6 @@ def _check_real(cfg, section: str, key: str, low: float, high: float = math.inf,
         _fail(f"{section}{key}", v, f"must be a number in {lo}, {hi}")
 
 
-def _check_bool(cfg, section: str, key: str):
-    if not isinstance(cfg[key], bool):
-        _fail(f"{section}{key}", cfg[key], "must be true or false")
-
-
 def _check_choice(cfg, section: str, key: str, allowed):
     if cfg[key] not in allowed:
         _fail(f"{section}{key}", cfg[key], f"must be one of {list(allowed)}")
@@ -120,19 +122,8 @@ def _check_choice(cfg, section: str, key: str, allowed):
 
 def _check_hidden(cfg, section: str, key: str):
     v = cfg[key]
-    if not isinstance(v, (list, tuple)) or not v or not all(_is_int(n) and n >= 1 for n in v):
+    if not v or not all(n >= 1 for n in v):
         _fail(f"{section}{key}", v, "must be a non-empty list of layer widths (integers >= 1)")
-
-
-def _check_keys(mapping, allowed, where: str):
-    """Refuse missing and unknown keys, naming them."""
-    prefix = f"{where}." if where else ""
-    unknown = sorted(set(mapping) - set(allowed))
-    if unknown:
-        raise ConfigError(f"unknown config key(s) {[prefix + k for k in unknown]}; allowed: {sorted(allowed)}")
-    missing = [k for k in allowed if k not in mapping]
-    if missing:
-        raise ConfigError(f"missing config key(s) {[prefix + k for k in missing]}")
 
 
 def game_params(env_cfg: Mapping) -> GameParams:
@@ -144,31 +135,32 @@ def game_params(env_cfg: Mapping) -> GameParams:
 
 
 def _check_env(env) -> GameParams:
-    _check_keys(env, ENV_KEYS, "env")
     _check_choice(env, "env.", "backend", BACKENDS)
     _check_int(env, "env.", "num_envs", 1)
     if env["backend"] == "pettingzoo" and env["num_envs"] != 1:
         _fail("env.num_envs", env["num_envs"],
               "must be 1 with env.backend=pettingzoo (use env.backend=batched, or collector.kind=multisync)")
     dog = env["dog"]
-    is_checkpoint = isinstance(dog, str) and dog.startswith(CHECKPOINT_PREFIX) and len(dog) > len(CHECKPOINT_PREFIX)
-    if not isinstance(dog, str) or not (dog in DOG_POLICIES or is_checkpoint):
+    is_checkpoint = dog.startswith(CHECKPOINT_PREFIX) and len(dog) > len(CHECKPOINT_PREFIX)
+    if not (dog in DOG_POLICIES or is_checkpoint):
         _fail("env.dog", dog, f"must be one of {sorted(DOG_POLICIES)} or '{CHECKPOINT_PREFIX}PATH'")
     return game_params(env)
 
 
-def check_learner_config(model, where: str = "model", extra_keys=()) -> None:
-    """Check a learner's section (``where``: its key, e.g. ``model``): its
-    algorithm, name and hyper-parameters; ``extra_keys`` are allowed besides
-    (and checked by the caller)."""
+def learner_algorithm(model, where: str = "model") -> str:
+    """A learner section's algorithm (which picks its schema), checked."""
+    if not isinstance(model, Mapping):
+        _fail(where, model, "must be a mapping")
     if "algorithm" not in model:
         raise ConfigError(f"missing config key(s) ['{where}.algorithm']")
+    _check_choice(model, f"{where}.", "algorithm", MODEL_SCHEMAS)
+    return model["algorithm"]
+
+
+def _check_learner_values(model, where: str) -> None:
     m = f"{where}."
-    _check_choice(model, m, "algorithm", ALGORITHM_KEYS)
-    algorithm = model["algorithm"]
-    _check_keys(model, COMMON_KEYS + ALGORITHM_KEYS[algorithm] + tuple(extra_keys), where)
     name = model["name"]
-    if not isinstance(name, str) or not name or "/" in name:
+    if not name or "/" in name:
         _fail(f"{where}.name", name, "must be a non-empty name without '/'")
     _check_hidden(model, m, "hidden")
     _check_choice(model, m, "activation", ACTIVATIONS)
@@ -183,10 +175,9 @@ def check_learner_config(model, where: str = "model", extra_keys=()) -> None:
     if model["max_grad_norm"] is not None:
         _check_real(model, m, "max_grad_norm", 0.0, low_open=True)
     _check_real(model, m, "reward_scale", 0.0, low_open=True)
-    if algorithm == "dqn":
+    if model["algorithm"] == "dqn":
         _check_real(model, m, "lr", 0.0, low_open=True)
         _check_choice(model, m, "loss", ("l2", "smooth_l1", "l1"))
-        _check_bool(model, m, "double_dqn")
         _check_real(model, m, "eps_init", 0.0, 1.0)
         _check_real(model, m, "eps_end", 0.0, model["eps_init"])
         _check_int(model, m, "eps_annealing_episodes", 1)
@@ -199,8 +190,16 @@ def check_learner_config(model, where: str = "model", extra_keys=()) -> None:
         _check_int(model, m, "noise_annealing_episodes", 1)
 
 
+def check_learner_config(model, where: str = "model", schemas=MODEL_SCHEMAS) -> None:
+    """Check a learner's section (``where``: its key, e.g. ``model``): its
+    algorithm, its keys and types against ``schemas[algorithm]`` (e.g.
+    :data:`~.schema.MODEL_SCHEMAS`) and its hyper-parameters' values."""
+    check_schema(model, schemas[learner_algorithm(model, where)], where)
+    _check_learner_values(model, where)
+
+
 def _check_model(model, params: GameParams):
-    check_learner_config(model)
+    _check_learner_values(model, "model")
     algorithm, name = model["algorithm"], model["name"]
     if name in PAPER_MODELS:
         for key, want in PAPER_MODELS[name].items():
@@ -216,7 +215,6 @@ def _check_model(model, params: GameParams):
 
 def _check_sections(cfg):
     col = cfg["collector"]
-    _check_keys(col, SECTION_KEYS["collector"], "collector")
     _check_choice(col, "collector.", "kind", COLLECTORS)
     _check_int(col, "collector.", "frames_per_batch", 1)
     _check_int(col, "collector.", "workers", 1)
@@ -226,16 +224,12 @@ def _check_sections(cfg):
               f"must be a multiple of the number of games stepped at once ({games}: env.num_envs"
               + (" times collector.workers)" if col["kind"] == "multisync" else ")"))
     budget = cfg["budget"]
-    _check_keys(budget, SECTION_KEYS["budget"], "budget")
     for key in ("train_episodes", "eval_episodes", "periodic_eval_episodes", "log_every"):
         _check_int(budget, "budget.", key, 1)
     for key in ("eval_every", "checkpoint_every"):  # 0 turns them off
         _check_int(budget, "budget.", key, 0)
-    _check_bool(budget, "budget.", "resolution_error")
     log = cfg["logger"]
-    _check_keys(log, SECTION_KEYS["logger"], "logger")
     _check_choice(log, "logger.", "backend", LOGGERS)
-    _check_bool(log, "logger.", "progress_bar")
     if log["backend"] == "tensorboard" and importlib.util.find_spec("tensorboard") is None:
         _fail("logger.backend", "tensorboard", "needs the tensorboard package (pip install tensorboard); or use csv")
 
@@ -256,26 +250,24 @@ def plain_config(cfg) -> dict:
 def resolve_config(cfg) -> tuple[DictConfig, GameParams]:
     """Resolve and check a run's config; returns it read-only with its game parameters."""
     plain = plain_config(cfg)
+    schema = RunSchema()
+    if isinstance(plain.get("model"), Mapping):  # the model's keys are its algorithm's
+        schema.model = MODEL_SCHEMAS[learner_algorithm(plain["model"])]()
+    check_schema(plain, schema)
     init = plain.pop("init", None)
     trainer = plain.pop("trainer", None)
-    _check_keys(plain, TOP_KEYS, "")
     for key in ("seed", "eval_seed"):
         _check_int(plain, "", key, 0)
     _check_int(plain, "", "num_threads", 1)
-    for key in ("resume", "overwrite"):
-        _check_bool(plain, "", key)
     if plain["resume"] and plain["overwrite"]:
         _fail("overwrite", True, "cannot be combined with resume=true")
-    if not isinstance(plain["run_dir"], str) or not plain["run_dir"]:
+    if not plain["run_dir"]:
         _fail("run_dir", plain["run_dir"], "must be a non-empty path")
-    for section in ("env", "model", *SECTION_KEYS):
-        if not isinstance(plain[section], Mapping):
-            _fail(section, plain[section], "must be a mapping")
     params = _check_env(plain["env"])
     _check_model(plain["model"], params)
     _check_sections(plain)
     if init is not None:
-        if not isinstance(init, str) or not init:
+        if not init:
             _fail("init", init, "must be a checkpoint's path (or null)")
         plain["init"] = init
     if trainer is not None:

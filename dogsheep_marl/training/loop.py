@@ -40,26 +40,18 @@ code is re-graded from its checkpoint, not retrained.
 
 from __future__ import annotations
 
-import json
 import os
-import random
-import shutil
 import time
-import zlib
-from collections import deque
 
-import numpy as np
 import torch
 from omegaconf import OmegaConf
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector, MultiSyncCollector
-from tqdm import tqdm
 
 from .. import evaluation, grading
-from ..provenance import code_hash, provenance
-from ..rules import Outcome
 from ..atomic import write_json
+from ..provenance import code_hash, provenance
 from ..compat import collector_carrier
 from ..errors import ConfigError
 from .checkpoint import read_checkpoint, save_checkpoint, start_from_checkpoint
@@ -68,90 +60,13 @@ from .dog import dog_module, make_dog_policy
 from .envs import game_state, make_env, restore_game_state
 from .learned import LearnedSheep
 from .learners import make_learner
-from .logs import make_logger, restore_logger
 from .plot import learning_curve
+from .run_base import (
+    CHECKPOINT, CURVE, RESULTS, Progress, crossed, derive_seed, finished_results, log_scalars, make_logger,
+    prepare_run_dir, progress_bar, restore_logger, rng_state, seed_everything, set_rng_state, write_sheep_results,
+)
 
 GROUP = "sheep"
-CHECKPOINT = "checkpoint.pt"
-RESULTS = "results.json"
-CURVE = "learning_curve.png"
-RECENT = 100  # training episodes in the progress bar's escape rate
-OWNED = (CHECKPOINT, RESULTS, CURVE, "logs")  # what overwrite=true removes
-
-
-def derive_seed(seed: int, stream: str) -> int:
-    """A seed for one random stream of a run, independent of the others."""
-    return int(np.random.SeedSequence([seed, zlib.crc32(stream.encode())]).generate_state(1)[0])
-
-
-def seed_everything(seed: int) -> None:
-    """Seed torch (weights, ε-greedy and noise draws, replay sampling), NumPy and Python."""
-    torch.manual_seed(seed)
-    np.random.seed(seed)
-    random.seed(seed)
-
-
-def _rng_state() -> dict:
-    np_state = np.random.get_state(legacy=False)
-    np_state["state"] = {"key": np_state["state"]["key"].tolist(), "pos": int(np_state["state"]["pos"])}
-    return {"torch": torch.get_rng_state(), "numpy": np_state, "python": random.getstate()}
-
-
-def _set_rng_state(state: dict) -> None:
-    torch.set_rng_state(state["torch"])
-    np_state = dict(state["numpy"])
-    np_state["state"] = {"key": np.array(np_state["state"]["key"], np.uint32), "pos": np_state["state"]["pos"]}
-    np.random.set_state(np_state)
-    random.setstate(state["python"])
-
-
-class Progress:
-    """Counters and histories of a run (all saved in its checkpoints)."""
-
-    def __init__(self):
-        self.episodes = 0
-        self.frames = 0
-        self.escapes = 0
-        self.recent = deque(maxlen=RECENT)  # 1 per escaped recent training episode, else 0
-        self.wall_seconds = 0.0
-        self.history = {"train": [], "eval": []}
-        self.losses: dict[str, list[float]] = {}  # since the last log row
-        self.finished = False
-
-    def record(self, outcomes: torch.Tensor, frames: int) -> None:
-        escaped = (outcomes == int(Outcome.ESCAPED)).tolist()
-        self.episodes += len(escaped)
-        self.escapes += sum(escaped)
-        self.recent.extend(int(e) for e in escaped)
-        self.frames += frames
-
-    @property
-    def recent_escape_rate(self) -> float:
-        return sum(self.recent) / len(self.recent) if self.recent else float("nan")
-
-    def state_dict(self) -> dict:
-        state = {k: v for k, v in vars(self).items() if k != "recent"}
-        state["recent"] = list(self.recent)
-        return state
-
-    def load_state_dict(self, state: dict) -> None:
-        for key, value in state.items():
-            setattr(self, key, deque(value, maxlen=RECENT) if key == "recent" else value)
-
-
-def remove_outputs(run_dir: str) -> None:
-    """What ``overwrite=true`` removes from a run directory (:data:`OWNED`)."""
-    for name in OWNED:
-        path = os.path.join(run_dir, name)
-        if os.path.isdir(path):
-            shutil.rmtree(path)
-        elif os.path.exists(path):
-            os.unlink(path)
-
-
-def _crossed(before: int, after: int, every: int) -> bool:
-    """Whether a multiple of ``every`` lies in ``(before, after]`` (never for ``every = 0``)."""
-    return every > 0 and after // every > before // every
 
 
 def frames_within_budget(data: TensorDictBase, remaining: int) -> TensorDictBase:
@@ -193,15 +108,7 @@ class TrainingRun:
     def _prepare_run_dir(self) -> dict | None:
         """The checkpoint to resume from, if any, after refusing any run that
         would overwrite a checkpoint it was not asked to."""
-        exists = os.path.isfile(self.checkpoint_path)
-        if exists and self.cfg.overwrite:
-            remove_outputs(self.run_dir)
-            return None
-        if exists and not self.cfg.resume:
-            raise ConfigError(f"invalid config resume=False: run_dir {self.run_dir!r} already holds a checkpoint; "
-                             "pass resume=true to continue it, overwrite=true to start again, or another run_dir")
-        os.makedirs(self.run_dir, exist_ok=True)
-        if not exists:
+        if not prepare_run_dir(self.run_dir, self.cfg.overwrite, self.cfg.resume):
             return None
         saved = read_checkpoint(self.checkpoint_path)
         changed = config_differences(saved["config"], self.plain_cfg)
@@ -240,7 +147,7 @@ class TrainingRun:
             "policy": self.learner.policy_state(),
             "learner": self.learner.state_dict(),
             "progress": self.progress.state_dict(),
-            "rng": _rng_state(),
+            "rng": rng_state(),
             "env": env_state,
             "logger": None if self.logger is None else self.logger.state_dict(),
         })
@@ -248,7 +155,7 @@ class TrainingRun:
     def _restore(self, saved: dict) -> None:
         self.learner.load_state_dict(saved["learner"])
         self.progress.load_state_dict(saved["progress"])
-        _set_rng_state(saved["rng"])
+        set_rng_state(saved["rng"])
         if saved["env"] is not None and isinstance(self.collector, Collector):
             restore_game_state(self.env, saved["env"]["game"])
             # The collector carries the last observation between batches; TorchRL
@@ -288,30 +195,21 @@ class TrainingRun:
         p, budget = self.progress, self.cfg.budget
         for name, value in (losses or {}).items():
             p.losses.setdefault(name, []).append(value)
-        if _crossed(before, p.episodes, budget.eval_every):
-            ev = self.evaluate_now(budget.periodic_eval_episodes)
-            p.history["eval"].append({"episodes": p.episodes, "frames": p.frames,
-                                      **{k: ev[k] for k in ("escape_rate", "ci_low", "ci_high", "mean_return")}})
-            if self.logger is not None:
-                self.logger.log_scalar("eval/escape_rate", ev["escape_rate"], step=p.episodes)
-                self.logger.log_scalar("eval/mean_return", ev["mean_return"], step=p.episodes)
-        if _crossed(before, p.episodes, budget.log_every):
-            row = {"episodes": p.episodes, "escape_rate": p.recent_escape_rate}
-            p.history["train"].append(row)
-            if self.logger is not None:
-                scalars = {"train/escape_rate": p.recent_escape_rate, "train/frames": p.frames,
-                           "train/exploration": self.learner.exploration_level, "train/updates": self.learner.updates}
-                scalars.update({f"train/{k}": sum(v) / len(v) for k, v in p.losses.items() if v})
-                for name, value in scalars.items():
-                    self.logger.log_scalar(name, value, step=p.episodes)
+        if crossed(before, p.episodes, budget.eval_every):
+            p.add_evaluation(self.evaluate_now(budget.periodic_eval_episodes), self.logger)
+        if crossed(before, p.episodes, budget.log_every):
+            p.history["train"].append({"episodes": p.episodes, "escape_rate": p.recent_escape_rate})
+            scalars = {"train/escape_rate": p.recent_escape_rate, "train/frames": p.frames,
+                       "train/exploration": self.learner.exploration_level, "train/updates": self.learner.updates}
+            scalars.update({f"train/{k}": sum(v) / len(v) for k, v in p.losses.items() if v})
+            log_scalars(self.logger, scalars, p.episodes)
             p.losses = {}
 
     # -- the run ----------------------------------------------------------------------------
     def train(self) -> None:
         """Collect and learn until the budget's episodes have finished."""
         p, budget = self.progress, self.cfg.budget
-        bar = tqdm(total=budget.train_episodes, initial=p.episodes, unit="ep", dynamic_ncols=True,
-                   disable=not self.cfg.logger.progress_bar, desc=self.cfg.model.name)
+        bar = progress_bar(budget.train_episodes, p.episodes, self.cfg.model.name, self.cfg.logger.progress_bar)
         start = time.perf_counter()
         try:
             for data in self.collector:
@@ -323,13 +221,11 @@ class TrainingRun:
                 done = p.episodes >= budget.train_episodes
                 p.wall_seconds += time.perf_counter() - start
                 start = time.perf_counter()
-                if done or _crossed(before, p.episodes, budget.checkpoint_every):
+                if done or crossed(before, p.episodes, budget.checkpoint_every):
                     p.finished = done
                     self._checkpoint()
                 bar.update(p.episodes - before)
-                last_eval = p.history["eval"][-1]["escape_rate"] if p.history["eval"] else float("nan")
-                bar.set_postfix(escape=f"{p.recent_escape_rate:.2f}", eval=f"{last_eval:.2f}",
-                                explore=f"{self.learner.exploration_level:.3f}", refresh=False)
+                bar.set_postfix(**p.postfix(), explore=f"{self.learner.exploration_level:.3f}", refresh=False)
                 if done:
                     break
         finally:
@@ -344,31 +240,8 @@ class TrainingRun:
         # The grade solves the oracle against the scripted dog, or against a dog reading only (rs, Δθ).
         graded = grading.grade(sheep, self.params, self.dog_policy, cfg.budget.eval_episodes, cfg.eval_seed,
                                resolution_error=cfg.budget.resolution_error)
-        results = {
-            "model": cfg.model.name,
-            "algorithm": cfg.model.algorithm,
-            "speed_ratio": self.params.speed_ratio,
-            "seed": cfg.seed,
-            "train_episodes": p.episodes,
-            "train_frames": p.frames,
-            "train_escape_rate": p.escapes / p.episodes if p.episodes else None,
-            "updates": self.learner.updates,
-            "wall_seconds": p.wall_seconds + time.perf_counter() - start,
-            "train_wall_seconds": p.wall_seconds,
-            "grade": graded,
-            "dog": cfg.env.dog,
-            "params": self.params.as_dict(),
-            "config": self.plain_cfg,
-            "learning_curve": p.history,
-            "checkpoint": CHECKPOINT,  # in the run directory; no machine path is recorded
-            "provenance": provenance(),
-        }
-        learning_curve(os.path.join(self.run_dir, CURVE), p.history, graded,
-                       f"{cfg.model.name} at speed ratio {self.params.speed_ratio:g}, seed {cfg.seed}")
-        write_json(os.path.join(self.run_dir, RESULTS), results)
-        if self.logger is not None:
-            self.logger.log_scalar("final/escape_rate", graded["escape_rate"], step=p.episodes)
-        return results
+        p.updates = self.learner.updates
+        return write_sheep_results(self.run_dir, cfg, self.plain_cfg, self.params, p, graded, self.logger, start)
 
     def run(self) -> dict:
         """Train (unless the checkpoint is of a finished run) and grade."""
@@ -377,19 +250,6 @@ class TrainingRun:
         else:
             self.collector.shutdown()
         return self.grade()
-
-
-def finished_results(cfg) -> dict | None:
-    """The saved results of the run a resolved config describes, if its run
-    directory holds a ``results.json`` made with the same config (ignoring
-    :data:`~.config.RESUMABLE_CHANGES`), else ``None``."""
-    path = os.path.join(os.path.abspath(cfg.run_dir), RESULTS)
-    if not os.path.isfile(path):
-        return None
-    with open(path) as fh:
-        saved = json.load(fh)
-    same = not config_differences(saved.get("config", {}), OmegaConf.to_container(cfg))
-    return saved if same else None
 
 
 def _run(cfg) -> dict:

@@ -70,24 +70,23 @@ import torch
 import torch.nn.functional as F
 from omegaconf import OmegaConf
 from torch import nn
-from tqdm import tqdm
 
 from .. import evaluation, grading
-from ..atomic import atomic_write, write_json
+from ..atomic import atomic_write
 from ..envs.batched import STATE_ATTRIBUTES, BatchedDogSheepEnv
 from ..errors import CheckpointError, ConfigError
 from ..policies import ScriptedDog, scripted_dog_discrete, scripted_dog_fraction
 from ..ops import torch_ops
-from ..provenance import provenance
 from ..rules import N_OBS, Outcome
 from . import models
 from .checkpoint import save_checkpoint
 from .config import resolve_config
 from .learned import LearnedSheep
-from .logs import make_logger, restore_logger
-from .loop import CHECKPOINT, CURVE, RESULTS, _crossed, finished_results, regrade, remove_outputs
-from .loop import Progress as RunProgress
-from .plot import learning_curve
+from .loop import regrade
+from .run_base import (
+    CHECKPOINT, RESULTS, Progress, crossed, finished_results, log_scalars, make_logger, prepare_run_dir, progress_bar,
+    restore_logger, write_sheep_results,
+)
 
 GROUP = "sheep"
 STATE_FILE = "population.pt"
@@ -427,15 +426,6 @@ def compatible(cfgs) -> None:
                           "at a time (the paper's way); use trainer=collector for more")
 
 
-class Progress(RunProgress):
-    """One member's counters and histories, as a standalone run's, plus its gradient
-    steps (all saved in the population's state)."""
-
-    def __init__(self):
-        super().__init__()
-        self.updates = 0
-
-
 class Population:
     """A population of runs (module docstring); :meth:`run` trains and grades it.
 
@@ -528,13 +518,8 @@ class Population:
         if exists and any(c.overwrite for c in self.cfgs):
             os.unlink(self.state_path)  # a member trained afresh restarts its population
             exists = False
-        for d, cfg in zip(self.run_dirs, self.cfgs):
-            if cfg.overwrite:
-                remove_outputs(d)
-            elif os.path.isfile(os.path.join(d, CHECKPOINT)) and not (cfg.resume and exists):
-                raise ConfigError(f"invalid config resume={cfg.resume}: run_dir {d!r} already holds a checkpoint; "
-                                  "pass resume=true to continue it, overwrite=true to start again, or another run_dir")
-            os.makedirs(d, exist_ok=True)
+        for d, cfg in zip(self.run_dirs, self.cfgs):  # a member resumes with its population's state
+            prepare_run_dir(d, cfg.overwrite, cfg.resume, resumable=exists)
         os.makedirs(self.state_dir, exist_ok=True)
         if not exists:
             return None
@@ -735,32 +720,21 @@ class Population:
     def _finish_episode(self, m: int, outcome: int) -> bool:
         """Count member ``m``'s finished episode; returns whether it reached its budget."""
         p, cfg = self.progress[m], self.cfgs[m]
-        p.frames, p.updates = self.frames, self.updates
         before = p.episodes
-        escaped = int(outcome == int(Outcome.ESCAPED))
-        p.episodes += 1
-        p.escapes += escaped
-        p.recent.append(escaped)
+        p.record([outcome], 0)
+        p.frames, p.updates = self.frames, self.updates
         budget = cfg.budget
-        if _crossed(before, p.episodes, budget.eval_every):
-            ev = evaluation.evaluate(self.member_policy(m), ScriptedDog(self.params[m]), self.params[m],
-                                     budget.periodic_eval_episodes, cfg.eval_seed)
-            p.history["eval"].append({"episodes": p.episodes, "frames": p.frames,
-                                      **{k: ev[k] for k in ("escape_rate", "ci_low", "ci_high", "mean_return")}})
-            self._log(m, {"eval/escape_rate": ev["escape_rate"], "eval/mean_return": ev["mean_return"]})
-        if _crossed(before, p.episodes, budget.log_every):
+        if crossed(before, p.episodes, budget.eval_every):
+            p.add_evaluation(evaluation.evaluate(self.member_policy(m), ScriptedDog(self.params[m]), self.params[m],
+                                                 budget.periodic_eval_episodes, cfg.eval_seed), self.loggers[m])
+        if crossed(before, p.episodes, budget.log_every):
             p.history["train"].append({"episodes": p.episodes, "escape_rate": p.recent_escape_rate})
             scalars = {"train/escape_rate": p.recent_escape_rate, "train/frames": p.frames, "train/updates": p.updates}
             if self._losses is not None:
                 slot = self.slots.index(m)
                 scalars.update({f"train/{k}": float(v[slot]) for k, v in losses(self._losses, self.mcfg).items()})
-            self._log(m, scalars)
+            log_scalars(self.loggers[m], scalars, p.episodes)
         return p.episodes >= budget.train_episodes
-
-    def _log(self, m: int, scalars: dict) -> None:
-        if self.loggers[m] is not None:
-            for name, value in scalars.items():
-                self.loggers[m].log_scalar(name, value, step=self.progress[m].episodes)
 
     def train(self) -> None:
         """Step every member until each has finished its episodes."""
@@ -772,8 +746,7 @@ class Population:
         total = sum(c.budget.train_episodes for c in self.cfgs)
         done_before = sum(p.episodes for p in self.progress)
         name = self.mcfg.name if self.M == 1 else f"{self.algorithm} population of {self.M}"
-        bar = tqdm(total=total, initial=done_before, unit="ep", dynamic_ncols=True, disable=not self.progress_bar,
-                   desc=name)
+        bar = progress_bar(total, done_before, name, self.progress_bar)
         every = self.cfgs[0].budget.checkpoint_every
         start = time.perf_counter()
         # No autograd anywhere (the gradients are written out): inference mode skips its
@@ -799,14 +772,12 @@ class Population:
                         self._compact([s for s, m in enumerate(self.slots) if self.active[m]])
                     self._levels()
                     lead = max(p.episodes for p in self.progress)
-                    if _crossed(lead_before, lead, every) or not any(self.active):
+                    if crossed(lead_before, lead, every) or not any(self.active):
                         self.wall_seconds += time.perf_counter() - start
                         start = time.perf_counter()
                         self._save_state()
                     if self.M == 1:
-                        p = self.progress[0]
-                        last = p.history["eval"][-1]["escape_rate"] if p.history["eval"] else float("nan")
-                        bar.set_postfix(escape=f"{p.recent_escape_rate:.2f}", eval=f"{last:.2f}", refresh=False)
+                        bar.set_postfix(**self.progress[0].postfix(), refresh=False)
                     else:
                         bar.set_postfix(training=sum(self.active), refresh=False)
             finally:
@@ -821,34 +792,11 @@ class Population:
         sheep = self.member_policy(m)
         graded = grading.grade(sheep, params, None, cfg.budget.eval_episodes, cfg.eval_seed,
                                resolution_error=cfg.budget.resolution_error)
-        results = {
-            "model": cfg.model.name,
-            "algorithm": cfg.model.algorithm,
-            "speed_ratio": params.speed_ratio,
-            "seed": cfg.seed,
-            "train_episodes": p.episodes,
-            "train_frames": p.frames,
-            "train_escape_rate": p.escapes / p.episodes if p.episodes else None,
-            "updates": p.updates,
-            # A member's share of the population's training time, plus its own grading.
-            "wall_seconds": self.wall_seconds / self.M + time.perf_counter() - start,
-            "train_wall_seconds": self.wall_seconds / self.M,
-            "population": {"members": self.M, "wall_seconds": self.wall_seconds, "frames": self.frames},
-            "grade": graded,
-            "dog": cfg.env.dog,
-            "params": params.as_dict(),
-            "config": self.plain[m],
-            "learning_curve": p.history,
-            "checkpoint": CHECKPOINT,
-            "checkpoint_sha256": _sha256(os.path.join(self.run_dirs[m], CHECKPOINT)),
-            "provenance": provenance(),
-        }
-        learning_curve(os.path.join(self.run_dirs[m], CURVE), p.history, graded,
-                       f"{cfg.model.name} at speed ratio {params.speed_ratio:g}, seed {cfg.seed}")
-        write_json(os.path.join(self.run_dirs[m], RESULTS), results)
-        if self.loggers[m] is not None:
-            self.loggers[m].log_scalar("final/escape_rate", graded["escape_rate"], step=p.episodes)
-        return results
+        p.wall_seconds = self.wall_seconds / self.M  # a member's share of the population's training time
+        return write_sheep_results(
+            self.run_dirs[m], cfg, self.plain[m], params, p, graded, self.loggers[m], start,
+            population={"members": self.M, "wall_seconds": self.wall_seconds, "frames": self.frames},
+            checkpoint_sha256=_sha256(os.path.join(self.run_dirs[m], CHECKPOINT)))
 
     def run(self) -> list[dict]:
         """Train (what is left), grade every member, and drop the population's state."""

@@ -40,7 +40,6 @@ as ``env.dog=checkpoint:PATH`` of the scripted-dog training and as its ``init``)
 from __future__ import annotations
 
 import os
-import shutil
 import time
 
 import numpy as np
@@ -48,26 +47,25 @@ import torch
 from omegaconf import OmegaConf
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torchrl.collectors import Collector
-from tqdm import tqdm
 
 from .. import evaluation, grading
 from ..policies import ScriptedDog
 from ..provenance import provenance
 from . import loop as training
+from .run_base import (
+    RESULTS, Progress, crossed, derive_seed, log_scalars, make_logger, prepare_run_dir, progress_bar, seed_everything,
+)
 from ..atomic import write_json
-from ..errors import ConfigError
 from .checkpoint import save_checkpoint, start_from_checkpoint
 from .dog import CHECKPOINT_PREFIX, make_dog_policy
 from .envs import make_env
 from .learned import LEARNED_POLICIES
 from .learners import make_learner
-from .logs import make_logger
 from .opponent_pool import OpponentPool, snapshot_module
 from .selfplay_config import SIDES, resolve_selfplay_config
 from .selfplay_plot import selfplay_curve
 
 CHECKPOINTS = {"dog": "dog.pt", "sheep": "sheep.pt"}
-RESULTS = training.RESULTS
 CURVE = "selfplay_curve.png"
 BEST_RESPONSE_DIR = "best_response"
 OWNED = (*CHECKPOINTS.values(), RESULTS, CURVE, "logs", BEST_RESPONSE_DIR)  # what overwrite=true removes
@@ -99,11 +97,11 @@ class SelfPlayRun:
         self.plain_cfg = OmegaConf.to_container(self.cfg)
         torch.set_num_threads(self.cfg.num_threads)
         self.run_dir = os.path.abspath(self.cfg.run_dir)
-        self._prepare_run_dir()
-        training.seed_everything(self.cfg.seed)
-        self.rng = np.random.default_rng(training.derive_seed(self.cfg.seed, "opponents"))
+        prepare_run_dir(self.run_dir, self.cfg.overwrite, False, marks=OWNED, owned=OWNED, resumable=False)
+        seed_everything(self.cfg.seed)
+        self.rng = np.random.default_rng(derive_seed(self.cfg.seed, "opponents"))
         env_cfg, sp = self.cfg.env, self.cfg.selfplay
-        self.env = make_env(self.params, env_cfg.backend, env_cfg.num_envs, training.derive_seed(self.cfg.seed, "env"))
+        self.env = make_env(self.params, env_cfg.backend, env_cfg.num_envs, derive_seed(self.cfg.seed, "env"))
         models = {"dog": self.cfg.dog_model, "sheep": self.cfg.model}
         self.learners = {side: make_learner(models[side], side, self.env) for side in SIDES}
         for side in SIDES:
@@ -115,7 +113,7 @@ class SelfPlayRun:
         self.roles = {side: "learn" for side in SIDES}
         self.opponents = {side: None for side in SIDES}  # when the snapshot in a "past" seat was taken (episodes)
         self.trained_episodes = {side: 0 for side in SIDES}
-        self.progress = training.Progress()
+        self.progress = Progress()
         self.logger = make_logger(self.cfg.logger.backend, self.run_dir)
         self.reference_dog = make_dog_policy(env_cfg.dog, self.params)
         self._reference_grades: dict[int, dict] = {}
@@ -123,17 +121,6 @@ class SelfPlayRun:
                                    frames_per_batch=self.cfg.collector.frames_per_batch, total_frames=-1,
                                    track_traj_ids=False, auto_register_policy_transforms=False)
         self._draw_roles()
-
-    def _prepare_run_dir(self) -> None:
-        """Refuse to overwrite a run's outputs unless ``overwrite=true``."""
-        found = [name for name in OWNED if os.path.exists(os.path.join(self.run_dir, name))]
-        if found and not self.cfg.overwrite:
-            raise ConfigError(f"invalid config overwrite=False: run_dir {self.run_dir!r} already holds {found}; "
-                             "pass overwrite=true to start again, or another run_dir")
-        for name in found:
-            path = os.path.join(self.run_dir, name)
-            shutil.rmtree(path) if os.path.isdir(path) else os.unlink(path)
-        os.makedirs(self.run_dir, exist_ok=True)
 
     # -- who plays --------------------------------------------------------------------------
     def _phase_learner(self) -> str:
@@ -194,7 +181,6 @@ class SelfPlayRun:
         """Snapshots, opponent draws, gradings and log rows due after a batch
         that began at ``before`` episodes."""
         p, sp, budget = self.progress, self.cfg.selfplay, self.cfg.budget
-        crossed = training._crossed
         if crossed(before, p.episodes, sp.pool_every):
             for side in SIDES:
                 self.pools[side].add(self.learners[side].policy_state(), p.episodes)
@@ -212,21 +198,17 @@ class SelfPlayRun:
                             "game_value": self.game_value(), "oracle_escape_rate": self.scripted_oracle()},
                            f"self-play at speed ratio {self.params.speed_ratio:g}, seed {self.cfg.seed} "
                            f"({p.episodes} episodes so far)")
-            if self.logger is not None:
-                for name in ("dog_best_response", "sheep_escape_rate"):
-                    if row[name] is not None:
-                        self.logger.log_scalar(f"eval/{name}", row[name], step=p.episodes)
+            log_scalars(self.logger, {f"eval/{name}": row[name] for name in ("dog_best_response", "sheep_escape_rate")
+                                      if row[name] is not None}, p.episodes)
         if crossed(before, p.episodes, budget.log_every):
             p.history["train"].append({"episodes": p.episodes, "escape_rate": p.recent_escape_rate,
                                        "roles": dict(self.roles), "past_opponents": dict(self.opponents)})
-            if self.logger is not None:
-                scalars = {"train/escape_rate": p.recent_escape_rate, "train/frames": p.frames}
-                for side in SIDES:
-                    scalars[f"train/{side}/exploration"] = self.learners[side].exploration_level
-                    scalars[f"train/{side}/updates"] = self.learners[side].updates
-                scalars.update({f"train/{k}": sum(v) / len(v) for k, v in p.losses.items() if v})
-                for name, value in scalars.items():
-                    self.logger.log_scalar(name, value, step=p.episodes)
+            scalars = {"train/escape_rate": p.recent_escape_rate, "train/frames": p.frames}
+            for side in SIDES:
+                scalars[f"train/{side}/exploration"] = self.learners[side].exploration_level
+                scalars[f"train/{side}/updates"] = self.learners[side].updates
+            scalars.update({f"train/{k}": sum(v) / len(v) for k, v in p.losses.items() if v})
+            log_scalars(self.logger, scalars, p.episodes)
             p.losses = {}
 
     # -- policies, grades, checkpoints ------------------------------------------------------
@@ -288,8 +270,7 @@ class SelfPlayRun:
     def train(self) -> None:
         """Collect and learn until the budget's episodes have finished."""
         p, budget = self.progress, self.cfg.budget
-        bar = tqdm(total=budget.train_episodes, unit="ep", dynamic_ncols=True,
-                   disable=not self.cfg.logger.progress_bar, desc="selfplay")
+        bar = progress_bar(budget.train_episodes, 0, "selfplay", self.cfg.logger.progress_bar)
         start = time.perf_counter()
         try:
             for data in self.collector:
@@ -301,7 +282,7 @@ class SelfPlayRun:
                 done = p.episodes >= budget.train_episodes
                 p.wall_seconds += time.perf_counter() - start
                 start = time.perf_counter()
-                if done or training._crossed(before, p.episodes, budget.checkpoint_every):
+                if done or crossed(before, p.episodes, budget.checkpoint_every):
                     p.finished = done
                     self.checkpoint()
                 bar.update(p.episodes - before)

@@ -24,44 +24,25 @@ from omegaconf import DictConfig, OmegaConf
 
 from ..errors import ConfigError
 from ..params import GameParams
-from .config import (
-    _check_choice,
-    _check_int,
-    _check_keys,
-    _check_real,
-    _fail,
-    check_learner_config,
-    plain_config,
-    resolve_config,
-)
+from .config import _check_choice, _check_int, _check_real, _fail, check_learner_config, plain_config, resolve_config
 from .models import OBSERVATION_FEATURES
+from .schema import DOG_MODEL_SCHEMAS, SelfPlaySchema, check_schema, keys
 
 SIDES = ("dog", "sheep")
 SCHEDULES = ("simultaneous", "alternating")
 # The dog's action set each algorithm can act in.
 DOG_ACTIONS = {"dqn": "discrete", "ddpg": "continuous"}
-SELFPLAY_KEYS = (
-    "schedule",                # simultaneous: both sides learn at once; alternating: one side per phase
-    "phase_episodes",          # alternating: episodes per phase
-    "first",                   # alternating: the side that trains in the first phase
-    "pool_size",               # past policies kept per side (0: no pool)
-    "pool_every",              # episodes between snapshots added to the pools
-    "pool_probability",        # chance that a learning side meets a past opponent instead of the current one
-    "opponent_every",          # episodes between draws of the opponents
-    "dog_init",                # null or a checkpoint the dog's learner starts from
-    "sheep_init",              # null or a checkpoint the sheep's learner starts from
-    "best_response_episodes",  # training episodes of the sheep trained against a dog that reads more than (rs, Δθ)
-)
+# The schedule and the opponent pool: their meanings and types are schema.SelfPlaySchema's.
+SELFPLAY_KEYS = keys(SelfPlaySchema)
 
 
 def _check_init(section: Mapping, key: str):
-    value = section[key]
-    if value is not None and (not isinstance(value, str) or not value):
-        _fail(f"selfplay.{key}", value, "must be a checkpoint's path or null")
+    if section[key] == "":  # the schema has checked it is a string or null
+        _fail(f"selfplay.{key}", section[key], "must be a checkpoint's path or null")
 
 
 def _check_selfplay(section: Mapping):
-    _check_keys(section, SELFPLAY_KEYS, "selfplay")
+    check_schema(section, SelfPlaySchema, "selfplay")
     s = "selfplay."
     _check_choice(section, s, "schedule", SCHEDULES)
     _check_int(section, s, "phase_episodes", 1)
@@ -76,7 +57,7 @@ def _check_selfplay(section: Mapping):
 
 
 def _check_dog_model(model: Mapping, params: GameParams):
-    check_learner_config(model, "dog_model", extra_keys=("observation",))
+    check_learner_config(model, "dog_model", DOG_MODEL_SCHEMAS)
     _check_choice(model, "dog_model.", "observation", OBSERVATION_FEATURES)
     want = DOG_ACTIONS[model["algorithm"]]
     if params.dog_action != want:

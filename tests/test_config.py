@@ -1,0 +1,137 @@
+"""Config validation (dogsheep_marl.training.config and .schema): the schemas'
+key and type checks, and their one-line errors that name the key."""
+
+from __future__ import annotations
+
+import copy
+import re
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from dogsheep_marl.errors import ConfigError
+from dogsheep_marl.params import PARAM_NAMES
+from dogsheep_marl.training.config import ENV_KEYS, plain_config, resolve_config
+from dogsheep_marl.training.selfplay_config import resolve_selfplay_config
+
+CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
+
+
+def composed(primary: str, overrides=()) -> dict:
+    with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
+        return plain_config(compose(config_name=primary, overrides=list(overrides)))
+
+
+@pytest.fixture(scope="module")
+def dqn() -> dict:
+    return composed("dqn")
+
+
+def changed(cfg: dict, key: str, value=None, delete=False) -> dict:
+    """A copy of ``cfg`` with the dotted ``key`` set to ``value`` (or deleted)."""
+    out = copy.deepcopy(cfg)
+    *parents, last = key.split(".")
+    node = out
+    for p in parents:
+        node = node[p]
+    if delete:
+        del node[last]
+    else:
+        node[last] = value
+    return out
+
+
+def test_the_env_schema_lists_every_game_parameter():
+    assert set(ENV_KEYS) == {"backend", "num_envs", "dog", *PARAM_NAMES}
+
+
+def test_the_resolved_config_keeps_the_given_keys_and_values(dqn):
+    cfg, _ = resolve_config(dqn)
+    assert OmegaConf.to_container(cfg) == dqn and OmegaConf.is_readonly(cfg)
+    cfg, _ = resolve_config(changed(dqn, "model.lr", 1))  # an int where a float is expected
+    assert cfg.model.lr == 1 and type(cfg.model.lr) is int
+    without = {k: v for k, v in dqn.items() if k != "trainer"}
+    assert "trainer" not in resolve_config(without)[0] and "init" not in resolve_config({**dqn, "init": None})[0]
+    assert resolve_config({**dqn, "init": "x.pt"})[0].init == "x.pt"
+
+
+@pytest.mark.parametrize(
+    ("key", "message"),
+    [
+        ("model.foo", r"unknown config key\(s\) \['model\.foo'\]; allowed: \[.*'lr'"),
+        ("env.bar", r"unknown config key\(s\) \['env\.bar'\]; allowed: \[.*'speed_ratio'"),
+        ("collector.threads", r"unknown config key\(s\) \['collector\.threads'\]"),
+        ("model.actor_lr", r"unknown config key\(s\) \['model\.actor_lr'\]"),  # a DDPG key in a DQN model
+    ],
+)
+def test_an_unknown_key_in_a_section_is_named(dqn, key, message):
+    with pytest.raises(ConfigError, match=message):
+        resolve_config(changed(dqn, key, 1))
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "allowed"),
+    [
+        ("model.lr", "abc", "must be a float"),
+        ("model.lr", "1e-3", "must be a float"),  # OmegaConf would convert it
+        ("model.batch_size", True, "must be an integer"),  # a bool is not an int
+        ("model.batch_size", "64", "must be an integer"),
+        ("model.batch_size", 64.0, "must be an integer"),
+        ("model.double_dqn", 1, "must be true or false"),
+        ("model.max_grad_norm", "x", "must be a float or null"),
+        ("model.name", 5, "must be a string"),
+        ("logger.progress_bar", "yes", "must be true or false"),
+        ("env.dog", 5, "must be a string"),
+        ("env.max_cycles", True, "must be an integer"),
+        ("seed", "0", "must be an integer"),
+        ("init", 5, "must be a string or null"),
+        ("env", [1], "must be a mapping"),
+    ],
+)
+def test_a_value_of_the_wrong_type_is_named(dqn, key, value, allowed):
+    with pytest.raises(ConfigError, match="^" + re.escape(f"invalid config {key}={value!r}: {allowed}") + "$"):
+        resolve_config(changed(dqn, key, value))
+
+
+@pytest.mark.parametrize("value", [[64, "a"], [64, [1]], [64, True], 64])
+def test_a_wrong_type_in_a_list_names_the_list(dqn, value):
+    with pytest.raises(ConfigError, match=r"^invalid config model\.hidden=.*: must be a list of integers$"):
+        resolve_config(changed(dqn, "model.hidden", value))
+
+
+def test_the_overrides_of_the_command_line_are_checked_too():
+    with pytest.raises(ConfigError, match=r"invalid config model\.hidden=\[64, 'a'\]: must be a list of integers"):
+        resolve_config(composed("dqn", ["model.hidden=[64,a]"]))
+    with pytest.raises(ConfigError, match=r"invalid config model\.lr='abc': must be a float"):
+        resolve_config(composed("dqn", ["model.lr=abc"]))
+    with pytest.raises(ConfigError, match=r"unknown config key\(s\) \['model\.lr'\]"):
+        resolve_config(composed("ddpg", ["+model.lr=0.1"]))  # the model's keys are its algorithm's
+
+
+def test_missing_keys_and_the_algorithm_are_named(dqn):
+    with pytest.raises(ConfigError, match=r"missing config key\(s\) \['model\.tau'\]"):
+        resolve_config(changed(dqn, "model.tau", delete=True))
+    with pytest.raises(ConfigError, match=r"missing config key\(s\) \['logger'\]"):
+        resolve_config(changed(dqn, "logger", delete=True))
+    with pytest.raises(ConfigError, match=r"missing config key\(s\) \['model\.algorithm'\]"):
+        resolve_config(changed(dqn, "model.algorithm", delete=True))
+    with pytest.raises(ConfigError, match=r"model\.algorithm='ppo': must be one of \['dqn', 'ddpg'\]"):
+        resolve_config(changed(dqn, "model.algorithm", "ppo"))
+
+
+def test_the_self_play_sections_are_checked_by_their_schemas():
+    sp = composed("selfplay")
+    assert OmegaConf.to_container(resolve_selfplay_config(sp)[0]) == sp
+    for key, value, message in [
+        ("selfplay.zz", 1, r"unknown config key\(s\) \['selfplay\.zz'\]"),
+        ("dog_model.zz", 1, r"unknown config key\(s\) \['dog_model\.zz'\]; allowed: \[.*'observation'"),
+        ("selfplay.pool_size", "5", r"invalid config selfplay\.pool_size='5': must be an integer"),
+        ("selfplay.dog_init", 5, r"invalid config selfplay\.dog_init=5: must be a string or null"),
+        ("dog_model.hidden", [1, "q"], r"invalid config dog_model\.hidden=\[1, 'q'\]: must be a list of integers"),
+    ]:
+        with pytest.raises(ConfigError, match=message):
+            resolve_selfplay_config(changed(sp, key, value))
+    with pytest.raises(ConfigError, match=r"missing config key\(s\) \['dog_model\.observation'\]"):
+        resolve_selfplay_config(changed(sp, "dog_model.observation", delete=True))
