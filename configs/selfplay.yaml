@@ -15,6 +15,8 @@ defaults:
   - logger: csv
   - _self_
 
+trainer: population  # population: the stacked trainer (a one-member population); collector: TorchRL's Collector
+
 selfplay:
   schedule: simultaneous      # simultaneous | alternating (one side learns per phase, the other frozen)
   phase_episodes: 250         # alternating: episodes per phase

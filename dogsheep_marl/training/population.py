@@ -231,9 +231,14 @@ def clip_per_member(net: StackedMLP, max_norm: float | None) -> None:
         net.grad.mul_((max_norm / (norms + 1e-6)).clamp_(max=1.0))
 
 
-def soft_update(target: StackedMLP, online: StackedMLP, tau: float) -> None:
-    """``target ← (1 − τ)·target + τ·online`` (TorchRL's ``SoftUpdate``)."""
-    target.flat.lerp_(online.flat, tau)
+def soft_update(target: StackedMLP, online: StackedMLP, tau: float, rows: torch.Tensor | None = None) -> None:
+    """``target ← (1 − τ)·target + τ·online`` (TorchRL's ``SoftUpdate``); with
+    ``rows`` (``[M]`` booleans) only those members' targets move."""
+    if rows is None:
+        target.flat.lerp_(online.flat, tau)
+    else:
+        target.flat = torch.where(rows[:, None], target.flat.lerp(online.flat, tau), target.flat)
+        target._views()
 
 
 class Adam:
@@ -247,40 +252,65 @@ class Adam:
     def __init__(self, net: StackedMLP, lr: float, betas=(0.9, 0.999), eps: float = 1e-8):
         self.net, self.lr, self.betas, self.eps = net, lr, betas, eps
         self.exp_avg, self.exp_avg_sq = torch.zeros_like(net.flat), torch.zeros_like(net.flat)
-        self.steps = 0
+        self.steps = 0  # the population's steps; per member ([M]) once a step has skipped some (``rows``)
 
-    def step(self) -> None:
+    def step(self, rows: torch.Tensor | None = None) -> None:
+        """One Adam step of every member, or, with ``rows`` (``[M]`` booleans), of
+        those members only: the others' weights, moments and step counts stay as they
+        are (a self-play side that does not learn now changes in nothing)."""
         (b1, b2), g = self.betas, self.net.grad
-        self.steps += 1
-        self.exp_avg.lerp_(g, 1.0 - b1)
-        self.exp_avg_sq.mul_(b2).addcmul_(g, g, value=1.0 - b2)
-        denom = self.exp_avg_sq.sqrt().div_(math.sqrt(1.0 - b2 ** self.steps)).add_(self.eps)
-        self.net.flat.addcdiv_(self.exp_avg, denom, value=-self.lr / (1.0 - b1 ** self.steps))
+        if rows is None and isinstance(self.steps, int):
+            self.steps += 1
+            self.exp_avg.lerp_(g, 1.0 - b1)
+            self.exp_avg_sq.mul_(b2).addcmul_(g, g, value=1.0 - b2)
+            denom = self.exp_avg_sq.sqrt().div_(math.sqrt(1.0 - b2 ** self.steps)).add_(self.eps)
+            self.net.flat.addcdiv_(self.exp_avg, denom, value=-self.lr / (1.0 - b1 ** self.steps))
+            return
+        if isinstance(self.steps, int):
+            self.steps = torch.full((g.shape[0],), self.steps, dtype=torch.float64, device=g.device)
+        on = torch.ones(g.shape[0], dtype=torch.bool, device=g.device) if rows is None else rows
+        steps = self.steps + on
+        exp_avg = torch.where(on[:, None], self.exp_avg.lerp(g, 1.0 - b1), self.exp_avg)
+        exp_avg_sq = torch.where(on[:, None], self.exp_avg_sq * b2 + (1.0 - b2) * g * g, self.exp_avg_sq)
+        correction1 = (1.0 - b1 ** steps).float()[:, None]
+        correction2 = (1.0 - b2 ** steps).float().sqrt()[:, None]
+        change = self.lr / correction1 * exp_avg / (exp_avg_sq.sqrt() / correction2 + self.eps)
+        self.net.flat.sub_(torch.where(on[:, None], change, 0.0))
+        self.exp_avg, self.exp_avg_sq, self.steps = exp_avg, exp_avg_sq, steps
 
     def keep(self, idx: torch.Tensor) -> None:
         self.exp_avg, self.exp_avg_sq = self.exp_avg[idx].contiguous(), self.exp_avg_sq[idx].contiguous()
+        if not isinstance(self.steps, int):
+            self.steps = self.steps[idx]
 
     def state_dict(self) -> dict:
-        return {"exp_avg": self.exp_avg.clone(), "exp_avg_sq": self.exp_avg_sq.clone(), "steps": self.steps}
+        steps = self.steps if isinstance(self.steps, int) else self.steps.clone()
+        return {"exp_avg": self.exp_avg.clone(), "exp_avg_sq": self.exp_avg_sq.clone(), "steps": steps}
 
     def load_state_dict(self, state: dict) -> None:
         self.exp_avg.copy_(state["exp_avg"])
         self.exp_avg_sq.copy_(state["exp_avg_sq"])
-        self.steps = int(state["steps"])
+        steps = state["steps"]
+        self.steps = int(steps) if isinstance(steps, int) else steps.clone()
 
 
 # -- the replay memories --------------------------------------------------------------------
 class StackedReplay:
     """One circular replay memory per member, ``capacity`` transitions each,
     sampled uniformly with replacement (as TorchRL's ``RandomSampler``), each
-    member its own rows. Members step together, so they fill alike. A
-    transition is one float32 row (the fields side by side: one gather samples
-    them all); :meth:`sample` splits it back into the fields."""
+    member its own rows. A transition is one float32 row (the fields side by
+    side: one gather samples them all); :meth:`sample` splits it back into the
+    fields.
 
-    def __init__(self, members: int, capacity: int, fields: dict, device):
+    Members that store at every step fill alike (one cursor for all). With
+    ``uneven``, :meth:`add` may store for some members only (a self-play side
+    stores only while it learns), and each member keeps its own cursor and size."""
+
+    def __init__(self, members: int, capacity: int, fields: dict, device, uneven: bool = False):
         self.capacity = capacity
-        self.size = 0
-        self.cursor = 0
+        self.uneven = uneven
+        self.size = torch.zeros(members, dtype=torch.long, device=device) if uneven else 0
+        self.cursor = torch.zeros(members, dtype=torch.long, device=device) if uneven else 0
         self.fields = dict(fields)  # name -> width
         self.slices, start = {}, 0
         for name, width in self.fields.items():
@@ -289,30 +319,58 @@ class StackedReplay:
         self.data = torch.zeros((members, capacity, start), dtype=torch.float32, device=device)
         self._rows = torch.arange(members, device=device)[:, None]
 
-    def add(self, **transition) -> None:
-        """Store one transition per member (each value ``[M, width]``)."""
-        row = self.data[:, self.cursor]
-        for name, value in transition.items():
-            row[:, self.slices[name]] = value
-        self.cursor = (self.cursor + 1) % self.capacity
-        self.size = min(self.size + 1, self.capacity)
+    def add(self, mask: torch.Tensor | None = None, **transition) -> None:
+        """Store one transition per member (each value ``[M, width]``), or, with
+        ``mask`` (``[M]`` booleans; ``uneven`` memories only), for the members where it is true."""
+        if not self.uneven:
+            row = self.data[:, self.cursor]
+            for name, value in transition.items():
+                row[:, self.slices[name]] = value
+            self.cursor = (self.cursor + 1) % self.capacity
+            self.size = min(self.size + 1, self.capacity)
+            return
+        members = self._rows[:, 0] if mask is None else mask.nonzero().squeeze(-1)
+        if not members.numel():
+            return
+        row = torch.cat([transition[name].to(torch.float32) for name in self.fields], -1)[members]
+        at = self.cursor[members]
+        self.data[members, at] = row
+        self.cursor[members] = (at + 1) % self.capacity
+        self.size[members] = (self.size[members] + 1).clamp(max=self.capacity)
+
+    def holds(self, n: int):
+        """Whether each memory holds at least ``n`` transitions (a bool, or ``[M]`` booleans if ``uneven``)."""
+        return self.size >= n
 
     def sample(self, batch: int, generator: torch.Generator) -> dict:
-        """``batch`` rows per member, drawn independently: ``[M, batch, width]`` per field."""
+        """``batch`` rows per member, drawn independently: ``[M, batch, width]`` per field
+        (an empty memory's rows are zeros)."""
         members = self._rows.shape[0]
-        idx = torch.randint(self.size, (members, batch), generator=generator, device=self.data.device)
+        if self.uneven:
+            u = torch.rand((members, batch), generator=generator, device=self.data.device)
+            idx = (u * self.size[:, None]).long().clamp(max=self.capacity - 1)
+        else:
+            idx = torch.randint(self.size, (members, batch), generator=generator, device=self.data.device)
         rows = self.data[self._rows, idx]
         return {name: rows[..., sl] for name, sl in self.slices.items()}
 
     def keep(self, idx: torch.Tensor) -> None:
         """Keep only the memories of the members ``idx``."""
         self.data = self.data[idx]
+        if self.uneven:
+            self.size, self.cursor = self.size[idx], self.cursor[idx]
         self._rows = torch.arange(idx.numel(), device=self.data.device)[:, None]
 
     def state_dict(self) -> dict:
+        if self.uneven:
+            return {"size": self.size.clone(), "cursor": self.cursor.clone(), "data": self.data.clone()}
         return {"size": self.size, "cursor": self.cursor, "data": self.data[:, : self.size].clone()}
 
     def load_state_dict(self, state: dict) -> None:
+        if self.uneven:
+            self.size, self.cursor = state["size"].clone(), state["cursor"].clone()
+            self.data.copy_(state["data"])
+            return
         self.size, self.cursor = state["size"], state["cursor"]
         self.data[:, : self.size] = state["data"].to(self.data.device)
 
@@ -395,6 +453,140 @@ def linear_schedule(start: float, end: float, episodes: torch.Tensor, over: int)
     return start + (end - start) * (episodes.double() / over).clamp(max=1.0)
 
 
+# -- one side's learner ---------------------------------------------------------------------
+class StackedLearner:
+    """One side's learner for every member of a population, stacked: DQN (a
+    Q-network, ε-greedy; paper Algorithm 1) or DDPG (an actor and a critic,
+    Gaussian action noise; Algorithm 2), with target networks, optimisers and
+    replay memories, one row per member.
+
+    ``mcfg``: the model config (plain attributes); ``n_actions``: the action
+    set's size for DQN (1 for DDPG); ``seeds``: member ``m`` starts from the
+    weights ``torch.manual_seed(seeds[m])`` gives the plain networks, as a
+    standalone run of that seed does. The policy network reads the observation
+    columns ``models.features_of(mcfg)``; DDPG's critic reads all of them.
+    ``uneven``: the memories may store for some members only (:class:`StackedReplay`)."""
+
+    def __init__(self, mcfg: SimpleNamespace, n_actions: int, seeds, device, uneven: bool = False):
+        c, M, dev = mcfg, len(seeds), device
+        self.mcfg, self.algorithm = c, c.algorithm
+        self.features = models.features_of(vars(c))
+        self._columns = None if self.features is None else list(self.features)
+        n_features = N_OBS if self.features is None else len(self.features)
+        self.n_actions = n_actions
+        self.architecture = models.architecture(vars(c), N_OBS, n_actions)
+        if self.algorithm == "dqn":
+            self.net = StackedMLP(M, n_features, n_actions, c.hidden, c.activation, device=dev)
+            self.nets = {"q": self.net}
+        else:
+            self.net = StackedMLP(M, n_features, 1, c.actor_hidden, c.activation, squash=True, device=dev)
+            self.critic = StackedMLP(M, N_OBS + 1, 1, c.hidden, c.activation, device=dev)
+            self.nets = {"actor": self.net, "critic": self.critic}
+        for m, seed in enumerate(seeds):
+            torch.manual_seed(seed)
+            self.net.load_member(m, models.policy_network(self.architecture))
+            if self.algorithm == "ddpg":
+                self.critic.load_member(m, models.critic_network(N_OBS, 1, c.hidden, c.activation))
+        self.targets = {k: net.copy() for k, net in self.nets.items()}
+        if self.algorithm == "dqn":
+            self.optimisers = {"q": Adam(self.net, c.lr)}
+        else:
+            self.optimisers = {"actor": Adam(self.net, c.actor_lr), "critic": Adam(self.critic, c.critic_lr)}
+        fields = {"observation": N_OBS, "next_observation": N_OBS, "action": 1, "reward": 1, "terminated": 1}
+        self.replay = StackedReplay(M, c.buffer_size, fields, dev, uneven=uneven)
+
+    def policy_input(self, obs: torch.Tensor) -> torch.Tensor:
+        """The columns of ``obs`` the policy network reads."""
+        return obs if self._columns is None else obs[..., self._columns]
+
+    def level(self, episodes: torch.Tensor) -> torch.Tensor:
+        """Every slot's exploration level (ε or σ) after ``episodes`` finished training episodes."""
+        c = self.mcfg
+        if self.algorithm == "dqn":
+            return linear_schedule(c.eps_init, c.eps_end, episodes, c.eps_annealing_episodes).float()
+        return linear_schedule(c.sigma_init, c.sigma_end, episodes, c.noise_annealing_episodes).float()
+
+    def greedy(self, obs: torch.Tensor, net: StackedMLP | None = None) -> torch.Tensor:
+        """Every slot's greedy action for its observation ``[S, 7]`` (``net``: another
+        policy network of this shape, such as a past snapshot): ``[S]`` integers for
+        DQN, ``[S, 1]`` in (−1, 1) for DDPG."""
+        out = (net or self.net)(self.policy_input(obs).unsqueeze(1)).squeeze(1)
+        return out.argmax(-1) if self.algorithm == "dqn" else out
+
+    def act(self, obs: torch.Tensor, level: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+        """Every slot's exploring action: ε-greedy (DQN) or the actor's plus Gaussian noise of
+        standard deviation σ, clipped to [−1, 1] (DDPG), ``level`` being ε or σ per slot."""
+        out = self.net(self.policy_input(obs).unsqueeze(1)).squeeze(1)  # [S, n_actions]
+        S = out.shape[0]
+        if self.algorithm == "dqn":
+            u = torch.rand((2, S), generator=generator, device=out.device)
+            random_action = (u[1] * self.n_actions).long().clamp(max=self.n_actions - 1)
+            return torch.where(u[0] < level, random_action, out.argmax(-1))
+        noise = torch.randn((S, 1), generator=generator, device=out.device)
+        return (out + level[:, None] * noise).clamp(-1.0, 1.0)
+
+    def store(self, obs, next_obs, action, reward, terminated, mask=None) -> None:
+        """Every slot's transition (reward scaled by ``model.reward_scale``); with ``mask``
+        only the slots where it is true store theirs."""
+        self.replay.add(mask=mask, observation=obs, next_observation=next_obs, action=action.reshape(-1, 1),
+                        reward=(reward * self.mcfg.reward_scale).unsqueeze(-1), terminated=terminated.unsqueeze(-1))
+
+    def ready(self) -> torch.Tensor | bool:
+        """Whether each slot's memory holds enough to learn from (``model.learning_starts``)."""
+        return self.replay.holds(max(self.mcfg.learning_starts, self.mcfg.batch_size))
+
+    def update(self, generator: torch.Generator, weight: torch.Tensor, rows: torch.Tensor | None = None) -> dict:
+        """One gradient step of every slot whose ``weight`` is 1 (a slot of weight 0 gets no
+        gradient); with ``rows`` (``[M]`` booleans) only those slots' optimisers and
+        targets step, the others' change in nothing. Returns what its update function
+        returned."""
+        c = self.mcfg
+        batch = self.replay.sample(c.batch_size, generator)
+        batch["features"] = self.policy_input(batch["observation"])
+        batch["next_features"] = self.policy_input(batch["next_observation"])
+        if self.algorithm == "dqn":
+            out = dqn_update(self.net, self.targets["q"], batch, c, weight)
+        else:
+            out = ddpg_update(self.net, self.critic, self.targets["actor"], self.targets["critic"], batch, c, weight)
+        for k, o in self.optimisers.items():
+            clip_per_member(self.nets[k], c.max_grad_norm)
+            o.step(rows)
+            soft_update(self.targets[k], self.nets[k], c.tau, rows)
+        return out
+
+    def keep(self, idx: torch.Tensor) -> None:
+        """Keep only the slots ``idx``: weights, targets, Adam's moments, memories."""
+        for k, net in self.nets.items():
+            net.keep(idx)
+            self.targets[k].keep(idx)
+            self.optimisers[k].keep(idx)
+        self.replay.keep(idx)
+
+    def export(self, slot: int, flat: torch.Tensor | None = None) -> nn.Module:
+        """The plain policy network (the format of every checkpoint) with the weights of
+        ``slot`` (or of ``flat``, one row of a policy network's parameters)."""
+        net = models.policy_network(self.architecture)
+        if flat is None:
+            return self.net.export_member(slot, net).eval()
+        row = self.net.copy()
+        row.flat = flat.reshape(1, -1).clone()
+        row._views()
+        return row.export_member(0, net).eval()
+
+    def state_dict(self) -> dict:
+        return {"nets": {k: n.state_dict() for k, n in self.nets.items()},
+                "targets": {k: n.state_dict() for k, n in self.targets.items()},
+                "optimisers": {k: o.state_dict() for k, o in self.optimisers.items()},
+                "replay": self.replay.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        for k, n in self.nets.items():
+            n.load_state_dict(state["nets"][k])
+            self.targets[k].load_state_dict(state["targets"][k])
+            self.optimisers[k].load_state_dict(state["optimisers"][k])
+        self.replay.load_state_dict(state["replay"])
+
+
 def compatible(cfgs) -> None:
     """Refuse members that cannot share a population, naming the key that differs."""
     first = cfgs[0]
@@ -461,8 +653,6 @@ class Population:
         self.seed = first.seed if seed is None else seed
         self.progress_bar = first.logger.progress_bar if progress_bar is None else progress_bar
         self.plain = [OmegaConf.to_container(c) for c in self.cfgs]
-        self.features = models.features_of(vars(self.mcfg))
-        self.n_features = N_OBS if self.features is None else len(self.features)
         self._build()
         saved = self._prepare()
         if saved is not None:
@@ -475,30 +665,8 @@ class Population:
         self.gen = {k: torch.Generator(device=dev).manual_seed(self.seed * 7919 + i)
                     for i, k in enumerate(("env", "explore", "sample"))}
         self.env = BatchedDogSheepEnv(games=self.params, device=dev, seed=self.seed)
-        self.n_actions = int(self.env.full_action_spec_unbatched["sheep", "action"].space.n) \
-            if self.algorithm == "dqn" else 1
-        arch = models.architecture(vars(c), N_OBS, self.n_actions)
-        self.architecture = arch
-        if self.algorithm == "dqn":
-            self.net = StackedMLP(M, self.n_features, self.n_actions, c.hidden, c.activation, device=dev)
-            self.nets = {"q": self.net}
-        else:
-            self.net = StackedMLP(M, self.n_features, 1, c.actor_hidden, c.activation, squash=True, device=dev)
-            self.critic = StackedMLP(M, N_OBS + 1, 1, c.hidden, c.activation, device=dev)
-            self.nets = {"actor": self.net, "critic": self.critic}
-        for m, cfg in enumerate(self.cfgs):  # member m starts from the weights its own seed gives
-            torch.manual_seed(cfg.seed)
-            self.net.load_member(m, models.policy_network(arch))
-            if self.algorithm == "ddpg":
-                self.critic.load_member(m, models.critic_network(N_OBS, 1, c.hidden, c.activation))
-        self.targets = {k: net.copy() for k, net in self.nets.items()}
-        if self.algorithm == "dqn":
-            self.optimisers = {"q": Adam(self.net, c.lr)}
-        else:
-            self.optimisers = {"actor": Adam(self.net, c.actor_lr), "critic": Adam(self.critic, c.critic_lr)}
-        fields = {"observation": N_OBS, "next_observation": N_OBS, "action": 1, "reward": 1, "terminated": 1}
-        self.replay = StackedReplay(M, c.buffer_size, fields, dev)
-        self.reward_scale = c.reward_scale
+        n_actions = int(self.env.full_action_spec_unbatched["sheep", "action"].space.n) if self.algorithm == "dqn" else 1
+        self.sheep = StackedLearner(c, n_actions, [cfg.seed for cfg in self.cfgs], dev)
         self.progress = [Progress() for _ in range(M)]
         self.active = [True] * M  # members still training
         self.frames = 0  # steps of the population: each member took this many frames (until it finished)
@@ -545,10 +713,7 @@ class Population:
         return {
             "format": STATE_FORMAT,
             "configs": self.plain,
-            "nets": {k: n.state_dict() for k, n in self.nets.items()},
-            "targets": {k: n.state_dict() for k, n in self.targets.items()},
-            "optimisers": {k: o.state_dict() for k, o in self.optimisers.items()},
-            "replay": self.replay.state_dict(),
+            "sheep": self.sheep.state_dict(),
             "progress": [p.state_dict() for p in self.progress],
             "active": list(self.active),
             "slots": list(self.slots),
@@ -563,11 +728,7 @@ class Population:
         }
 
     def _restore(self, saved: dict) -> None:
-        for k, n in self.nets.items():
-            n.load_state_dict(saved["nets"][k])
-            self.targets[k].load_state_dict(saved["targets"][k])
-            self.optimisers[k].load_state_dict(saved["optimisers"][k])
-        self.replay.load_state_dict(saved["replay"])
+        self.sheep.load_state_dict(saved["sheep"])
         for p, s in zip(self.progress, saved["progress"]):
             p.load_state_dict(s)
         self.active = list(saved["active"])
@@ -595,11 +756,7 @@ class Population:
         if keep == list(range(len(self.slots))):
             return
         idx = torch.tensor(keep, dtype=torch.long, device=self.device)
-        for k, net in self.nets.items():
-            net.keep(idx)
-            self.targets[k].keep(idx)
-            self.optimisers[k].keep(idx)
-        self.replay.keep(idx)
+        self.sheep.keep(idx)
         old = self.env
         self.env = BatchedDogSheepEnv(games=[self.params[self.slots[s]] for s in keep], device=self.device, seed=self.seed)
         for name in STATE_ATTRIBUTES:
@@ -614,12 +771,12 @@ class Population:
         """Member ``m``'s greedy policy as a plain network (the format of every checkpoint):
         its final one once it has finished (its slot goes on computing, unread, and Adam's
         momentum moves it even with no gradient), else its current one."""
-        net = models.policy_network(self.architecture)
         if m in self.final:
+            net = models.policy_network(self.sheep.architecture)
             net.load_state_dict(self.final[m])
         else:
-            self.net.export_member(self.slots.index(m), net)
-        return LearnedSheep(net.eval(), self.architecture, self.params[m])
+            net = self.sheep.export(self.slots.index(m))
+        return LearnedSheep(net.eval(), self.sheep.architecture, self.params[m])
 
     def _save_member(self, m: int) -> None:
         """Member ``m``'s checkpoint: its policy, game, config and progress (a finished run's)."""
@@ -629,36 +786,20 @@ class Population:
             "model": self.cfgs[m].model.name,
             "params": self.params[m].as_dict(),
             "config": self.plain[m],
-            "policy": {"architecture": self.architecture, "state_dict": policy.network.state_dict()},
+            "policy": {"architecture": self.sheep.architecture, "state_dict": policy.network.state_dict()},
             "progress": self.progress[m].state_dict(),
             "trainer": "population",
         })
 
     # -- the algorithm ----------------------------------------------------------------------
-    def _features(self, obs: torch.Tensor) -> torch.Tensor:
-        return obs if self.features is None else obs[..., list(self.features)]
-
     def _act(self, obs: torch.Tensor) -> torch.Tensor:
         """Every member's exploring action for its observation ``[M, 7]``."""
-        S = len(self.slots)
-        with torch.no_grad():
-            out = self.net(self._features(obs).unsqueeze(1)).squeeze(1)  # [S, n_actions]
-        if self.algorithm == "dqn":  # ε-greedy
-            u = torch.rand((2, S), generator=self.gen["explore"], device=self.device)
-            random_action = (u[1] * self.n_actions).long().clamp(max=self.n_actions - 1)
-            return torch.where(u[0] < self._level, random_action, out.argmax(-1))
-        noise = torch.randn((S, 1), generator=self.gen["explore"], device=self.device)  # Gaussian noise
-        return (out + self._level[:, None] * noise).clamp(-1.0, 1.0)
+        return self.sheep.act(obs, self._level, self.gen["explore"])
 
     def _levels(self) -> None:
         """Every slot's exploration level (ε or σ) for its member's finished episodes."""
-        c = self.mcfg
         episodes = torch.tensor([self.progress[m].episodes for m in self.slots], device=self.device)
-        if self.algorithm == "dqn":
-            level = linear_schedule(c.eps_init, c.eps_end, episodes, c.eps_annealing_episodes)
-        else:
-            level = linear_schedule(c.sigma_init, c.sigma_end, episodes, c.noise_annealing_episodes)
-        self._level = level.float()
+        self._level = self.sheep.level(episodes)
         self._active_mask = torch.tensor([self.active[m] for m in self.slots], dtype=torch.float32,
                                          device=self.device)
 
@@ -670,20 +811,7 @@ class Population:
 
     def _update(self) -> dict:
         """One gradient step of every member; returns what its update function returned."""
-        c = self.mcfg
-        batch = self.replay.sample(c.batch_size, self.gen["sample"])
-        batch["features"] = self._features(batch["observation"])
-        batch["next_features"] = self._features(batch["next_observation"])
-        if self.algorithm == "dqn":
-            out = dqn_update(self.net, self.targets["q"], batch, c, self._active_mask)
-        else:
-            out = ddpg_update(self.net, self.critic, self.targets["actor"], self.targets["critic"], batch, c,
-                              self._active_mask)
-        for k, o in self.optimisers.items():
-            clip_per_member(self.nets[k], c.max_grad_norm)
-            o.step()
-            soft_update(self.targets[k], self.nets[k], c.tau)
-        return out
+        return self.sheep.update(self.gen["sample"], self._active_mask)
 
     def _step(self) -> list[tuple[int, int]]:
         """One step of every game, stored and learned from; returns ``(member, outcome)``
@@ -694,8 +822,7 @@ class Population:
         reward, code = self.env.advance(action.squeeze(-1) if action.dim() > 1 else action, self._dog())
         next_obs = self.env.observe()
         terminated = (code == int(Outcome.CAPTURED)) | (code == int(Outcome.ESCAPED))
-        self.replay.add(observation=obs, next_observation=next_obs, action=action.reshape(-1, 1),
-                        reward=(reward * self.reward_scale).unsqueeze(-1), terminated=terminated.unsqueeze(-1))
+        self.sheep.store(obs, next_obs, action, reward, terminated)
         self.frames += 1
         ended = (code != int(Outcome.RUNNING)).nonzero().squeeze(-1)
         # Read before the restart: it resets the env's outcome codes, which ``code`` shares.
@@ -707,7 +834,7 @@ class Population:
         else:
             self.obs = next_obs
         last = None
-        if self.replay.size >= max(c.learning_starts, c.batch_size):
+        if self.sheep.ready():
             self.update_credit += c.updates_per_frame
             n = int(self.update_credit)
             self.update_credit -= n

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import os
 import time
+from types import SimpleNamespace
 
 import numpy as np
 import torch
@@ -49,7 +50,10 @@ from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torchrl.collectors import Collector
 
 from .. import evaluation, grading
+from ..envs.batched import BatchedDogSheepEnv
+from ..errors import ConfigError
 from ..policies import ScriptedDog
+from ..rules import Outcome
 from ..provenance import provenance
 from . import loop as training
 from .run_base import (
@@ -62,6 +66,7 @@ from .envs import make_env
 from .learned import LEARNED_POLICIES
 from .learners import make_learner
 from .opponent_pool import OpponentPool, snapshot_module
+from .population import StackedLearner
 from .selfplay_config import SIDES, resolve_selfplay_config
 from .selfplay_plot import selfplay_curve
 
@@ -115,7 +120,6 @@ class SelfPlayRun:
         self.trained_episodes = {side: 0 for side in SIDES}
         self.progress = Progress()
         self.logger = make_logger(self.cfg.logger.backend, self.run_dir)
-        self.reference_dog = make_dog_policy(env_cfg.dog, self.params)
         self._reference_grades: dict[int, dict] = {}
         self.collector = Collector(self.env, TensorDictSequential(self.seats["sheep"], self.seats["dog"]),
                                    frames_per_batch=self.cfg.collector.frames_per_batch, total_frames=-1,
@@ -193,11 +197,7 @@ class SelfPlayRun:
             row = self._grade_row(budget.periodic_eval_episodes)
             p.history["eval"].append(row)
             # The curve so far, at every periodic grading (the final one adds the final grades).
-            selfplay_curve(os.path.join(self.run_dir, CURVE), p.history,
-                           {"reference_dog": {"dog": self.cfg.env.dog, **self.reference_grade(budget.periodic_eval_episodes)},
-                            "game_value": self.game_value(), "oracle_escape_rate": self.scripted_oracle()},
-                           f"self-play at speed ratio {self.params.speed_ratio:g}, seed {self.cfg.seed} "
-                           f"({p.episodes} episodes so far)")
+            curve_so_far(self.run_dir, self.cfg, self.params, p, self._reference_grades)
             log_scalars(self.logger, {f"eval/{name}": row[name] for name in ("dog_best_response", "sheep_escape_rate")
                                       if row[name] is not None}, p.episodes)
         if crossed(before, p.episodes, budget.log_every):
@@ -219,38 +219,11 @@ class SelfPlayRun:
 
     def reference_grade(self, n_episodes: int) -> dict:
         """The reference dog (``env.dog``) graded like the learned one."""
-        if n_episodes not in self._reference_grades:
-            self._reference_grades[n_episodes] = grading.grade_dog(self.reference_dog, self.params, n_episodes,
-                                                                   self.cfg.eval_seed)
-        return self._reference_grades[n_episodes]
-
-    def game_value(self) -> float | None:
-        """The game's value: what the min-max dog (:func:`~dogsheep_marl.analysis.oracle.solve_best_dog`)
-        concedes to a best-responding sheep, the floor of every dog's exploitability
-        (``None`` where the cost guard refuses the solve). Solved once, cached on disk."""
-        if not hasattr(self, "_game_value"):
-            from ..analysis.oracle import solve_best_dog
-            from ..errors import OracleTooLarge
-
-            try:
-                self._game_value = float(solve_best_dog(self.params).escape_probability())
-            except OracleTooLarge:
-                self._game_value = None
-        return self._game_value
-
-    def scripted_oracle(self) -> float:
-        """The oracle's escape probability against the scripted dog (the sheep panel's ceiling line)."""
-        from ..analysis.oracle import solve
-
-        return float(solve(self.params).escape_probability())
+        return reference_grade(self.cfg, self.params, n_episodes, self._reference_grades)
 
     def _grade_row(self, n_episodes: int) -> dict:
-        seed = self.cfg.eval_seed
-        dog = grading.grade_dog(self.greedy("dog"), self.params, n_episodes, seed)
-        sheep = evaluation.evaluate(self.greedy("sheep"), ScriptedDog(self.params), self.params, n_episodes, seed)
-        return {"episodes": self.progress.episodes, "dog_best_response": grading.conceded(dog),
-                "dog_against_named_sheep": dog["against_named_sheep"],
-                **{f"sheep_{k}": sheep[k] for k in ("escape_rate", "ci_low", "ci_high")}}
+        return grade_row(self.greedy("dog"), self.greedy("sheep"), self.params, n_episodes, self.cfg.eval_seed,
+                         self.progress.episodes)
 
     def checkpoint(self) -> None:
         """Write ``dog.pt`` and ``sheep.pt``, each a training checkpoint of one side."""
@@ -294,74 +267,430 @@ class SelfPlayRun:
             bar.close()
             self.collector.shutdown()
 
-    def _trained_best_response(self) -> dict:
-        """A sheep of the run's sheep model trained afresh against the frozen final
-        dog (``dog.pt``) by the scripted-dog training: the best response to a dog
-        that reads more than ``(rs, Δθ)``, bounded from below."""
-        cfg = self.plain_cfg
-        budget = dict(cfg["budget"], train_episodes=cfg["selfplay"]["best_response_episodes"], eval_every=0,
-                      checkpoint_every=0)
-        run = {
-            **{k: cfg[k] for k in ("seed", "eval_seed", "num_threads", "model", "collector")},
-            "run_dir": os.path.join(self.run_dir, BEST_RESPONSE_DIR), "resume": False, "overwrite": True,
-            "env": dict(cfg["env"], dog=CHECKPOINT_PREFIX + os.path.join(self.run_dir, CHECKPOINTS["dog"])),
-            "budget": budget, "logger": {"backend": "none", "progress_bar": cfg["logger"]["progress_bar"]},
-        }
-        trained = training.TrainingRun(run).run()
-        ev = trained["grade"]
-        return {"method": f"trained {cfg['model']['algorithm']} sheep ({budget['train_episodes']} episodes)",
-                "escape_rate": ev["escape_rate"], "ci_low": ev["escape_ci_low"], "ci_high": ev["escape_ci_high"],
-                "run_dir": BEST_RESPONSE_DIR}
-
     def grade(self) -> dict:
         """Grade the final greedy dog and sheep beside the reference dog; write
         ``results.json`` and the curve."""
-        start = time.perf_counter()
-        p, cfg, n, seed = self.progress, self.cfg, self.cfg.budget.eval_episodes, self.cfg.eval_seed
-        dog = grading.grade_dog(self.greedy("dog"), self.params, n, seed)
-        if dog["best_response"] is None:
-            dog["best_response"] = self._trained_best_response()
-        sheep = grading.grade(self.greedy("sheep"), self.params, None, n, seed,
-                              resolution_error=cfg.budget.resolution_error)
-        reference = self.reference_grade(n)
-        results = {
-            "kind": "selfplay",
-            "speed_ratio": self.params.speed_ratio,
-            "seed": cfg.seed,
-            "schedule": cfg.selfplay.schedule,
-            "train_episodes": p.episodes,
-            "train_frames": p.frames,
-            "train_escape_rate": p.escapes / p.episodes if p.episodes else None,
-            "wall_seconds": p.wall_seconds + time.perf_counter() - start,
-            "train_wall_seconds": p.wall_seconds,
-            "dog": {"model": cfg.dog_model.name, "algorithm": cfg.dog_model.algorithm,
-                    "observation": cfg.dog_model.observation, "updates": self.learners["dog"].updates,
-                    "trained_episodes": self.trained_episodes["dog"],
-                    "checkpoint": CHECKPOINTS["dog"], **dog},
-            "sheep": {"model": cfg.model.name, "algorithm": cfg.model.algorithm, "updates": self.learners["sheep"].updates,
-                      "trained_episodes": self.trained_episodes["sheep"],
-                      "checkpoint": CHECKPOINTS["sheep"], "grade": sheep},
-            "reference_dog": {"dog": cfg.env.dog, **reference},
-            "targets": grading.selfplay_targets(dog, reference, sheep),
-            "game_value": self.game_value(),
-            "learning_curve": p.history,
-            "params": self.params.as_dict(),
-            "config": self.plain_cfg,
-            "provenance": provenance(),
-        }
-        selfplay_curve(os.path.join(self.run_dir, CURVE), p.history, results,
-                       f"self-play at speed ratio {self.params.speed_ratio:g}, seed {cfg.seed}")
-        write_json(os.path.join(self.run_dir, RESULTS), results)
-        return results
+        stats = {side: {"updates": self.learners[side].updates, "trained_episodes": self.trained_episodes[side]}
+                 for side in SIDES}
+        return grade_selfplay(self.run_dir, self.cfg, self.plain_cfg, self.params,
+                              {side: self.greedy(side) for side in SIDES}, self.progress, stats,
+                              self._reference_grades)
 
     def run(self) -> dict:
         self.train()
         return self.grade()
 
 
+# -- self-play on the population trainer ---------------------------------------------------------
+class SelfPlayPopulation:
+    """Self-play runs trained together, on the population trainer (``trainer:
+    population``, the default): each member is one self-play run (its seed, its
+    game, its budget), both of its sides learners of :class:`.population.StackedLearner`,
+    stacked over members, in one :class:`~dogsheep_marl.envs.batched.BatchedDogSheepEnv`.
+
+    One step of every member's game (:meth:`train`):
+
+    1. **act**: each side acts by its seat's role (module docstring): ``learn``,
+       its learner exploring; ``frozen``, its greedy policy; ``past``, the greedy
+       policy of the snapshot drawn from its pool;
+    2. **step** the games by the rules; the sheep's reward is the rules', the dog's its
+       negative (zero-sum);
+    3. **store**: each side that learns stores its transition in its own memory;
+    4. **update**: each side's learners that learn (and hold ``learning_starts``
+       frames) take ``updates_per_frame`` gradient steps; the others change in
+       nothing (no gradient, no Adam step, no target update, no annealing);
+    5. at a member's episode ends, its schedule: snapshots join the pools every
+       ``pool_every`` episodes, the roles are drawn again every ``opponent_every``
+       episodes and at each alternating phase, every ``eval_every`` episodes both
+       greedy policies are graded (and the curve rewritten), every
+       ``checkpoint_every`` episodes and at the end ``dog.pt`` and ``sheep.pt``
+       are written;
+    6. at the end each member is graded (:func:`grade_selfplay`).
+
+    The results, checkpoints and curve are the collector trainer's
+    (:class:`SelfPlayRun`, ``trainer=collector``); starting from checkpoints
+    (``selfplay.*_init``) is the collector trainer's. Like it, a population of
+    self-play runs does not resume; finished members keep their slots (frozen)
+    until the last one finishes.
+    """
+
+    def __init__(self, cfgs, device="cpu", progress_bar: bool | None = None):
+        resolved = [resolve_selfplay_config(c) for c in cfgs]
+        if not resolved:
+            raise ConfigError("invalid population: no members")
+        self.cfgs, self.params = [r[0] for r in resolved], [r[1] for r in resolved]
+        _selfplay_compatible(self.cfgs)
+        first, self.M = self.cfgs[0], len(self.cfgs)
+        self.device = torch.device(device)
+        torch.set_num_threads(first.num_threads)
+        torch.set_flush_denormal(True)  # see population.Population
+        self.run_dirs = [os.path.abspath(c.run_dir) for c in self.cfgs]
+        for d, cfg in zip(self.run_dirs, self.cfgs):
+            prepare_run_dir(d, cfg.overwrite, False, marks=OWNED, owned=OWNED, resumable=False)
+        self.plain = [OmegaConf.to_container(c) for c in self.cfgs]
+        self.progress_bar = first.logger.progress_bar if progress_bar is None else progress_bar
+        seed = first.seed
+        self.gen = {k: torch.Generator(device=self.device).manual_seed(seed * 7919 + i)
+                    for i, k in enumerate(("env", "explore", "sample"))}
+        self.rngs = [np.random.default_rng(derive_seed(c.seed, "opponents")) for c in self.cfgs]
+        self.env = BatchedDogSheepEnv(games=self.params, device=self.device, seed=seed)
+        spec = self.env.full_action_spec_unbatched
+        models_cfg = {"sheep": first.model, "dog": first.dog_model}
+        self.mcfg, self.learners = {}, {}
+        for side in SIDES:
+            c = SimpleNamespace(**OmegaConf.to_container(models_cfg[side]))
+            n_actions = int(spec[side, "action"].space.n) if c.algorithm == "dqn" else 1
+            seeds = [cfg.seed if side == "sheep" else derive_seed(cfg.seed, "dog") for cfg in self.cfgs]
+            self.mcfg[side] = c
+            self.learners[side] = StackedLearner(c, n_actions, seeds, self.device, uneven=True)
+        self.progress = [Progress() for _ in range(self.M)]
+        self.trained = {side: [0] * self.M for side in SIDES}  # episodes each side learned in
+        self.updates = {side: [0] * self.M for side in SIDES}
+        self.credit = {side: 0.0 for side in SIDES}
+        self.pools = {side: [[] for _ in range(self.M)] for side in SIDES}  # (episodes, policy row)
+        self.roles = {side: ["learn"] * self.M for side in SIDES}
+        self.opponents = {side: [None] * self.M for side in SIDES}  # when a past seat's snapshot was taken
+        self.past = {side: None for side in SIDES}  # a policy network holding each member's past snapshot
+        self.active = [True] * self.M
+        self.loggers = [make_logger(c.logger.backend, d) for c, d in zip(self.cfgs, self.run_dirs)]
+        self.reference_grades = [{} for _ in range(self.M)]
+        self.wall_seconds = 0.0
+        self.obs = None
+        for m in range(self.M):
+            self._draw_roles(m)
+        self._masks()
+
+    # -- who plays --------------------------------------------------------------------------
+    def _draw_roles(self, m: int) -> None:
+        """Draw what acts in member ``m``'s seats (as :meth:`SelfPlayRun._draw_roles`)."""
+        sp, p = self.cfgs[m].selfplay, self.progress[m]
+        if sp.schedule == "alternating":
+            learner = sp.first if (p.episodes // sp.phase_episodes) % 2 == 0 else other(sp.first)
+            roles = {learner: "learn", other(learner): "frozen"}
+        else:
+            roles = {side: "learn" for side in SIDES}
+        could = [side for side in SIDES if roles[side] == "learn" and self.pools[other(side)][m]]
+        rng = self.rngs[m]
+        if could and rng.random() < sp.pool_probability:
+            side = could[int(rng.integers(len(could)))]
+            roles[other(side)] = "past"
+        for side, role in roles.items():
+            self.roles[side][m] = role
+            self.opponents[side][m] = None
+            if role == "past":
+                pool = self.pools[side][m]
+                self.opponents[side][m], _ = pool[int(rng.integers(len(pool)))]
+
+    def _masks(self) -> None:
+        """The stacked tensors of who learns, who plays a past snapshot, and the exploration levels."""
+        dev = self.device
+        self.learning, self.level = {}, {}
+        for side, learner in self.learners.items():
+            learning = [self.active[m] and self.roles[side][m] == "learn" for m in range(self.M)]
+            self.learning[side] = torch.tensor(learning, device=dev)
+            level = learner.level(torch.tensor(self.trained[side], device=dev))
+            self.level[side] = level * self.learning[side]  # 0: greedy
+            past = [self.roles[side][m] == "past" for m in range(self.M)]
+            self.past[side] = None
+            if any(past):
+                rows = [dict(self.pools[side][m])[self.opponents[side][m]] if past[m] else learner.net.flat[m]
+                        for m in range(self.M)]
+                net = learner.net.copy()
+                net.flat = torch.stack(rows).to(dev)
+                net._views()
+                self.past[side] = (net, torch.tensor(past, device=dev))
+
+    # -- one step ---------------------------------------------------------------------------
+    def _act(self, side: str, obs: torch.Tensor) -> torch.Tensor:
+        learner = self.learners[side]
+        action = learner.act(obs, self.level[side], self.gen["explore"])
+        if self.past[side] is not None:
+            net, rows = self.past[side]
+            past = learner.greedy(obs, net)
+            action = torch.where(rows if action.dim() == 1 else rows[:, None], past, action)
+        return action
+
+    def _step(self) -> list[tuple[int, int]]:
+        obs = self.obs
+        actions = {side: self._act(side, obs) for side in SIDES}
+        flat = {side: a.squeeze(-1) if a.dim() > 1 else a for side, a in actions.items()}
+        reward, code = self.env.advance(flat["sheep"], flat["dog"])
+        next_obs = self.env.observe()
+        terminated = (code == int(Outcome.CAPTURED)) | (code == int(Outcome.ESCAPED))
+        for side, sign in (("sheep", 1.0), ("dog", -1.0)):
+            self.learners[side].store(obs, next_obs, actions[side], sign * reward, terminated, mask=self.learning[side])
+        ended = (code != int(Outcome.RUNNING)).nonzero().squeeze(-1)
+        finished = [(s, o) for s, o in zip(ended.tolist(), code[ended].tolist())] if ended.numel() else []
+        if finished:
+            u = torch.rand((3, ended.numel()), generator=self.gen["env"], dtype=torch.float64, device=self.device)
+            self.obs = next_obs.clone()
+            self.obs[ended] = self.env.restart(ended, u)
+        else:
+            self.obs = next_obs
+        for side, learner in self.learners.items():
+            rows = self.learning[side] & learner.ready()
+            if not bool(rows.any()):
+                continue
+            self.credit[side] += learner.mcfg.updates_per_frame
+            n = int(self.credit[side])
+            self.credit[side] -= n
+            for _ in range(n):
+                learner.update(self.gen["sample"], rows.float(), rows)
+            for m in rows.nonzero().squeeze(-1).tolist():
+                self.updates[side][m] += n
+        for m in range(self.M):
+            if self.active[m]:
+                self.progress[m].frames += 1
+        return finished
+
+    # -- a member's schedule ----------------------------------------------------------------
+    def greedy(self, side: str, m: int):
+        """Member ``m``'s current greedy policy of ``side``, as a plain policy callable."""
+        learner = self.learners[side]
+        return LEARNED_POLICIES[side](learner.export(m), learner.architecture, self.params[m])
+
+    def _checkpoint(self, m: int) -> None:
+        cfg = self.cfgs[m]
+        for side in SIDES:
+            learner = self.learners[side]
+            save_checkpoint(os.path.join(self.run_dirs[m], CHECKPOINTS[side]), {
+                "group": side,
+                "model": (cfg.dog_model if side == "dog" else cfg.model).name,
+                "params": self.params[m].as_dict(),
+                "config": self.plain[m],
+                "policy": {"architecture": learner.architecture, "state_dict": learner.export(m).state_dict()},
+                "progress": self.progress[m].state_dict(),
+                "trainer": "population",
+            })
+
+    def _finish_episode(self, m: int, outcome: int) -> bool:
+        """Count member ``m``'s finished episode and do what its schedule says is due;
+        returns whether the roles changed."""
+        p, cfg = self.progress[m], self.cfgs[m]
+        sp, budget = cfg.selfplay, cfg.budget
+        before = p.episodes
+        p.record([outcome], 0)
+        for side in SIDES:
+            if self.roles[side][m] == "learn":
+                self.trained[side][m] += 1
+        changed = True  # the levels anneal with the trained episodes
+        if crossed(before, p.episodes, sp.pool_every) and sp.pool_size > 0:
+            for side in SIDES:
+                pool = self.pools[side][m]
+                pool.append((p.episodes, self.learners[side].net.flat[m].clone()))
+                del pool[: max(0, len(pool) - sp.pool_size)]
+        new_phase = sp.schedule == "alternating" and crossed(before, p.episodes, sp.phase_episodes)
+        if new_phase or crossed(before, p.episodes, sp.opponent_every):
+            self._draw_roles(m)
+        if crossed(before, p.episodes, budget.eval_every):
+            row = grade_row(self.greedy("dog", m), self.greedy("sheep", m), self.params[m],
+                            budget.periodic_eval_episodes, cfg.eval_seed, p.episodes)
+            p.history["eval"].append(row)
+            curve_so_far(self.run_dirs[m], cfg, self.params[m], p, self.reference_grades[m])
+            log_scalars(self.loggers[m], {f"eval/{k}": row[k] for k in ("dog_best_response", "sheep_escape_rate")
+                                          if row[k] is not None}, p.episodes)
+        if crossed(before, p.episodes, budget.log_every):
+            p.history["train"].append({"episodes": p.episodes, "escape_rate": p.recent_escape_rate,
+                                       "roles": {s: self.roles[s][m] for s in SIDES},
+                                       "past_opponents": {s: self.opponents[s][m] for s in SIDES}})
+            scalars = {"train/escape_rate": p.recent_escape_rate, "train/frames": p.frames}
+            for side in SIDES:
+                scalars[f"train/{side}/exploration"] = float(self.level[side][m])
+                scalars[f"train/{side}/updates"] = self.updates[side][m]
+            log_scalars(self.loggers[m], scalars, p.episodes)
+        if p.episodes >= budget.train_episodes:
+            p.finished = True
+            self.active[m] = False
+            self._checkpoint(m)
+        elif crossed(before, p.episodes, budget.checkpoint_every):
+            self._checkpoint(m)
+        return changed
+
+    # -- the run ----------------------------------------------------------------------------
+    def train(self) -> None:
+        """Step every member's game until each has finished its episodes."""
+        self.env.restart(torch.arange(self.M, device=self.device),
+                         torch.rand((3, self.M), generator=self.gen["env"], dtype=torch.float64, device=self.device))
+        self.obs = self.env.observe()
+        total = sum(c.budget.train_episodes for c in self.cfgs)
+        name = "selfplay" if self.M == 1 else f"selfplay population of {self.M}"
+        bar = progress_bar(total, 0, name, self.progress_bar)
+        start = time.perf_counter()
+        with torch.inference_mode():
+            try:
+                while any(self.active):
+                    ended = self._step()
+                    changed = False
+                    for m, outcome in ended:
+                        if self.active[m]:
+                            bar.update(1)
+                            changed |= self._finish_episode(m, outcome)
+                    if changed:
+                        self._masks()
+                        if self.M == 1:
+                            bar.set_postfix(escape=f"{self.progress[0].recent_escape_rate:.2f}",
+                                            dog=self.roles["dog"][0], sheep=self.roles["sheep"][0], refresh=False)
+            finally:
+                bar.close()
+        self.wall_seconds = time.perf_counter() - start
+
+    def run(self) -> list[dict]:
+        """Train, then grade every member (:func:`grade_selfplay`)."""
+        self.train()
+        results = []
+        for m in range(self.M):
+            p = self.progress[m]
+            p.wall_seconds = self.wall_seconds / self.M  # a member's share of the population's time
+            stats = {side: {"updates": self.updates[side][m], "trained_episodes": self.trained[side][m]}
+                     for side in SIDES}
+            results.append(grade_selfplay(
+                self.run_dirs[m], self.cfgs[m], self.plain[m], self.params[m],
+                {side: self.greedy(side, m) for side in SIDES}, p, stats, self.reference_grades[m],
+                trainer="population", population={"members": self.M, "wall_seconds": self.wall_seconds}))
+        return results
+
+
+def _selfplay_compatible(cfgs) -> None:
+    """Refuse self-play members that cannot share a population, naming the key that differs."""
+    first = cfgs[0]
+    for cfg in cfgs:
+        for side in SIDES:
+            if cfg.selfplay[f"{side}_init"] is not None:
+                raise ConfigError(f"invalid config selfplay.{side}_init={cfg.selfplay[f'{side}_init']!r}: starting "
+                                  "from a checkpoint is the collector trainer's (add trainer=collector)")
+    for cfg in cfgs:
+        for section in ("model", "dog_model", "selfplay"):
+            for key in sorted(set(first[section]) | set(cfg[section])):
+                if key != "name" and first[section].get(key) != cfg[section].get(key):
+                    raise ConfigError(f"invalid population: {section}.{key} differs between members "
+                                      f"({first[section].get(key)!r}, {cfg[section].get(key)!r}); a population "
+                                      "shares its learners and schedule")
+        for key in ("sheep_action", "dog_action", "n_deflections", "sheep_spawn"):
+            if first.env[key] != cfg.env[key]:
+                raise ConfigError(f"invalid population: env.{key} differs between members "
+                                  f"({first.env[key]!r}, {cfg.env[key]!r}); a population shares its action sets")
+    dirs = [os.path.abspath(c.run_dir) for c in cfgs]
+    if len(set(dirs)) != len(dirs):
+        raise ConfigError("invalid population: two members share a run_dir")
+
+
+# -- grading, shared by both self-play trainers -----------------------------------------------
+def reference_grade(cfg, params, n_episodes: int, cache: dict) -> dict:
+    """The reference dog (``env.dog``) graded like a learned one (kept in ``cache`` by size)."""
+    if n_episodes not in cache:
+        cache[n_episodes] = grading.grade_dog(make_dog_policy(cfg.env.dog, params), params, n_episodes, cfg.eval_seed)
+    return cache[n_episodes]
+
+
+def game_value(params) -> float | None:
+    """The game's value: what the min-max dog (:func:`~dogsheep_marl.analysis.oracle.solve_best_dog`)
+    concedes to a best-responding sheep, the floor of every dog's exploitability
+    (``None`` where the cost guard refuses the solve). Solved once, cached on disk."""
+    from ..analysis.oracle import solve_best_dog
+    from ..errors import OracleTooLarge
+
+    try:
+        return float(solve_best_dog(params).escape_probability())
+    except OracleTooLarge:
+        return None
+
+
+def scripted_oracle(params) -> float:
+    """The oracle's escape probability against the scripted dog (the sheep panel's ceiling line)."""
+    from ..analysis.oracle import solve
+
+    return float(solve(params).escape_probability())
+
+
+def grade_row(dog, sheep, params, n_episodes: int, seed: int, episodes: int) -> dict:
+    """A periodic grading: what the greedy dog concedes to its best response and to the
+    named sheep, and the greedy sheep's escape rate against the scripted dog."""
+    graded_dog = grading.grade_dog(dog, params, n_episodes, seed)
+    ev = evaluation.evaluate(sheep, ScriptedDog(params), params, n_episodes, seed)
+    return {"episodes": episodes, "dog_best_response": grading.conceded(graded_dog),
+            "dog_against_named_sheep": graded_dog["against_named_sheep"],
+            **{f"sheep_{k}": ev[k] for k in ("escape_rate", "ci_low", "ci_high")}}
+
+
+def curve_so_far(run_dir: str, cfg, params, progress, reference_cache: dict) -> None:
+    """Rewrite the run's curve at a periodic grading (the final one adds the final grades)."""
+    n = cfg.budget.periodic_eval_episodes
+    selfplay_curve(os.path.join(run_dir, CURVE), progress.history,
+                   {"reference_dog": {"dog": cfg.env.dog, **reference_grade(cfg, params, n, reference_cache)},
+                    "game_value": game_value(params), "oracle_escape_rate": scripted_oracle(params)},
+                   f"self-play at speed ratio {params.speed_ratio:g}, seed {cfg.seed} ({progress.episodes} episodes so far)")
+
+
+def trained_best_response(run_dir: str, plain_cfg: dict) -> dict:
+    """A sheep of the run's sheep model trained afresh against the frozen final
+    dog (``dog.pt``) by the scripted-dog training: the best response to a dog
+    that reads more than ``(rs, Δθ)``, bounded from below."""
+    cfg = plain_cfg
+    budget = dict(cfg["budget"], train_episodes=cfg["selfplay"]["best_response_episodes"], eval_every=0,
+                  checkpoint_every=0)
+    run = {
+        **{k: cfg[k] for k in ("seed", "eval_seed", "num_threads", "model", "collector")},
+        "run_dir": os.path.join(run_dir, BEST_RESPONSE_DIR), "resume": False, "overwrite": True,
+        "env": dict(cfg["env"], dog=CHECKPOINT_PREFIX + os.path.join(run_dir, CHECKPOINTS["dog"])),
+        "budget": budget, "logger": {"backend": "none", "progress_bar": cfg["logger"]["progress_bar"]},
+    }
+    trained = training.TrainingRun(run).run()
+    ev = trained["grade"]
+    return {"method": f"trained {cfg['model']['algorithm']} sheep ({budget['train_episodes']} episodes)",
+            "escape_rate": ev["escape_rate"], "ci_low": ev["escape_ci_low"], "ci_high": ev["escape_ci_high"],
+            "run_dir": BEST_RESPONSE_DIR}
+
+
+def grade_selfplay(run_dir: str, cfg, plain_cfg: dict, params, greedy: dict, progress, stats: dict,
+                   reference_cache: dict, **extra) -> dict:
+    """Grade a self-play run's final greedy dog and sheep (``greedy``: side → policy)
+    beside the reference dog; write ``results.json`` and the curve. ``stats``: side →
+    its ``updates`` and ``trained_episodes``; ``extra`` adds trainer-specific entries."""
+    start = time.perf_counter()
+    n, seed = cfg.budget.eval_episodes, cfg.eval_seed
+    dog = grading.grade_dog(greedy["dog"], params, n, seed)
+    if dog["best_response"] is None:
+        dog["best_response"] = trained_best_response(run_dir, plain_cfg)
+    sheep = grading.grade(greedy["sheep"], params, None, n, seed, resolution_error=cfg.budget.resolution_error)
+    reference = reference_grade(cfg, params, n, reference_cache)
+    p = progress
+    results = {
+        "kind": "selfplay",
+        "speed_ratio": params.speed_ratio,
+        "seed": cfg.seed,
+        "schedule": cfg.selfplay.schedule,
+        "train_episodes": p.episodes,
+        "train_frames": p.frames,
+        "train_escape_rate": p.train_escape_rate,
+        "wall_seconds": p.wall_seconds + time.perf_counter() - start,
+        "train_wall_seconds": p.wall_seconds,
+        "dog": {"model": cfg.dog_model.name, "algorithm": cfg.dog_model.algorithm,
+                "observation": cfg.dog_model.observation, **stats["dog"],
+                "checkpoint": CHECKPOINTS["dog"], **dog},
+        "sheep": {"model": cfg.model.name, "algorithm": cfg.model.algorithm, **stats["sheep"],
+                  "checkpoint": CHECKPOINTS["sheep"], "grade": sheep},
+        "reference_dog": {"dog": cfg.env.dog, **reference},
+        "targets": grading.selfplay_targets(dog, reference, sheep),
+        "game_value": game_value(params),
+        "learning_curve": p.history,
+        "params": params.as_dict(),
+        "config": plain_cfg,
+        **extra,
+        "provenance": provenance(),
+    }
+    selfplay_curve(os.path.join(run_dir, CURVE), p.history, results,
+                   f"self-play at speed ratio {params.speed_ratio:g}, seed {cfg.seed}")
+    write_json(os.path.join(run_dir, RESULTS), results)
+    return results
+
+
 def train(cfg) -> dict:
     """Run the self-play a config describes and return its results (also
-    written to ``results.json`` in the run directory)."""
+    written to ``results.json`` in the run directory): a one-member
+    :class:`SelfPlayPopulation` (``trainer=population``, the default) or a
+    :class:`SelfPlayRun` (``trainer=collector``)."""
+    if (cfg.get("trainer") or "collector") == "population":
+        return SelfPlayPopulation([cfg]).run()[0]
     return SelfPlayRun(cfg).run()
 
 
