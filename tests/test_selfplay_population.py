@@ -70,6 +70,9 @@ def test_every_member_writes_the_collector_trainers_results_and_checkpoints(popu
         assert saved["train_episodes"] == 300 and saved["population"]["members"] == 2
         assert saved["dog"]["best_response"]["method"] == "oracle"  # the dog reads only (rs, Δθ)
         assert saved["game_value"] <= saved["dog"]["best_response"]["escape_probability"] + 1e-12
+        exploitability = saved["dog"]["best_response"]["escape_probability"] - saved["game_value"]
+        assert saved["targets"]["dog_above_game_value"] == pytest.approx(exploitability)
+        assert saved["targets"]["dog_value_target_met"] == (exploitability <= 0.01)
         assert [row["episodes"] for row in saved["learning_curve"]["eval"]] == [150, 300]
         dog = load_policy(str(folder / "dog.pt"))  # the final greedy dog, as graded
         assert evaluation.evaluate(RandomSheep(pop.params[s]), dog, pop.params[s], 200, 0)["escape_rate"] == \

@@ -23,6 +23,7 @@ model:
   sigma_init: 0.5             # Gaussian action noise (torchrl AdditiveGaussianModule), annealed linearly
   sigma_end: 0.05
   noise_annealing_episodes: 1000
+  preactivation_penalty: 0.01  # lambda of lambda*z^2 on the actor's pre-tanh output z (not in the paper): keeps the tanh from saturating; docs/training.md
 env:
   sheep_action: continuous
   timeout_reward: true

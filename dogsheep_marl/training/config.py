@@ -187,6 +187,8 @@ def _check_learner_values(model, where: str) -> None:
         _check_hidden(model, m, "actor_hidden")
         _check_real(model, m, "sigma_init", 0.0)
         _check_real(model, m, "sigma_end", 0.0, model["sigma_init"])
+        if "preactivation_penalty" in model:  # optional (configs written before it are without it)
+            _check_real(model, m, "preactivation_penalty", 0.0)
         _check_int(model, m, "noise_annealing_episodes", 1)
 
 

@@ -269,9 +269,14 @@ class DDPGLearner(GroupLearner):
 
     def _optimise(self, batch) -> dict:
         losses = self.loss(batch)
+        actor_loss = losses["loss_actor"]
+        penalty = float(self.cfg.get("preactivation_penalty", 0.0))
+        if penalty:  # λ·z² on the actor's pre-tanh output (docs/training.md)
+            z = models.actor_preactivation(self.policy_network, batch[self.group, "observation"])
+            actor_loss = actor_loss + penalty * z.square().mean()
         # The actor's loss reads the critic through detached parameters, so the
         # sum's gradient is the critic's loss for the critic and the actor's for the actor.
-        self._step(losses["loss_value"] + losses["loss_actor"],
+        self._step(losses["loss_value"] + actor_loss,
                    [(self.critic_optimiser, self.critic_params), (self.actor_optimiser, self.actor_params)])
         return {"loss_value": losses["loss_value"].item(), "loss_actor": losses["loss_actor"].item()}
 

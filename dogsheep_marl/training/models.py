@@ -74,6 +74,14 @@ def actor_network(n_obs: int, n_actions: int, hidden, activation: str) -> nn.Mod
     return nn.Sequential(mlp(n_obs, n_actions, hidden, activation), nn.Tanh())
 
 
+def actor_preactivation(actor: nn.Module, obs: torch.Tensor) -> torch.Tensor:
+    """The output of an actor (:func:`actor_network`, possibly reading only some
+    features, :func:`reading`) before its final tanh."""
+    if isinstance(actor[0], ObservationFeatures):
+        return actor_preactivation(actor[1], actor[0](obs))
+    return actor[0](obs)
+
+
 def critic_network(n_obs: int, n_actions: int, hidden, activation: str) -> nn.Module:
     """DDPG's critic: (observation, action) → Q (the MLP concatenates its inputs)."""
     return mlp(n_obs + n_actions, 1, hidden, activation)

@@ -150,7 +150,8 @@ class StackedMLP:
 
     def forward(self, x: torch.Tensor, cache: list | None = None) -> torch.Tensor:
         """The members' outputs for ``x`` ``[M, B, n_in]``; ``cache``, a list, receives
-        every layer's input and the output, for :meth:`backward`."""
+        every layer's input, the pre-activation of a squashed output, and the output,
+        for :meth:`backward`."""
         act, last = ACTIVATIONS[self.activation], len(self.shapes) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases)):
             if cache is not None:
@@ -159,6 +160,8 @@ class StackedMLP:
             if i < last:
                 x = act(x)
         if self.squash:
+            if cache is not None:
+                cache.append(x)
             x = torch.tanh(x)
         if cache is not None:
             cache.append(x)
@@ -167,13 +170,16 @@ class StackedMLP:
     __call__ = forward
 
     def backward(self, cache: list, d_out: torch.Tensor, grads: bool = True,
-                 input_grad: bool = False) -> torch.Tensor | None:
+                 input_grad: bool = False, d_pre: torch.Tensor | None = None) -> torch.Tensor | None:
         """The chain rule through the network of a :meth:`forward` whose ``cache``
-        this is: ``d_out`` is ∂loss/∂output ``[M, B, n_out]``; with ``grads`` the
-        parameters' gradients are written into :attr:`grad` (replacing what was
-        there); with ``input_grad`` returns ∂loss/∂input ``[M, B, n_in]``."""
+        this is: ``d_out`` is ∂loss/∂output ``[M, B, n_out]`` (and ``d_pre``, for a
+        squashed output, ∂loss/∂pre-activation of a term on the pre-activation); with
+        ``grads`` the parameters' gradients are written into :attr:`grad` (replacing
+        what was there); with ``input_grad`` returns ∂loss/∂input ``[M, B, n_in]``."""
         derivative = DERIVATIVES[self.activation]
         d = d_out * (1.0 - cache[-1].square()) if self.squash else d_out
+        if d_pre is not None:
+            d = d + d_pre
         for i in range(len(self.shapes) - 1, -1, -1):
             x = cache[i]  # the layer's input: the previous layer's activation (or the network's input)
             if grads:
@@ -419,7 +425,11 @@ def ddpg_update(actor: StackedMLP, critic: StackedMLP, actor_target: StackedMLP,
     critic but not the critic (as TorchRL's ``DDPGLoss``), both read from the
     weights before either step. Writes the gradients (scaled by ``weight``, as
     :func:`dqn_update`) into ``critic.grad`` and ``actor.grad``; returns the
-    critic's TD errors and the actor's ``Q(s, μ(s))``, ``[M, B]`` each."""
+    critic's TD errors and the actor's ``Q(s, μ(s))``, ``[M, B]`` each.
+
+    ``cfg.preactivation_penalty`` (λ ≥ 0, not in the paper) adds ``λ·z²`` to the
+    actor's loss, ``z`` being the actor's output before its tanh: a saturated actor
+    (``|a| → 1``) gets no gradient through the tanh, and the penalty pulls it back."""
     obs = batch["observation"]
     with torch.no_grad():
         next_action = actor_target(batch["next_features"])
@@ -433,7 +443,9 @@ def ddpg_update(actor: StackedMLP, critic: StackedMLP, actor_target: StackedMLP,
         action = actor(batch["features"], actor_cache)
         q = critic(torch.cat([obs, action], -1), critic_cache)
         d_input = critic.backward(critic_cache, (-scale).expand_as(q), grads=False, input_grad=True)
-        actor.backward(actor_cache, d_input[..., obs.shape[-1]:])
+        penalty = getattr(cfg, "preactivation_penalty", 0.0)
+        d_pre = 2.0 * penalty * actor_cache[-2] * scale if penalty else None
+        actor.backward(actor_cache, d_input[..., obs.shape[-1]:], d_pre=d_pre)
         return {"td_error": d.squeeze(-1), "actor_q": q.squeeze(-1)}
 
 

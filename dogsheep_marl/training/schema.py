@@ -87,6 +87,7 @@ class DDPGModelSchema(ModelSchema):
     sigma_init: float = MISSING
     sigma_end: float = MISSING
     noise_annealing_episodes: int = MISSING
+    preactivation_penalty: float = 0.0  # λ of λ·z² on the actor's pre-tanh output (optional; 0: none)
 
 
 @dataclass

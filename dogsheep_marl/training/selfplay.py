@@ -641,6 +641,18 @@ def trained_best_response(run_dir: str, plain_cfg: dict) -> dict:
             "run_dir": BEST_RESPONSE_DIR}
 
 
+DOG_VALUE_TARGET = 0.01  # a learned dog ends within 1 point of the game's value (its exploitability)
+
+
+def value_targets(targets: dict, graded_dog: dict, value: float | None) -> dict:
+    """Self-play's targets plus the dog's *exploitability*: what its best response
+    escapes above the game's value (the min-max dog's), against :data:`DOG_VALUE_TARGET`."""
+    conceded = grading.conceded(graded_dog)
+    above = None if conceded is None or value is None else conceded - value
+    return {**targets, "dog_above_game_value": above, "dog_value_target": DOG_VALUE_TARGET,
+            "dog_value_target_met": None if above is None else above <= DOG_VALUE_TARGET}
+
+
 def grade_selfplay(run_dir: str, cfg, plain_cfg: dict, params, greedy: dict, progress, stats: dict,
                    reference_cache: dict, **extra) -> dict:
     """Grade a self-play run's final greedy dog and sheep (``greedy``: side → policy)
@@ -670,7 +682,7 @@ def grade_selfplay(run_dir: str, cfg, plain_cfg: dict, params, greedy: dict, pro
         "sheep": {"model": cfg.model.name, "algorithm": cfg.model.algorithm, **stats["sheep"],
                   "checkpoint": CHECKPOINTS["sheep"], "grade": sheep},
         "reference_dog": {"dog": cfg.env.dog, **reference},
-        "targets": grading.selfplay_targets(dog, reference, sheep),
+        "targets": value_targets(grading.selfplay_targets(dog, reference, sheep), dog, game_value(params)),
         "game_value": game_value(params),
         "learning_curve": p.history,
         "params": params.as_dict(),
@@ -716,6 +728,9 @@ def summary(results: dict) -> str:
         + ("not solved (too large)" if results.get("game_value") is None else f"{results['game_value']:.3f}"),
         f"    named sheep escape: {named(ref)}",
     ]
+    if tg.get("dog_above_game_value") is not None:
+        lines.append(f"  dog's exploitability: {100 * tg['dog_above_game_value']:+.1f} points above the game value "
+                     f"(target <= {100 * tg['dog_value_target']:.0f}: {'met' if tg['dog_value_target_met'] else 'not met'})")
     if tg["dog_extra_escapes"] is not None:
         lines.append(f"  dog concedes {100 * tg['dog_extra_escapes']:+.1f} points vs the reference "
                      f"(target <= {100 * tg['dog_target']:.0f}: {'met' if tg['dog_target_met'] else 'not met'})")
