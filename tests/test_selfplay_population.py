@@ -152,3 +152,26 @@ def test_the_default_trainer_is_the_population_and_the_collector_one_is_a_key_aw
     train(config(f"run_dir={tmp_path / 'a'}", *TINY))
     train(config(f"run_dir={tmp_path / 'b'}", *TINY, "trainer=collector"))
     assert ran == ["population", "collector"]
+
+
+# -- the shipped learned dogs (results/selfplay/dogs, python -m dogsheep_marl.report.ship) ----------
+SHIPPED_DOGS = sorted((Path(__file__).resolve().parents[1] / "results" / "selfplay" / "dogs").glob("*.pt"))
+
+
+@pytest.mark.skipif(not SHIPPED_DOGS, reason="no shipped dogs in results/selfplay/dogs/")
+@pytest.mark.parametrize("path", SHIPPED_DOGS, ids=[p.name for p in SHIPPED_DOGS])
+def test_the_shipped_dogs_load_and_concede_what_they_were_reported_to(path):
+    """CI checks the first; DOGSHEEP_ALL_SHIPPED=1 checks every one."""
+    import os
+
+    from dogsheep_marl import grading
+
+    if path != SHIPPED_DOGS[0] and os.environ.get("DOGSHEEP_ALL_SHIPPED") != "1":
+        pytest.skip("DOGSHEEP_ALL_SHIPPED=1 checks every shipped dog")
+    dog = load_policy(str(path))
+    trained = torch.load(path, weights_only=True)["trained"]
+    assert dog.agent == "dog" and path.stat().st_size < 100_000
+    graded = grading.grade_dog(dog, dog.params, trained["eval_episodes"], trained["eval_seed"])
+    assert graded["against_named_sheep"] == trained["against_named_sheep"]
+    assert graded["best_response"]["escape_probability"] == pytest.approx(trained["best_response_escape_probability"],
+                                                                          abs=1e-12)

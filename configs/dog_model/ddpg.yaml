@@ -22,6 +22,6 @@ dog_model:
   sigma_init: 0.5
   sigma_end: 0.05
   noise_annealing_episodes: 1000
-  preactivation_penalty: 0.01  # lambda of lambda*z^2 on the actor's pre-tanh output z (not in the paper): keeps the tanh from saturating; docs/training.md
+  preactivation_penalty: 0.0   # lambda of lambda*z^2 on the actor's pre-tanh output z: 0 for the dog, whose best play runs at full speed (s = +-1); docs/training.md
 env:
   dog_action: continuous

@@ -34,3 +34,83 @@ def strip_checkpoint(source, target, results: dict, run_dir: str) -> None:
     kept["trained"] = {"episodes": results["train_episodes"], "frames": results["train_frames"],
                        "eval_episodes": g["episodes"], "eval_seed": g["seed"], "eval_escape_rate": g["escape_rate"]}
     save_checkpoint(str(target), kept)
+
+
+# -- self-play's learned dogs ---------------------------------------------------------------------
+SELFPLAY_COLUMNS = ("pair", "speed_ratio", "seed", "train_episodes", "train_frames", "game_value",
+                    "dog_best_response", "dog_above_game_value", "reference_best_response",
+                    "sheep_escape_rate", "sheep_oracle_escape_rate", "sheep_fraction_of_oracle",
+                    "sheep_saturation_rate", "wall_seconds", "run_dir")
+
+
+def strip_dog(source, target, results: dict, run_dir: str) -> None:
+    """Write ``target``: the policy-only copy of a self-play run's ``dog.pt``, with the
+    grade it was reported with (``trained``: the named sheep's escapes against it on the
+    grade's starts and what its exact best response escapes), so a test can check the
+    shipped weights against those numbers. ``run_dir`` replaces the config's."""
+    ckpt = read_checkpoint(str(source))
+    kept = {k: ckpt[k] for k in REQUIRED_KEYS if k not in ("format", "version")}
+    kept["config"] = dict(kept["config"], run_dir=run_dir)
+    kept["policy"] = {"architecture": ckpt["policy"]["architecture"],
+                      "state_dict": {k: v.clone() for k, v in ckpt["policy"]["state_dict"].items()}}
+    dog, config = results["dog"], results["config"]
+    kept["trained"] = {"episodes": results["train_episodes"], "frames": results["train_frames"],
+                       "eval_episodes": config["budget"]["eval_episodes"], "eval_seed": config["eval_seed"],
+                       "against_named_sheep": dict(dog["against_named_sheep"]),
+                       "best_response_escape_probability": dog["best_response"]["escape_probability"],
+                       "game_value": results["game_value"]}
+    save_checkpoint(str(target), kept)
+
+
+def ship_selfplay(runs, out, seeds=(0,)) -> list[str]:
+    """From a folder of self-play runs (``<pair>/eta<η>/seed<s>/results.json``, as
+    ``train/selfplay.py`` names them): ``<out>/runs.csv`` (every run, one row) and
+    ``<out>/dogs/<pair>_eta<η>_seed<s>.pt`` (the learned dogs of ``seeds``, stripped).
+    Returns the shipped files, relative to ``out``."""
+    import csv
+    import json
+    from pathlib import Path
+
+    from ..atomic import atomic_write
+
+    runs, out = Path(runs), Path(out)
+    rows, shipped = [], []
+    for path in sorted(runs.glob("*/eta*/seed*/results.json")):
+        r = json.loads(path.read_text())
+        folder = path.parent
+        pair = folder.parent.parent.name
+        dog, sheep = r["dog"], r["sheep"]["grade"]
+        best = dog["best_response"].get("escape_probability")
+        rows.append({"pair": pair, "speed_ratio": r["speed_ratio"], "seed": r["seed"],
+                     "train_episodes": r["train_episodes"], "train_frames": r["train_frames"],
+                     "game_value": r["game_value"], "dog_best_response": best,
+                     "dog_above_game_value": None if best is None or r["game_value"] is None else best - r["game_value"],
+                     "reference_best_response": r["reference_dog"]["best_response"]["escape_probability"],
+                     "sheep_escape_rate": sheep["escape_rate"], "sheep_oracle_escape_rate": sheep["oracle_escape_rate"],
+                     "sheep_fraction_of_oracle": sheep["fraction_of_oracle"],
+                     "sheep_saturation_rate": sheep.get("saturation_rate"), "wall_seconds": r["wall_seconds"],
+                     "run_dir": folder.relative_to(runs).as_posix()})
+        if r["seed"] in seeds:
+            name = f"{pair}_eta{float(r['speed_ratio']):g}_seed{r['seed']}.pt"
+            (out / "dogs").mkdir(parents=True, exist_ok=True)
+            strip_dog(folder / "dog.pt", out / "dogs" / name, r, folder.relative_to(runs).as_posix())
+            shipped.append(f"dogs/{name}")
+
+    def write(fh):
+        w = csv.DictWriter(fh, fieldnames=SELFPLAY_COLUMNS, lineterminator="\n")
+        w.writeheader()
+        w.writerows(rows)
+
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write(str(out / "runs.csv"), write, mode="w")
+    return shipped
+
+
+if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser(description="Ship self-play runs: runs.csv and the seed-0 learned dogs.")
+    parser.add_argument("runs", help="the self-play runs folder (e.g. runs/selfplay)")
+    parser.add_argument("out", help="where to write (e.g. results/selfplay)")
+    args = parser.parse_args()
+    print("\n".join(ship_selfplay(args.runs, args.out)))
