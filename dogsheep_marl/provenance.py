@@ -59,6 +59,9 @@ def code_hash(group: str) -> str:
     return digest.hexdigest()
 
 
+CODE_PATHS = ("dogsheep_marl", "configs", "train", "pyproject.toml")
+
+
 def _git(*args: str) -> str | None:
     """A read-only git query in the package's checkout, or ``None`` outside one."""
     try:
@@ -70,7 +73,7 @@ def _git(*args: str) -> str | None:
 
 
 def provenance() -> dict:
-    """The git commit (and whether the tracked tree had changes), the code hashes,
+    """The git commit (and whether the tracked code, :data:`CODE_PATHS`, had changes), the code hashes,
     Python, platform and the versions of the packages that compute a result.
     No path of the machine is recorded."""
     versions = {}
@@ -81,7 +84,9 @@ def provenance() -> dict:
             versions[name] = None
     inside = _git("rev-parse", "--show-toplevel")
     inside = inside is not None and Path(inside).resolve() == PACKAGE.parent
-    status = _git("status", "--porcelain", "--untracked-files=no") if inside else None
+    # What computed a result: the package, the configs and the entry scripts. The results
+    # and docs a reproduction writes into the checkout do not make the next one dirty.
+    status = _git("status", "--porcelain", "--untracked-files=no", "--", *CODE_PATHS) if inside else None
     from . import evaluation, grading
 
     return {
