@@ -61,6 +61,7 @@ and self-play: ``trainer=collector``.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import time
@@ -98,6 +99,22 @@ DERIVATIVES = {"relu": lambda h: h > 0, "tanh": lambda h: 1.0 - h.square(),
 # What every member of a population must share, beside the algorithm: the model
 # keys (but its name) and the env keys that fix the action set and the shapes.
 SHARED_ENV_KEYS = ("sheep_action", "dog_action", "n_deflections", "sheep_spawn", "dog", "num_envs")
+
+
+@contextlib.contextmanager
+def lean_arithmetic():
+    """How a population's training loop runs: in ``torch.inference_mode`` (no autograd
+    anywhere, the gradients being written out: it skips autograd's bookkeeping on every
+    operation, about a quarter of a one-member step) with denormal floats flushed to
+    zero (Adam's moments of dead units decay into them, and each operation on one costs
+    several times a normal one on the CPU). The flush is the process's floating-point
+    state, so it is switched off again on the way out."""
+    torch.set_flush_denormal(True)
+    try:
+        with torch.inference_mode():
+            yield
+    finally:
+        torch.set_flush_denormal(False)
 
 
 # -- the networks ---------------------------------------------------------------------------
@@ -656,9 +673,6 @@ class Population:
         self.algorithm = self.mcfg.algorithm
         self.device = torch.device(device)
         torch.set_num_threads(first.num_threads)
-        # Adam's moments of dead units decay into denormal floats, which cost several times
-        # a normal one per operation on the CPU; flushed to zero they cost nothing.
-        torch.set_flush_denormal(True)
         self.run_dirs = [os.path.abspath(c.run_dir) for c in self.cfgs]
         self.state_dir = os.path.abspath(state_dir or self.run_dirs[0])
         self.state_path = os.path.join(self.state_dir, STATE_FILE)
@@ -888,9 +902,7 @@ class Population:
         bar = progress_bar(total, done_before, name, self.progress_bar)
         every = self.cfgs[0].budget.checkpoint_every
         start = time.perf_counter()
-        # No autograd anywhere (the gradients are written out): inference mode skips its
-        # bookkeeping on every operation, about a quarter of a one-member step.
-        with torch.inference_mode():
+        with lean_arithmetic():
             try:
                 while any(self.active):
                     ended = self._step()

@@ -66,7 +66,7 @@ from .envs import make_env
 from .learned import LEARNED_POLICIES
 from .learners import make_learner
 from .opponent_pool import OpponentPool, snapshot_module
-from .population import StackedLearner
+from .population import StackedLearner, lean_arithmetic
 from .selfplay_config import SIDES, resolve_selfplay_config
 from .selfplay_plot import selfplay_curve
 
@@ -323,7 +323,6 @@ class SelfPlayPopulation:
         first, self.M = self.cfgs[0], len(self.cfgs)
         self.device = torch.device(device)
         torch.set_num_threads(first.num_threads)
-        torch.set_flush_denormal(True)  # see population.Population
         self.run_dirs = [os.path.abspath(c.run_dir) for c in self.cfgs]
         for d, cfg in zip(self.run_dirs, self.cfgs):
             prepare_run_dir(d, cfg.overwrite, False, marks=OWNED, owned=OWNED, resumable=False)
@@ -516,7 +515,7 @@ class SelfPlayPopulation:
         name = "selfplay" if self.M == 1 else f"selfplay population of {self.M}"
         bar = progress_bar(total, 0, name, self.progress_bar)
         start = time.perf_counter()
-        with torch.inference_mode():
+        with lean_arithmetic():
             try:
                 while any(self.active):
                     ended = self._step()
