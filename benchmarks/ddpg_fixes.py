@@ -1,17 +1,21 @@
-"""DDPG at high speed ratios, with and without a fix: the measured effect, seed by seed.
+"""DDPG at high speed ratios under named variants: the measured effect, seed by seed.
 
-Trains the paper's DDPG sheep (``configs/model/ddpg.yaml``, 1,500 episodes) at each
-``--etas`` × ``--seeds`` as one population per value of the fix, the populations in
-parallel processes (one thread each), and grades every run on ``--eval-episodes``
-same starts as its oracle. Prints one row per run: escape rate, fraction of the
-oracle, the share of starts where the greedy actor saturates (``|a| > 0.999``),
-the share of episodes that time out, and the training frames (a run that learned
-to wait takes several times the others'). The fix here is
-``model.preactivation_penalty`` (λ of ``λ·z²`` on the actor's pre-tanh output ``z``,
-``docs/training.md``); ``--key`` names another model key to compare instead.
+Trains the paper's DDPG sheep (``configs/ddpg.yaml``; any ``model=`` preset) at each
+``--etas`` × ``--seeds`` as one population per variant, the populations in parallel
+processes (one thread each, ``--processes`` at a time), and grades every run on
+``--eval-episodes`` same starts as its oracle. A variant is ``LABEL:OVERRIDE;OVERRIDE``
+(Hydra overrides of the run config; ``base:`` is the defaults), e.g.
+``--variants base: gamma999:model.gamma=0.999 long:budget.train_episodes=5000``.
 
-Run: ``python benchmarks/ddpg_fixes.py [--etas 3.5 4] [--seeds 0 1 2 3 4] [--values 0 0.01]
-[--json out.json]``.
+Prints one row per run: escape rate, fraction of the oracle, the share of starts where
+the greedy actor saturates (``|a| > 0.999``), the share of episodes that time out and
+the training frames; then, per variant, the mean and worst fraction, how many runs
+reach 95%, and the learning curve (each periodic greedy evaluation's escape rate over
+the oracle's escape rate on the graded starts) with the first budget at which each run
+reached 95% of it.
+
+Run: ``python benchmarks/ddpg_fixes.py [--etas 3.5 4] [--seeds 0 1 2 3 4]
+[--variants base: lambda0:model.preactivation_penalty=0] [--json out.json]``.
 """
 
 from __future__ import annotations
@@ -26,8 +30,15 @@ from pathlib import Path
 import torch
 
 
+def parse_variant(text: str) -> tuple[str, list[str]]:
+    if ":" not in text:
+        raise SystemExit(f"--variants: {text!r} is not LABEL:OVERRIDE;OVERRIDE (use 'base:' for the defaults)")
+    label, _, rest = text.partition(":")
+    return label, [o for o in rest.split(";") if o]
+
+
 def train(args) -> list[dict]:
-    key, value, etas, seeds, eval_episodes, root = args
+    label, overrides, config, etas, seeds, eval_episodes, root = args
     from hydra import compose, initialize_config_dir
 
     from dogsheep_marl.resources import config_dir
@@ -38,20 +49,23 @@ def train(args) -> list[dict]:
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
         for eta in etas:
             for seed in seeds:
-                cfgs.append(compose(config_name="ddpg", overrides=[
-                    f"run_dir={root}/{key}_{value}/eta{eta}/seed{seed}", f"env.speed_ratio={eta}", f"seed={seed}",
-                    f"model.{key}={value}", f"budget.eval_episodes={eval_episodes}", "budget.resolution_error=false",
-                    "logger=none", "logger.progress_bar=false"]))
+                cfgs.append(compose(config_name=config, overrides=[
+                    f"run_dir={root}/{label}/eta{eta}/seed{seed}", f"env.speed_ratio={eta}", f"seed={seed}",
+                    f"budget.eval_episodes={eval_episodes}", "budget.resolution_error=false",
+                    "logger=none", "logger.progress_bar=false", *overrides]))
     start = time.perf_counter()
-    results = train_population(cfgs, f"{root}/{key}_{value}/state")
+    results = train_population(cfgs, f"{root}/{label}/state")
     seconds = time.perf_counter() - start
     rows = []
     for r in results:
         g = r["grade"]
-        rows.append({key: value, "speed_ratio": r["speed_ratio"], "seed": r["seed"], "escape_rate": g["escape_rate"],
-                     "fraction_of_oracle": g["fraction_of_oracle"], "saturation_rate": g["saturation_rate"],
-                     "truncation_rate": g["truncation_rate"], "train_frames": r["train_frames"],
-                     "population_seconds": seconds})
+        oracle = g["oracle_escape_rate"]
+        curve = [(e["episodes"], e["escape_rate"] / oracle) for e in r["learning_curve"]["eval"]]
+        rows.append({"variant": label, "speed_ratio": r["speed_ratio"], "seed": r["seed"],
+                     "escape_rate": g["escape_rate"], "fraction_of_oracle": g["fraction_of_oracle"],
+                     "saturation_rate": g["saturation_rate"], "truncation_rate": g["truncation_rate"],
+                     "train_episodes": r["train_episodes"], "train_frames": r["train_frames"],
+                     "curve": curve, "population_seconds": seconds})
     return rows
 
 
@@ -59,27 +73,33 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--etas", type=float, nargs="+", default=[3.5, 4.0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
-    parser.add_argument("--key", default="preactivation_penalty")
-    parser.add_argument("--values", nargs="+", default=["0.0", "0.01"])
+    parser.add_argument("--config", default="ddpg", help="the run config (configs/<name>.yaml)")
+    parser.add_argument("--variants", nargs="+", default=["base:", "lambda0:model.preactivation_penalty=0"])
     parser.add_argument("--eval-episodes", type=int, default=10_000)
+    parser.add_argument("--processes", type=int, default=2)
     parser.add_argument("--json", help="also write the rows here")
     args = parser.parse_args()
+    variants = [parse_variant(v) for v in args.variants]
     with tempfile.TemporaryDirectory() as root:
-        jobs = [(args.key, v, args.etas, args.seeds, args.eval_episodes, root) for v in args.values]
-        with multiprocessing.get_context("spawn").Pool(len(jobs)) as pool:
+        jobs = [(label, ovs, args.config, args.etas, args.seeds, args.eval_episodes, root) for label, ovs in variants]
+        with multiprocessing.get_context("spawn").Pool(min(args.processes, len(jobs))) as pool:
             rows = [row for part in pool.map(train, jobs) for row in part]
-    print(f"| {args.key} | η | seed | escape | of the oracle | saturated | timed out | frames |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| variant | η | seed | escape | of the oracle | saturated | timed out | episodes | frames |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r[args.key]} | {r['speed_ratio']:g} | {r['seed']} | {r['escape_rate']:.4f} | "
+        print(f"| {r['variant']} | {r['speed_ratio']:g} | {r['seed']} | {r['escape_rate']:.4f} | "
               f"{r['fraction_of_oracle']:.1%} | {r['saturation_rate']:.1%} | {r['truncation_rate']:.1%} | "
-              f"{r['train_frames']:,} |")
-    for v in args.values:
-        mine = [r for r in rows if r[args.key] == v]
+              f"{r['train_episodes']:,} | {r['train_frames']:,} |")
+    for label, _ in variants:
+        mine = [r for r in rows if r["variant"] == label]
         worst = min(r["fraction_of_oracle"] for r in mine)
-        print(f"{args.key}={v}: mean {sum(r['fraction_of_oracle'] for r in mine) / len(mine):.1%} of the oracle, "
+        print(f"{label}: mean {sum(r['fraction_of_oracle'] for r in mine) / len(mine):.1%} of the oracle, "
               f"worst {worst:.1%}, {sum(r['fraction_of_oracle'] >= 0.95 for r in mine)}/{len(mine)} at >= 95%; "
               f"population {mine[0]['population_seconds']:.0f} s")
+        for r in mine:
+            first = next((ep for ep, f in r["curve"] if f >= 0.95), None)
+            points = " ".join(f"{ep}:{f:.0%}" for ep, f in r["curve"])
+            print(f"  η {r['speed_ratio']:g} seed {r['seed']}: 95% first at {first} episodes; {points}")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
 

@@ -24,6 +24,7 @@ from dogsheep_marl.errors import ConfigError
 from dogsheep_marl.params import GameParams
 from dogsheep_marl.policies import ScriptedDog, make_policy
 from dogsheep_marl.training import load_policy, models
+from dogsheep_marl.training.run_base import validation_seed
 from dogsheep_marl.training.population import (
     STATE_FILE, Adam, Population, StackedMLP, StackedReplay, clip_per_member, ddpg_update, dqn_update, losses,
     train_population,
@@ -152,6 +153,49 @@ def test_the_written_out_ddpg_gradients_are_autograds_member_by_member(penalty):
         torch.testing.assert_close(got["loss_actor"][m], actor_loss.detach(), rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.parametrize("actor_step", [True, False])
+def test_td3s_twin_critics_smoothing_and_delay_are_autograds_member_by_member(actor_step):
+    """TD3 (Fujimoto et al. 2018, TorchRL's TD3Loss): both critics regress to
+    ``r + γ·min(Q1', Q2')(s', clip(μ'(s') + clip(σ̃·ε, ±c), ±1))``, the actor
+    follows ``Q1`` alone, and on a delayed step the actor gets no gradient."""
+    torch.manual_seed(3)
+    M, B = 2, 16
+    plain = {k: [(models.actor_network if k.startswith("actor") else models.critic_network)(7, 1, [8, 8], "relu")
+                 for _ in range(M)] for k in ("actor", "critic", "actor_t", "critic_t", "critic2", "critic2_t")}
+    nets = {k: _stacked(v, 7 if k.startswith("actor") else 8, 1, [8, 8], squash=k.startswith("actor"))
+            for k, v in plain.items()}
+    cfg = type("C", (), {"gamma": 0.99, "target_noise": 0.2, "target_noise_clip": 0.1})
+    batch = _batch(M, B)
+    gen = torch.Generator().manual_seed(5)
+    eps = torch.randn((M, B, 1), generator=torch.Generator().manual_seed(5))
+    out = ddpg_update(nets["actor"], nets["critic"], nets["actor_t"], nets["critic_t"], batch, cfg, torch.ones(M),
+                      critic2=nets["critic2"], critic2_target=nets["critic2_t"], generator=gen, actor_step=actor_step)
+    got = losses(out, cfg)
+    assert ("loss_actor" in got) == actor_step and "loss_value2" in got
+    for m in range(M):
+        obs, nxt = batch["observation"][m], batch["next_observation"][m]
+        with torch.no_grad():
+            smoothed = (plain["actor_t"][m](nxt) + (0.2 * eps[m]).clamp(-0.1, 0.1)).clamp(-1, 1)
+            both = torch.cat([nxt, smoothed], -1)
+            q_next = torch.minimum(plain["critic_t"][m](both), plain["critic2_t"][m](both))[:, 0]
+            y = batch["reward"][m, :, 0] + 0.99 * (1 - batch["terminated"][m, :, 0]) * q_next
+        for name, key in (("critic", "loss_value"), ("critic2", "loss_value2")):
+            value = (plain[name][m](torch.cat([obs, batch["action"][m]], -1))[:, 0] - y).square().mean()
+            plain[name][m].zero_grad()
+            value.backward()
+            _grads(nets[name], m, plain[name][m])
+            torch.testing.assert_close(got[key][m], value.detach(), rtol=1e-5, atol=1e-6)
+        if not actor_step:
+            assert nets["actor"].grad[m].abs().max() == 0
+            continue
+        for p in plain["critic"][m].parameters():
+            p.requires_grad_(False)
+        actor_loss = -plain["critic"][m](torch.cat([obs, plain["actor"][m](obs)], -1)).mean()
+        plain["actor"][m].zero_grad()
+        actor_loss.backward()
+        _grads(nets["actor"], m, plain["actor"][m])
+
+
 def test_each_member_gets_its_own_clip_and_adam_is_torchs():
     """The clip scales each member as clip_grad_norm_ would alone, and the
     written-out Adam steps each member as torch.optim.Adam does."""
@@ -247,13 +291,35 @@ def test_a_ddpg_population_trains_and_grades(tmp_path):
     assert load_policy(str(tmp_path / "m3.5" / "checkpoint.pt")).params.speed_ratio == 3.5
 
 
-def test_a_population_stopped_after_a_checkpoint_resumes_exactly(tmp_path, monkeypatch):
+def test_select_best_keeps_the_best_validation_policy(tmp_path):
+    """With ``budget.select_best`` the final policy (checkpoint and grade) is the one
+    of the best periodic evaluation, and those evaluations' starts are not the grade's."""
+    cfg = member(tmp_path / "a", "dqn", "+budget.select_best=true", "budget.eval_every=10", "env.speed_ratio=3.0")
+    (r,) = train_population([cfg], str(tmp_path / "state"))
+    curve = r["learning_curve"]["eval"]
+    best = max(e["escape_rate"] for e in curve)
+    first = next(e["episodes"] for e in curve if e["escape_rate"] == best)
+    assert r["selected"] == {"episodes": first, "validation_escape_rate": best, "validation_episodes": 50}
+    policy = load_policy(str(tmp_path / "a" / "checkpoint.pt"))
+    params = policy.params
+    again = evaluation.evaluate(policy, ScriptedDog(params), params, 50, validation_seed(0))
+    assert again["escape_rate"] == best
+    assert not np.allclose(evaluation.start_states(50, params, validation_seed(0))[0],
+                           evaluation.start_states(50, params, 0)[0])
+    graded = evaluation.evaluate(policy, ScriptedDog(params), params, 300, 0)
+    assert graded["escape_rate"] == r["grade"]["escape_rate"]
+
+
+@pytest.mark.parametrize("select_best", [False, True])
+def test_a_population_stopped_after_a_checkpoint_resumes_exactly(tmp_path, monkeypatch, select_best):
     """Stopped after its third checkpoint (member b, with the smaller budget, has
     finished and been compacted out of the stacked tensors by then), resumed:
-    every member's results and final weights are the unstopped population's."""
+    every member's results and final weights are the unstopped population's
+    (with ``budget.select_best``, the best policies so far are in the saved state)."""
     def cfgs(root):
-        return [member(root / "a", "dqn", "seed=0", "env.speed_ratio=3.0", "resume=true"),
-                member(root / "b", "dqn", "seed=1", "resume=true", "budget.train_episodes=25")]
+        extra = ["+budget.select_best=true", "budget.eval_every=5"] if select_best else []
+        return [member(root / "a", "dqn", "seed=0", "env.speed_ratio=3.0", "resume=true", *extra),
+                member(root / "b", "dqn", "seed=1", "resume=true", "budget.train_episodes=25", *extra)]
 
     reference = train_population(cfgs(tmp_path / "ref"), str(tmp_path / "ref" / "state"))
 
@@ -277,7 +343,7 @@ def test_a_population_stopped_after_a_checkpoint_resumes_exactly(tmp_path, monke
     monkeypatch.setattr(Population, "_save_state", original)
     resumed = train_population(cfgs(tmp_path / "run"), str(tmp_path / "run" / "state"))
     for ref, got, name in zip(reference, resumed, "ab"):
-        for key in ("train_episodes", "train_frames", "updates", "grade", "learning_curve"):
+        for key in ("train_episodes", "train_frames", "updates", "grade", "learning_curve", "selected"):
             assert got[key] == ref[key], key
         a = torch.load(tmp_path / "run" / name / "checkpoint.pt", weights_only=True)["policy"]["state_dict"]
         b = torch.load(tmp_path / "ref" / name / "checkpoint.pt", weights_only=True)["policy"]["state_dict"]

@@ -189,7 +189,25 @@ def _check_learner_values(model, where: str) -> None:
         _check_real(model, m, "sigma_end", 0.0, model["sigma_init"])
         if "preactivation_penalty" in model:  # optional (configs written before it are without it)
             _check_real(model, m, "preactivation_penalty", 0.0)
+        if "target_noise" in model:  # TD3's, optional as the penalty
+            _check_real(model, m, "target_noise", 0.0)
+        if "target_noise_clip" in model:
+            _check_real(model, m, "target_noise_clip", 0.0)
+        if "policy_delay" in model:
+            _check_int(model, m, "policy_delay", 1)
         _check_int(model, m, "noise_annealing_episodes", 1)
+
+
+TD3_KEYS = {"twin_critics": False, "target_noise": 0.0, "policy_delay": 1}  # and their values that turn them off
+
+
+def check_collector_learner(model, where: str) -> None:
+    """Refuse TD3's fixes for the collector trainer (``DDPGLoss``): they are the
+    population trainer's (``ddpg_update``)."""
+    for key, off in TD3_KEYS.items():
+        if model.get(key, off) != off:
+            _fail(f"{where}.{key}", model[key], f"is the population trainer's (trainer=population); "
+                  f"the collector trainer's DDPGLoss needs {off!r}")
 
 
 def check_learner_config(model, where: str = "model", schemas=MODEL_SCHEMAS) -> None:
@@ -230,6 +248,8 @@ def _check_sections(cfg):
         _check_int(budget, "budget.", key, 1)
     for key in ("eval_every", "checkpoint_every"):  # 0 turns them off
         _check_int(budget, "budget.", key, 0)
+    if budget.get("select_best") and budget["eval_every"] == 0:
+        _fail("budget.select_best", True, "needs periodic evaluations to select from (budget.eval_every >= 1)")
     log = cfg["logger"]
     _check_choice(log, "logger.", "backend", LOGGERS)
     if log["backend"] == "tensorboard" and importlib.util.find_spec("tensorboard") is None:
@@ -276,6 +296,11 @@ def resolve_config(cfg) -> tuple[DictConfig, GameParams]:
         if trainer not in TRAINERS:
             _fail("trainer", trainer, f"must be one of {list(TRAINERS)}")
         plain["trainer"] = trainer
+    if (trainer or "collector") == "collector":
+        check_collector_learner(plain["model"], "model")
+    if plain["budget"].get("select_best") and (trainer or "collector") == "collector":
+        _fail("budget.select_best", True, "is the population trainer's (trainer=population); "
+              "the collector trainer keeps its last policy")
     resolved = OmegaConf.create(plain)
     OmegaConf.set_readonly(resolved, True)
     return resolved, params

@@ -63,7 +63,8 @@ from .learners import make_learner
 from .plot import learning_curve
 from .run_base import (
     CHECKPOINT, CURVE, RESULTS, Progress, crossed, derive_seed, finished_results, log_scalars, make_logger,
-    prepare_run_dir, progress_bar, restore_logger, rng_state, seed_everything, set_rng_state, write_sheep_results,
+    prepare_run_dir, progress_bar, restore_logger, rng_state, seed_everything, set_rng_state, validation_seed,
+    write_sheep_results,
 )
 
 GROUP = "sheep"
@@ -186,9 +187,9 @@ class TrainingRun:
         return self.learner.learn(data.numel())
 
     def evaluate_now(self, n_episodes: int) -> dict:
-        """The canonical evaluation of the current greedy sheep."""
+        """The canonical evaluation of the current greedy sheep, on the validation starts."""
         sheep = LearnedSheep(self.learner.policy_network, self.learner.architecture(), self.params)
-        return evaluation.evaluate(sheep, self.dog_policy, self.params, n_episodes, self.cfg.eval_seed)
+        return evaluation.evaluate(sheep, self.dog_policy, self.params, n_episodes, validation_seed(self.cfg.eval_seed))
 
     def _periodic(self, before: int, losses: dict | None) -> None:
         """The evaluation and log rows due after a batch that began at ``before`` episodes."""

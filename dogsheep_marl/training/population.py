@@ -39,7 +39,10 @@ The algorithm, one step of every member's game at a time (:meth:`Population.trai
    done: its final policy is saved to its run directory and it stops learning
    (its slot keeps computing, unread, until the population ends);
 6. every ``eval_every`` episodes of a member, its greedy policy is evaluated
-   (the canonical protocol); every ``log_every``, a log row; every
+   (the canonical protocol, on validation starts: never the final grade's); with
+   ``budget.select_best`` the best evaluated policy so far is kept, and it is
+   the member's final policy (model selection on the validation starts, as
+   SB3's ``EvalCallback`` keeps its best model); every ``log_every``, a log row; every
    ``checkpoint_every`` episodes of the leading member, the whole population is
    saved atomically (``population.pt``), and a killed population resumes from
    it exactly;
@@ -86,7 +89,7 @@ from .learned import LearnedSheep
 from .loop import regrade
 from .run_base import (
     CHECKPOINT, RESULTS, Progress, crossed, finished_results, log_scalars, make_logger, prepare_run_dir, progress_bar,
-    restore_logger, write_sheep_results,
+    restore_logger, validation_seed, write_sheep_results,
 )
 
 GROUP = "sheep"
@@ -435,7 +438,9 @@ def dqn_update(net: StackedMLP, target: StackedMLP, batch: dict, cfg, weight: to
 
 
 def ddpg_update(actor: StackedMLP, critic: StackedMLP, actor_target: StackedMLP, critic_target: StackedMLP,
-                batch: dict, cfg, weight: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+                batch: dict, cfg, weight: torch.Tensor, critic2: StackedMLP | None = None,
+                critic2_target: StackedMLP | None = None, generator: torch.Generator | None = None,
+                actor_step: bool = True) -> dict:
     """DDPG's losses (paper Algorithm 2) and their gradients, per member: the
     critic's squared TD(0) error against ``y = r + γ·(1 − terminated)·Q'(s', μ'(s'))``
     and the actor's ``−Q(s, μ(s))``, whose gradient reaches the actor through the
@@ -446,32 +451,59 @@ def ddpg_update(actor: StackedMLP, critic: StackedMLP, actor_target: StackedMLP,
 
     ``cfg.preactivation_penalty`` (λ ≥ 0, not in the paper) adds ``λ·z²`` to the
     actor's loss, ``z`` being the actor's output before its tanh: a saturated actor
-    (``|a| → 1``) gets no gradient through the tanh, and the penalty pulls it back."""
+    (``|a| → 1``) gets no gradient through the tanh, and the penalty pulls it back.
+
+    TD3's fixes (Fujimoto et al. 2018; TorchRL's ``TD3Loss``), each optional:
+    ``critic2`` (twin critics: both regress to ``y`` with ``min(Q1', Q2')`` in it,
+    the actor follows ``Q1``); ``cfg.target_noise`` (target policy smoothing:
+    ``μ'(s')`` plus Gaussian noise of that standard deviation, clipped to
+    ``±cfg.target_noise_clip``, drawn from ``generator``); ``actor_step=False``
+    (the delayed actor: the critics learn, the actor gets no gradient)."""
     obs = batch["observation"]
     with torch.no_grad():
         next_action = actor_target(batch["next_features"])
-        y = batch["reward"].squeeze(-1) + cfg.gamma * (1.0 - batch["terminated"].squeeze(-1)) * critic_target(
-            torch.cat([batch["next_observation"], next_action], -1)).squeeze(-1)
+        noise = getattr(cfg, "target_noise", 0.0)
+        if noise:
+            clip = cfg.target_noise_clip
+            eps = torch.randn(next_action.shape, generator=generator, device=next_action.device)
+            next_action = (next_action + (noise * eps).clamp(-clip, clip)).clamp(-1.0, 1.0)
+        next_input = torch.cat([batch["next_observation"], next_action], -1)
+        next_q = critic_target(next_input)
+        if critic2 is not None:
+            next_q = torch.minimum(next_q, critic2_target(next_input))
+        y = batch["reward"].squeeze(-1) + cfg.gamma * (1.0 - batch["terminated"].squeeze(-1)) * next_q.squeeze(-1)
         scale = (weight[:, None] / obs.shape[1]).unsqueeze(-1)  # the mean over the batch, [M, 1, 1]
-        cache: list = []
-        d = critic(torch.cat([obs, batch["action"]], -1), cache) - y.unsqueeze(-1)
-        critic.backward(cache, 2.0 * d * scale)
-        actor_cache, critic_cache = [], []
-        action = actor(batch["features"], actor_cache)
-        q = critic(torch.cat([obs, action], -1), critic_cache)
-        d_input = critic.backward(critic_cache, (-scale).expand_as(q), grads=False, input_grad=True)
-        penalty = getattr(cfg, "preactivation_penalty", 0.0)
-        d_pre = 2.0 * penalty * actor_cache[-2] * scale if penalty else None
-        actor.backward(actor_cache, d_input[..., obs.shape[-1]:], d_pre=d_pre)
-        return {"td_error": d.squeeze(-1), "actor_q": q.squeeze(-1)}
+        taken = torch.cat([obs, batch["action"]], -1)
+        out = {"actor_q": None}  # None on a delayed actor's off-step
+        for name, net in (("td_error", critic), ("td_error2", critic2)):
+            if net is not None:
+                cache: list = []
+                d = net(taken, cache) - y.unsqueeze(-1)
+                net.backward(cache, 2.0 * d * scale)
+                out[name] = d.squeeze(-1)
+        if actor_step:
+            actor_cache, critic_cache = [], []
+            action = actor(batch["features"], actor_cache)
+            q = critic(torch.cat([obs, action], -1), critic_cache)
+            d_input = critic.backward(critic_cache, (-scale).expand_as(q), grads=False, input_grad=True)
+            penalty = getattr(cfg, "preactivation_penalty", 0.0)
+            d_pre = 2.0 * penalty * actor_cache[-2] * scale if penalty else None
+            actor.backward(actor_cache, d_input[..., obs.shape[-1]:], d_pre=d_pre)
+            out["actor_q"] = q.squeeze(-1)
+        return out
 
 
 def losses(update: dict, cfg) -> dict[str, torch.Tensor]:
     """The losses of an update (what :func:`dqn_update` or :func:`ddpg_update`
     returned), per member ``[M]``, as TorchRL's losses name them: computed only
     for a log row, not at every update."""
-    if "actor_q" in update:
-        return {"loss_value": update["td_error"].square().mean(-1), "loss_actor": -update["actor_q"].mean(-1)}
+    if "actor_q" in update:  # DDPG's
+        out = {"loss_value": update["td_error"].square().mean(-1)}
+        if "td_error2" in update:
+            out["loss_value2"] = update["td_error2"].square().mean(-1)
+        if update["actor_q"] is not None:  # not on a delayed actor's off-step
+            out["loss_actor"] = -update["actor_q"].mean(-1)
+        return out
     return {"loss": LOSSES[cfg.loss][0](update["td_error"]).mean(-1)}
 
 
@@ -511,16 +543,22 @@ class StackedLearner:
             self.net = StackedMLP(M, n_features, 1, c.actor_hidden, c.activation, squash=True, device=dev)
             self.critic = StackedMLP(M, N_OBS + 1, 1, c.hidden, c.activation, device=dev)
             self.nets = {"actor": self.net, "critic": self.critic}
+            if getattr(c, "twin_critics", False):  # TD3's second critic
+                self.nets["critic2"] = StackedMLP(M, N_OBS + 1, 1, c.hidden, c.activation, device=dev)
         for m, seed in enumerate(seeds):
             torch.manual_seed(seed)
             self.net.load_member(m, models.policy_network(self.architecture))
             if self.algorithm == "ddpg":
                 self.critic.load_member(m, models.critic_network(N_OBS, 1, c.hidden, c.activation))
+                if "critic2" in self.nets:  # drawn after the others, which stay a plain DDPG's
+                    self.nets["critic2"].load_member(m, models.critic_network(N_OBS, 1, c.hidden, c.activation))
         self.targets = {k: net.copy() for k, net in self.nets.items()}
         if self.algorithm == "dqn":
             self.optimisers = {"q": Adam(self.net, c.lr)}
         else:
-            self.optimisers = {"actor": Adam(self.net, c.actor_lr), "critic": Adam(self.critic, c.critic_lr)}
+            self.optimisers = {"actor": Adam(self.net, c.actor_lr),
+                               **{k: Adam(self.nets[k], c.critic_lr) for k in self.nets if k != "actor"}}
+        self.updates = 0  # gradient steps taken (TD3's delayed actor steps every model.policy_delay-th)
         fields = {"observation": N_OBS, "next_observation": N_OBS, "action": 1, "reward": 1, "terminated": 1}
         self.replay = StackedReplay(M, c.buffer_size, fields, dev, uneven=uneven)
 
@@ -573,14 +611,22 @@ class StackedLearner:
         batch = self.replay.sample(c.batch_size, generator)
         batch["features"] = self.policy_input(batch["observation"])
         batch["next_features"] = self.policy_input(batch["next_observation"])
+        actor_step = True
         if self.algorithm == "dqn":
             out = dqn_update(self.net, self.targets["q"], batch, c, weight)
         else:
-            out = ddpg_update(self.net, self.critic, self.targets["actor"], self.targets["critic"], batch, c, weight)
+            actor_step = self.updates % getattr(c, "policy_delay", 1) == 0
+            out = ddpg_update(self.net, self.critic, self.targets["actor"], self.targets["critic"], batch, c, weight,
+                              critic2=self.nets.get("critic2"), critic2_target=self.targets.get("critic2"),
+                              generator=generator, actor_step=actor_step)
+        self.updates += 1
         for k, o in self.optimisers.items():
+            if k == "actor" and not actor_step:
+                continue  # TD3's delayed actor: no gradient this step
             clip_per_member(self.nets[k], c.max_grad_norm)
             o.step(rows)
-            soft_update(self.targets[k], self.nets[k], c.tau, rows)
+            if actor_step:  # TD3 moves the targets with the actor (every step without a delay)
+                soft_update(self.targets[k], self.nets[k], c.tau, rows)
         return out
 
     def keep(self, idx: torch.Tensor) -> None:
@@ -606,7 +652,7 @@ class StackedLearner:
         return {"nets": {k: n.state_dict() for k, n in self.nets.items()},
                 "targets": {k: n.state_dict() for k, n in self.targets.items()},
                 "optimisers": {k: o.state_dict() for k, o in self.optimisers.items()},
-                "replay": self.replay.state_dict()}
+                "replay": self.replay.state_dict(), "updates": self.updates}
 
     def load_state_dict(self, state: dict) -> None:
         for k, n in self.nets.items():
@@ -614,6 +660,7 @@ class StackedLearner:
             self.targets[k].load_state_dict(state["targets"][k])
             self.optimisers[k].load_state_dict(state["optimisers"][k])
         self.replay.load_state_dict(state["replay"])
+        self.updates = state.get("updates", 0)
 
 
 def compatible(cfgs) -> None:
@@ -703,6 +750,7 @@ class Population:
         self.obs = None  # the observation each member's next action reads
         self._losses = None  # the last update's, per member (for the log rows)
         self.final: dict[int, dict] = {}  # the finished members' final policy networks
+        self.best: dict[int, dict] = {}  # budget.select_best: each member's best evaluated policy so far
         self.slots = list(range(M))  # the member in each slot of the stacked tensors (see _compact)
 
     def _prepare(self) -> dict | None:
@@ -744,6 +792,7 @@ class Population:
             "active": list(self.active),
             "slots": list(self.slots),
             "final": {str(m): sd for m, sd in self.final.items()},
+            "best": {str(m): b for m, b in self.best.items()},
             "frames": self.frames,
             "updates": self.updates,
             "update_credit": self.update_credit,
@@ -759,6 +808,8 @@ class Population:
             p.load_state_dict(s)
         self.active = list(saved["active"])
         self.final = {int(m): {k: v.cpu() for k, v in sd.items()} for m, sd in saved["final"].items()}
+        self.best = {int(m): {**b, "state_dict": {k: v.cpu() for k, v in b["state_dict"].items()}}
+                     for m, b in saved.get("best", {}).items()}
         self.updates = saved["updates"]
         self.frames, self.update_credit, self.wall_seconds = saved["frames"], saved["update_credit"], saved["wall_seconds"]
         for k, g in self.gen.items():
@@ -803,6 +854,21 @@ class Population:
         else:
             net = self.sheep.export(self.slots.index(m))
         return LearnedSheep(net.eval(), self.sheep.architecture, self.params[m])
+
+    def _final_policy(self, m: int) -> dict:
+        """Member ``m``'s final policy network (a state dict) once it has finished: its
+        last one, or with ``budget.select_best`` its best evaluated one."""
+        if m in self.best:
+            return self.best[m]["state_dict"]
+        return self.member_policy(m).network.state_dict()
+
+    def selected(self, m: int) -> dict | None:
+        """With ``budget.select_best``, which evaluation member ``m``'s final policy is:
+        ``{"episodes", "validation_escape_rate", "validation_episodes"}``."""
+        if m not in self.best:
+            return None
+        return {"episodes": self.best[m]["episodes"], "validation_escape_rate": self.best[m]["escape_rate"],
+                "validation_episodes": self.cfgs[m].budget.periodic_eval_episodes}
 
     def _save_member(self, m: int) -> None:
         """Member ``m``'s checkpoint: its policy, game, config and progress (a finished run's)."""
@@ -878,8 +944,13 @@ class Population:
         p.frames, p.updates = self.frames, self.updates
         budget = cfg.budget
         if crossed(before, p.episodes, budget.eval_every):
-            p.add_evaluation(evaluation.evaluate(self.member_policy(m), ScriptedDog(self.params[m]), self.params[m],
-                                                 budget.periodic_eval_episodes, cfg.eval_seed), self.loggers[m])
+            policy = self.member_policy(m)
+            row = p.add_evaluation(evaluation.evaluate(policy, ScriptedDog(self.params[m]), self.params[m],
+                                                       budget.periodic_eval_episodes, validation_seed(cfg.eval_seed)),
+                                   self.loggers[m])
+            if budget.get("select_best") and (m not in self.best or row["escape_rate"] > self.best[m]["escape_rate"]):
+                self.best[m] = {"episodes": p.episodes, "escape_rate": row["escape_rate"],
+                                "state_dict": {k: v.clone() for k, v in policy.network.state_dict().items()}}
         if crossed(before, p.episodes, budget.log_every):
             p.history["train"].append({"episodes": p.episodes, "escape_rate": p.recent_escape_rate})
             scalars = {"train/escape_rate": p.recent_escape_rate, "train/frames": p.frames, "train/updates": p.updates}
@@ -916,7 +987,7 @@ class Population:
                         if self._finish_episode(m, outcome):
                             self.progress[m].finished = True
                             self.active[m] = False
-                            self.final[m] = self.member_policy(m).network.state_dict()
+                            self.final[m] = self._final_policy(m)
                             self._save_member(m)
                     finished = sum(not self.active[m] for m in self.slots)
                     if finished and any(self.active) and finished >= len(self.slots) / 4:
@@ -947,6 +1018,7 @@ class Population:
         return write_sheep_results(
             self.run_dirs[m], cfg, self.plain[m], params, p, graded, self.loggers[m], start,
             population={"members": self.M, "wall_seconds": self.wall_seconds, "frames": self.frames},
+            selected=self.selected(m),
             checkpoint_sha256=_sha256(os.path.join(self.run_dirs[m], CHECKPOINT)))
 
     def run(self) -> list[dict]:

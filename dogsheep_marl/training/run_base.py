@@ -14,8 +14,9 @@ share, from here:
   escape rate, the evaluation and training histories; saved in checkpoints) and
   :func:`crossed`, the test that decides every periodic action (evaluation, log
   row, checkpoint) in episodes, the paper's unit;
-* **the periodic evaluation**: :meth:`Progress.add_evaluation`, the canonical
-  evaluation's row in the history and the logs;
+* **the periodic evaluation**: :func:`validation_seed` (its starts, never the final
+  grade's) and :meth:`Progress.add_evaluation`, the canonical evaluation's row in
+  the history and the logs;
 * **the progress bar** (:func:`progress_bar`) and **the logs**
   (:func:`make_logger`, :func:`restore_logger`, :func:`log_scalars`);
 * **the seeds**: :func:`derive_seed`, :func:`seed_everything`, :func:`rng_state`;
@@ -64,6 +65,14 @@ RECENT = 100  # training episodes in the progress bar's escape rate
 def derive_seed(seed: int, stream: str) -> int:
     """A seed for one random stream of a run, independent of the others."""
     return int(np.random.SeedSequence([seed, zlib.crc32(stream.encode())]).generate_state(1)[0])
+
+
+def validation_seed(eval_seed: int) -> int:
+    """The seed of the periodic evaluations' starts: derived from ``eval_seed`` so
+    that they are never the final grade's (:func:`dogsheep_marl.evaluation.start_states`
+    of ``eval_seed``). A policy selected on them (``budget.select_best``) is then
+    graded on starts it was not chosen on."""
+    return derive_seed(eval_seed, "validation")
 
 
 def seed_everything(seed: int) -> None:

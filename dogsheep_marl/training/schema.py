@@ -88,6 +88,11 @@ class DDPGModelSchema(ModelSchema):
     sigma_end: float = MISSING
     noise_annealing_episodes: int = MISSING
     preactivation_penalty: float = 0.0  # λ of λ·z² on the actor's pre-tanh output (optional; 0: none)
+    # TD3's fixes (optional; the population trainer's): twin critics, target policy smoothing, delayed actor
+    twin_critics: bool = False
+    target_noise: float = 0.0
+    target_noise_clip: float = 0.5
+    policy_delay: int = 1
 
 
 @dataclass
@@ -106,6 +111,7 @@ class BudgetSchema:
     checkpoint_every: int = MISSING
     log_every: int = MISSING
     resolution_error: bool = MISSING
+    select_best: bool = False  # the final policy is the best periodic evaluation's (optional; population trainer)
 
 
 @dataclass

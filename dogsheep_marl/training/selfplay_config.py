@@ -24,7 +24,10 @@ from omegaconf import DictConfig, OmegaConf
 
 from ..errors import ConfigError
 from ..params import GameParams
-from .config import _check_choice, _check_int, _check_real, _fail, check_learner_config, plain_config, resolve_config
+from .config import (
+    _check_choice, _check_int, _check_real, _fail, check_collector_learner, check_learner_config, plain_config,
+    resolve_config,
+)
 from .models import OBSERVATION_FEATURES
 from .schema import DOG_MODEL_SCHEMAS, SelfPlaySchema, check_schema, keys
 
@@ -76,6 +79,8 @@ def resolve_selfplay_config(cfg) -> tuple[DictConfig, GameParams]:
     dog_model, selfplay = plain.pop("dog_model"), plain.pop("selfplay")
     if "init" in plain:
         _fail("init", plain["init"], "is not a self-play key: use selfplay.sheep_init (and selfplay.dog_init)")
+    if isinstance(plain.get("budget"), Mapping) and plain["budget"].get("select_best"):
+        _fail("budget.select_best", True, "is for a sheep trained against a fixed dog; self-play keeps both last policies")
     training, params = resolve_config(plain)
     if training.resume:
         _fail("resume", True, "self-play runs do not resume; use overwrite=true or another run_dir")
@@ -83,6 +88,8 @@ def resolve_selfplay_config(cfg) -> tuple[DictConfig, GameParams]:
         _fail("collector.kind", training.collector.kind,
               "self-play needs 'single' (it swaps opponents in-process); use env.backend=batched for parallel games")
     _check_dog_model(dog_model, params)
+    if (training.get("trainer") or "collector") == "collector":
+        check_collector_learner(dog_model, "dog_model")
     _check_selfplay(selfplay)
     resolved = OmegaConf.create({**OmegaConf.to_container(training), "dog_model": dog_model, "selfplay": selfplay})
     OmegaConf.set_readonly(resolved, True)
