@@ -137,12 +137,10 @@ def test_the_self_play_sections_are_checked_by_their_schemas():
         resolve_selfplay_config(changed(sp, "dog_model.observation", delete=True))
 
 
-def test_select_best_is_the_population_trainers_and_needs_evaluations():
+def test_select_best_is_ddpgs_default_and_needs_evaluations():
     ddpg = composed("ddpg")
     assert ddpg["budget"]["select_best"] is True and ddpg["trainer"] == "population"
     assert resolve_config(ddpg)[0].budget.select_best
-    with pytest.raises(ConfigError, match=r"budget\.select_best=True: is the population trainer's"):
-        resolve_config(changed(ddpg, "trainer", "collector"))
     with pytest.raises(ConfigError, match=r"budget\.select_best=True: needs periodic evaluations"):
         resolve_config(changed(ddpg, "budget.eval_every", 0))
     with pytest.raises(ConfigError, match=r"invalid config budget\.select_best='yes': must be true or false"):

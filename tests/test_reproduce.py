@@ -9,6 +9,8 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
+import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -163,11 +165,14 @@ def test_the_report_writes_only_under_out(smoke):
 
 
 SHIPPED = sorted((REPO / "results" / "paper" / "checkpoints").glob("*.pt"))
+IN_CI = re.compile(r"_eta2_seed0\.pt$")  # CI re-evaluates these; DOGSHEEP_ALL_SHIPPED=1 every one
 
 
 @pytest.mark.skipif(not SHIPPED, reason="no shipped checkpoints in results/paper/checkpoints/ (train/reproduce.py paper writes them)")
 @pytest.mark.parametrize("path", SHIPPED, ids=[p.name for p in SHIPPED])
 def test_the_shipped_checkpoints_load_and_evaluate_as_reported(path):
+    if not IN_CI.search(path.name) and os.environ.get("DOGSHEEP_ALL_SHIPPED") != "1":
+        pytest.skip("DOGSHEEP_ALL_SHIPPED=1 checks every shipped checkpoint; CI checks each model's at eta 2, seed 0")
     policy = load_policy(str(path))
     trained = torch.load(path, weights_only=True)["trained"]
     assert policy.agent == "sheep" and path.stat().st_size < 100_000

@@ -33,6 +33,7 @@ from dogsheep_marl.training import (
 )
 from dogsheep_marl.atomic import atomic_write
 from dogsheep_marl.training.checkpoint import read_checkpoint, save_checkpoint
+from dogsheep_marl.training.run_base import validation_seed
 
 torch.set_num_threads(1)
 CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
@@ -70,7 +71,7 @@ def test_each_paper_model_has_a_config_with_the_papers_defaults(model):
     assert params.timeout_reward == PAPER_MODELS[model]["timeout_reward"]
     assert params == GameParams(sheep_action=params.sheep_action, timeout_reward=params.timeout_reward)
     # The paper gives DQN's discount (0.95, for Algorithm 1); DDPG's is this project's choice (docs/training.md).
-    assert (cfg.model.gamma, cfg.model.buffer_size, len(cfg.model.hidden)) == (0.95 if primary == "dqn" else 0.99, 10_000, 2)
+    assert (cfg.model.gamma, cfg.model.buffer_size, len(cfg.model.hidden)) == (0.95 if primary == "dqn" else 0.999, 10_000, 2)
     assert (cfg.budget.train_episodes, cfg.budget.eval_episodes) == (1500, 10_000)  # the paper's 500 are its first
     if primary == "dqn":
         assert (cfg.model.eps_init, cfg.model.eps_end) == (0.9, 0.01)
@@ -144,6 +145,19 @@ def test_a_tiny_dqn_run_learns_to_beat_the_random_sheep_and_its_untrained_self(t
     assert results["grade"]["baselines"]["random"] == random_rate
     assert trained > random_rate + 0.1
     assert trained > before + 0.05
+
+
+def test_select_best_keeps_the_best_validation_policy_in_the_collector_trainer_too(tmp_path):
+    results = train(tiny(tmp_path, "dqn", "+budget.select_best=true", "budget.eval_every=5"))
+    curve = results["learning_curve"]["eval"]
+    best = max(e["escape_rate"] for e in curve)
+    first = next(e["episodes"] for e in curve if e["escape_rate"] == best)
+    assert results["selected"] == {"episodes": first, "validation_escape_rate": best, "validation_episodes": 50}
+    policy = load_policy(str(tmp_path / "checkpoint.pt"))
+    again = evaluation.evaluate(policy, ScriptedDog(policy.params), policy.params, 50, validation_seed(0))
+    assert again["escape_rate"] == best
+    assert evaluation.evaluate(policy, ScriptedDog(policy.params), policy.params, 100, 0)["escape_rate"] == \
+        results["grade"]["escape_rate"]
 
 
 def test_results_json_holds_the_graded_result_and_its_provenance(tmp_path):

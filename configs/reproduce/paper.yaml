@@ -21,6 +21,6 @@ evaluation:
   large_episodes: 100000     # the second, large evaluation of every run and baseline
   seed: 0                    # its start states (the protocol's; 500 is a prefix of them)
 trajectories: 3              # Fig. 7: start states drawn
-ship_checkpoints: true       # strip the seed-0 models into checkpoints/
+ship_checkpoints: true       # strip every run's model (all seeds) into checkpoints/
 n_jobs: 2                    # runs at once (joblib launcher); each uses one core
 launcher: local              # configs/hydra/launcher/: local (joblib) or slurm (submitit)

@@ -19,7 +19,7 @@ from ..training.loop import RESULTS
 
 COLUMNS = (
     "model", "algorithm", "speed_ratio", "seed", "sheep_action", "timeout_reward", "gamma",
-    "train_episodes", "train_frames", "updates", "train_wall_seconds", "wall_seconds",
+    "train_episodes", "train_frames", "updates", "selected_episodes", "train_wall_seconds", "wall_seconds",
     "git_commit", "git_dirty", "training_code", "grade_code",
     "paper_episodes", "paper_escape_rate", "paper_ci_low", "paper_ci_high", "paper_mean_return",
     "episodes", "escape_rate", "escape_ci_low", "escape_ci_high", "mean_return", "truncation_rate", "saturation_rate",
@@ -65,6 +65,8 @@ def run_row(results: dict, run_dir: str, grade: dict) -> dict:
         "gamma": results["config"]["model"]["gamma"],
         "train_episodes": results["train_episodes"], "train_frames": results["train_frames"],
         "updates": results["updates"], "train_wall_seconds": results["train_wall_seconds"],
+        # budget.select_best: the training episode of the evaluation whose policy was kept
+        "selected_episodes": (results.get("selected") or {}).get("episodes"),
         "wall_seconds": results["wall_seconds"], "git_commit": prov.get("git_commit"), "git_dirty": prov.get("git_dirty"),
         # The run's training code, and the code of the grade in this row (the report's own).
         "training_code": (hashes.get("training") or "")[:12] or None, "grade_code": code_hash("grade")[:12],

@@ -4,7 +4,7 @@
 paper's 500 episodes and on the preset's large N, the baselines and oracles on
 the same starts; :mod:`.evaluations`), writes ``runs.csv`` (every run),
 ``table2.csv``, ``fig8.csv``, the figures (:mod:`.figures`) and ``report.md``, and
-copies the seed-0 models into ``<out>/checkpoints/`` when the preset ships them.
+copies every run's model into ``<out>/checkpoints/`` when the preset ships them.
 Runs the preset planned but that did not finish are listed as missing.
 """
 
@@ -397,12 +397,11 @@ def build(preset: dict, runs, out) -> Path:
 
 
 def _ship(rep: Reproduction, out: Path) -> list[str]:
-    """Copy the lowest seed's run of every planned model and speed ratio into
+    """Strip every planned run (each model, speed ratio and seed) into
     ``<out>/checkpoints/`` (the report writes nothing outside ``out``)."""
-    seed0 = min(rep.preset["table"]["seeds"] + rep.preset["improvement"]["seeds"])
     shipped = []
     for model, eta, seed in planned_runs(rep.preset):
-        if seed == seed0 and (model, eta, seed) in rep.by_run:
+        if (model, eta, seed) in rep.by_run:
             name = ship.shipped_name(model, eta, seed)
             folder = run_dir(rep.runs, model, eta, seed)
             ship.strip_checkpoint(folder / CHECKPOINT, out / "checkpoints" / name, collect.load_results(folder / RESULTS),

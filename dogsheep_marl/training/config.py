@@ -298,9 +298,6 @@ def resolve_config(cfg) -> tuple[DictConfig, GameParams]:
         plain["trainer"] = trainer
     if (trainer or "collector") == "collector":
         check_collector_learner(plain["model"], "model")
-    if plain["budget"].get("select_best") and (trainer or "collector") == "collector":
-        _fail("budget.select_best", True, "is the population trainer's (trainer=population); "
-              "the collector trainer keeps its last policy")
     resolved = OmegaConf.create(plain)
     OmegaConf.set_readonly(resolved, True)
     return resolved, params

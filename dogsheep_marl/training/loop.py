@@ -100,6 +100,7 @@ class TrainingRun:
         self.dog_policy = self.dog.module.policy
         self.policy = TensorDictSequential(self.learner.explore_policy, self.dog)
         self.progress = Progress()
+        self.best: dict | None = None  # budget.select_best: the best evaluated policy so far
         self.logger = make_logger(self.cfg.logger.backend, self.run_dir)
         self.collector = self._make_collector()
         if saved is not None:
@@ -148,6 +149,7 @@ class TrainingRun:
             "policy": self.learner.policy_state(),
             "learner": self.learner.state_dict(),
             "progress": self.progress.state_dict(),
+            "best": self.best,
             "rng": rng_state(),
             "env": env_state,
             "logger": None if self.logger is None else self.logger.state_dict(),
@@ -156,6 +158,7 @@ class TrainingRun:
     def _restore(self, saved: dict) -> None:
         self.learner.load_state_dict(saved["learner"])
         self.progress.load_state_dict(saved["progress"])
+        self.best = saved.get("best")
         set_rng_state(saved["rng"])
         if saved["env"] is not None and isinstance(self.collector, Collector):
             restore_game_state(self.env, saved["env"]["game"])
@@ -197,7 +200,10 @@ class TrainingRun:
         for name, value in (losses or {}).items():
             p.losses.setdefault(name, []).append(value)
         if crossed(before, p.episodes, budget.eval_every):
-            p.add_evaluation(self.evaluate_now(budget.periodic_eval_episodes), self.logger)
+            row = p.add_evaluation(self.evaluate_now(budget.periodic_eval_episodes), self.logger)
+            if budget.get("select_best") and (self.best is None or row["escape_rate"] > self.best["escape_rate"]):
+                self.best = {"episodes": p.episodes, "escape_rate": row["escape_rate"],
+                             "state_dict": {k: v.detach().clone() for k, v in self.learner.policy_network.state_dict().items()}}
         if crossed(before, p.episodes, budget.log_every):
             p.history["train"].append({"episodes": p.episodes, "escape_rate": p.recent_escape_rate})
             scalars = {"train/escape_rate": p.recent_escape_rate, "train/frames": p.frames,
@@ -222,6 +228,8 @@ class TrainingRun:
                 done = p.episodes >= budget.train_episodes
                 p.wall_seconds += time.perf_counter() - start
                 start = time.perf_counter()
+                if done and self.best is not None:  # budget.select_best: the final policy is the best evaluated one
+                    self.learner.policy_network.load_state_dict(self.best["state_dict"])
                 if done or crossed(before, p.episodes, budget.checkpoint_every):
                     p.finished = done
                     self._checkpoint()
@@ -242,7 +250,11 @@ class TrainingRun:
         graded = grading.grade(sheep, self.params, self.dog_policy, cfg.budget.eval_episodes, cfg.eval_seed,
                                resolution_error=cfg.budget.resolution_error)
         p.updates = self.learner.updates
-        return write_sheep_results(self.run_dir, cfg, self.plain_cfg, self.params, p, graded, self.logger, start)
+        selected = None if self.best is None else {
+            "episodes": self.best["episodes"], "validation_escape_rate": self.best["escape_rate"],
+            "validation_episodes": cfg.budget.periodic_eval_episodes}
+        return write_sheep_results(self.run_dir, cfg, self.plain_cfg, self.params, p, graded, self.logger, start,
+                                   selected=selected)
 
     def run(self) -> dict:
         """Train (unless the checkpoint is of a finished run) and grade."""
