@@ -9,7 +9,8 @@ processes (one thread each, ``--processes`` at a time), and grades every run on
 
 Prints one row per run: escape rate, fraction of the oracle, the share of starts where
 the greedy actor saturates (``|a| > 0.999``), the share of episodes that time out and
-the training frames; then, per variant, the mean and worst fraction, how many runs
+the training frames, and the escape rate over the robust ceiling (the oracle's escape
+probability counting only starts it escapes by more than 2 distance units); then, per variant, the mean and worst fraction, how many runs
 reach 95%, and the learning curve (each periodic greedy evaluation's escape rate over
 the oracle's escape rate on the graded starts) with the first budget at which each run
 reached 95% of it.
@@ -64,6 +65,7 @@ def train(args) -> list[dict]:
         rows.append({"variant": label, "speed_ratio": r["speed_ratio"], "seed": r["seed"],
                      "escape_rate": g["escape_rate"], "fraction_of_oracle": g["fraction_of_oracle"],
                      "saturation_rate": g["saturation_rate"], "truncation_rate": g["truncation_rate"],
+                     "robust_ceiling_2": g["robust"]["2"]["ceiling"],
                      "train_episodes": r["train_episodes"], "train_frames": r["train_frames"],
                      "curve": curve, "population_seconds": seconds})
     return rows
@@ -84,11 +86,13 @@ def main() -> None:
         jobs = [(label, ovs, args.config, args.etas, args.seeds, args.eval_episodes, root) for label, ovs in variants]
         with multiprocessing.get_context("spawn").Pool(min(args.processes, len(jobs))) as pool:
             rows = [row for part in pool.map(train, jobs) for row in part]
-    print("| variant | η | seed | escape | of the oracle | saturated | timed out | episodes | frames |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| variant | η | seed | escape | of the oracle | of the robust ceiling (margin > 2) | saturated | timed out "
+          "| episodes | frames |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['variant']} | {r['speed_ratio']:g} | {r['seed']} | {r['escape_rate']:.4f} | "
-              f"{r['fraction_of_oracle']:.1%} | {r['saturation_rate']:.1%} | {r['truncation_rate']:.1%} | "
+              f"{r['fraction_of_oracle']:.1%} | {r['escape_rate'] / r['robust_ceiling_2']:.1%} of "
+              f"{r['robust_ceiling_2']:.4f} | {r['saturation_rate']:.1%} | {r['truncation_rate']:.1%} | "
               f"{r['train_episodes']:,} | {r['train_frames']:,} |")
     for label, _ in variants:
         mine = [r for r in rows if r["variant"] == label]

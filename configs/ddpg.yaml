@@ -18,12 +18,6 @@ num_threads: 1    # torch.set_num_threads
 run_dir: runs/${model.name}/eta${env.speed_ratio}/seed${seed}
 resume: false     # continue the checkpoint in run_dir (same config required)
 overwrite: false  # replace the checkpoint and results in run_dir
-budget:
-  # DDPG's policy swings by several points between evaluations and can fall late in
-  # training (docs/training.md): the final policy is the best periodic evaluation's,
-  # on validation starts that are never the final grade's (budget.periodic_eval_episodes
-  # of them). budget.select_best=false keeps the last policy (the paper's protocol).
-  select_best: true
 
 hydra:
   run:

@@ -137,15 +137,16 @@ def test_the_self_play_sections_are_checked_by_their_schemas():
         resolve_selfplay_config(changed(sp, "dog_model.observation", delete=True))
 
 
-def test_select_best_is_ddpgs_default_and_needs_evaluations():
+def test_select_best_is_the_paper_budgets_default_and_checked():
     ddpg = composed("ddpg")
-    assert ddpg["budget"]["select_best"] is True and ddpg["trainer"] == "population"
+    assert ddpg["budget"]["select_best"] is True
     assert resolve_config(ddpg)[0].budget.select_best
     with pytest.raises(ConfigError, match=r"budget\.select_best=True: needs periodic evaluations"):
         resolve_config(changed(ddpg, "budget.eval_every", 0))
     with pytest.raises(ConfigError, match=r"invalid config budget\.select_best='yes': must be true or false"):
         resolve_config(changed(ddpg, "budget.select_best", "yes"))
-    assert "select_best" not in composed("dqn")["budget"]  # optional: absent is the last policy
+    assert composed("dqn")["budget"]["select_best"] is True  # the paper budget's, for every learner
+    assert "select_best" not in composed("dqn", ["budget=smoke"])["budget"]  # optional: absent is the last policy
     sp = composed("selfplay")
     with pytest.raises(ConfigError, match=r"budget\.select_best=True: is for a sheep trained against a fixed dog"):
         resolve_selfplay_config(changed(sp, "budget.select_best", True))

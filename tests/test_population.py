@@ -267,7 +267,7 @@ def test_a_rerun_of_a_finished_population_trains_nothing(trained, capsys):
 
 def test_a_dqn_population_learns(tmp_path):
     """Two members, 150 episodes each: both beat the untrained policy and the random sheep."""
-    extra = ["budget.train_episodes=150", "model.eps_annealing_episodes=100", "budget.eval_every=0",
+    extra = ["budget.train_episodes=150", "model.eps_annealing_episodes=100", "budget.eval_every=0", "budget.select_best=false",
              "budget.eval_episodes=1000", "model.hidden=[32,32]", "model.batch_size=32"]
     cfgs = [member(tmp_path / f"m{s}", "dqn", f"seed={s}", *extra) for s in (0, 1)]
     results = train_population(cfgs, str(tmp_path / "state"))
@@ -294,7 +294,7 @@ def test_a_ddpg_population_trains_and_grades(tmp_path):
 def test_select_best_keeps_the_best_validation_policy(tmp_path):
     """With ``budget.select_best`` the final policy (checkpoint and grade) is the one
     of the best periodic evaluation, and those evaluations' starts are not the grade's."""
-    cfg = member(tmp_path / "a", "dqn", "+budget.select_best=true", "budget.eval_every=10", "env.speed_ratio=3.0")
+    cfg = member(tmp_path / "a", "dqn", "budget.select_best=true", "budget.eval_every=10", "env.speed_ratio=3.0")
     (r,) = train_population([cfg], str(tmp_path / "state"))
     curve = r["learning_curve"]["eval"]
     best = max(e["escape_rate"] for e in curve)
@@ -317,7 +317,7 @@ def test_a_population_stopped_after_a_checkpoint_resumes_exactly(tmp_path, monke
     every member's results and final weights are the unstopped population's
     (with ``budget.select_best``, the best policies so far are in the saved state)."""
     def cfgs(root):
-        extra = ["+budget.select_best=true", "budget.eval_every=5"] if select_best else []
+        extra = ["budget.select_best=true", "budget.eval_every=5"] if select_best else ["budget.select_best=false"]
         return [member(root / "a", "dqn", "seed=0", "env.speed_ratio=3.0", "resume=true", *extra),
                 member(root / "b", "dqn", "seed=1", "resume=true", "budget.train_episodes=25", *extra)]
 

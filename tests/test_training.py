@@ -131,7 +131,7 @@ def test_a_tiny_dqn_run_learns_to_beat_the_random_sheep_and_its_untrained_self(t
     """DQN-A (fixed pi/4 turns) at speed ratio 2: its untrained network acts like
     a constant turn (about 0.6), the random sheep escapes about half the time,
     turning away from the dog about 0.83. 100 episodes must beat both clearly."""
-    overrides = ["model=dqn_a", "budget.train_episodes=100", "budget.eval_episodes=500", "budget.eval_every=0",
+    overrides = ["model=dqn_a", "budget.train_episodes=100", "budget.eval_episodes=500", "budget.eval_every=0", "budget.select_best=false",
                  "budget.checkpoint_every=0", "model.eps_annealing_episodes=60", "model.updates_per_frame=1",
                  "model.lr=3e-3", "model.learning_starts=100", "model.hidden=[32,32]", "model.batch_size=32"]
     run = TrainingRun(tiny(tmp_path, "dqn", *overrides))
@@ -148,7 +148,7 @@ def test_a_tiny_dqn_run_learns_to_beat_the_random_sheep_and_its_untrained_self(t
 
 
 def test_select_best_keeps_the_best_validation_policy_in_the_collector_trainer_too(tmp_path):
-    results = train(tiny(tmp_path, "dqn", "+budget.select_best=true", "budget.eval_every=5"))
+    results = train(tiny(tmp_path, "dqn", "budget.select_best=true", "budget.eval_every=5"))
     curve = results["learning_curve"]["eval"]
     best = max(e["escape_rate"] for e in curve)
     first = next(e["episodes"] for e in curve if e["escape_rate"] == best)

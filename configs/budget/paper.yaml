@@ -6,3 +6,4 @@ periodic_eval_episodes: 2000  # on validation starts, never the final grade's (a
 checkpoint_every: 250       # training episodes between checkpoints (0: only the final one)
 log_every: 10               # training episodes between log rows
 resolution_error: true      # the final grade also solves the oracle at the fine resolution to give the DP's error
+select_best: true          # the final policy is the best periodic evaluation's (validation starts); false: the last (the paper's protocol)
