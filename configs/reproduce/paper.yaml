@@ -20,6 +20,7 @@ training:                    # Hydra overrides of every run, and of each algorit
 evaluation:
   large_episodes: 100000     # the second, large evaluation of every run and baseline
   seed: 0                    # its start states (the protocol's; 500 is a prefix of them)
+  resolution_error: true    # the grades also solve the oracle at the fine resolution (the DP's error)
 trajectories: 3              # Fig. 7: start states drawn
 ship_checkpoints: true       # strip every run's model (all seeds) into checkpoints/
 n_jobs: 2                    # runs at once (joblib launcher); each uses one core

@@ -20,6 +20,7 @@ training:
 evaluation:
   large_episodes: 10000
   seed: 0
+  resolution_error: true    # the grades also solve the oracle at the fine resolution (the DP's error)
 trajectories: 3
 ship_checkpoints: false
 n_jobs: 2

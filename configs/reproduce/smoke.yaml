@@ -20,6 +20,7 @@ training:
 evaluation:
   large_episodes: 200
   seed: 0
+  resolution_error: false    # no fine-resolution solve of the DP's error (the check stays quick)
 trajectories: 2
 ship_checkpoints: false
 n_jobs: 1

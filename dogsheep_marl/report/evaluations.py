@@ -55,7 +55,7 @@ def _key(**fields) -> dict:
     return {**fields, "protocol": evaluation.PROTOCOL_VERSION, "grade_code": code_hash("grade"), "reward": "paper"}
 
 
-def grade_run(run_dir, n_episodes: int, seed: int) -> dict:
+def grade_run(run_dir, n_episodes: int, seed: int, resolution_error: bool = True) -> dict:
     """A run's trained sheep (its ``checkpoint.pt``) graded on ``n_episodes``
     protocol starts under the paper's reward; cached in ``<run_dir>/grade_n<N>_seed<seed>.json``.
     A run whose own final grade (``results.json``) is this very grade (the same
@@ -64,14 +64,15 @@ def grade_run(run_dir, n_episodes: int, seed: int) -> dict:
     run_dir = Path(run_dir)
     ckpt = run_dir / CHECKPOINT
     sha = hashlib.sha256(ckpt.read_bytes()).hexdigest()
-    key = _key(checkpoint_sha256=sha, episodes=n_episodes, seed=seed)
+    key = _key(checkpoint_sha256=sha, episodes=n_episodes, seed=seed, **({} if resolution_error else {"resolution_error": False}))
 
     def compute():
         own = _own_grade(run_dir, sha, n_episodes, seed)
         if own is not None:
             return own
         sheep = load_policy(str(ckpt))
-        return grading.grade(sheep, sheep.params.replace(timeout_reward=True), None, n_episodes, seed)
+        return grading.grade(sheep, sheep.params.replace(timeout_reward=True), None, n_episodes, seed,
+                             resolution_error=resolution_error)
 
     return _cached(run_dir / f"grade_n{n_episodes}_seed{seed}.json", key, compute)
 
@@ -106,13 +107,16 @@ def reference_policy(name: str, speed_ratio: float):
     raise ValueError(f"unknown reference sheep {name!r}; known: {list(REFERENCES)}")
 
 
-def grade_reference(name: str, speed_ratio: float, n_episodes: int, seed: int, cache_dir) -> dict:
-    """A reference sheep graded on ``n_episodes`` protocol starts. Cached in ``cache_dir``."""
-    key = _key(sheep=name, speed_ratio=float(speed_ratio), episodes=n_episodes, seed=seed)
+def grade_reference(name: str, speed_ratio: float, n_episodes: int, seed: int, cache_dir,
+                    resolution_error: bool = True) -> dict:
+    """A reference sheep graded on ``n_episodes`` protocol starts. Cached in ``cache_dir``.
+    ``resolution_error=False`` skips the fine-resolution solve that measures the DP's error."""
+    key = _key(sheep=name, speed_ratio=float(speed_ratio), episodes=n_episodes, seed=seed,
+               **({} if resolution_error else {"resolution_error": False}))
 
     def compute():
         sheep, params = reference_policy(name, speed_ratio)
-        return grading.grade(sheep, params, None, n_episodes, seed)
+        return grading.grade(sheep, params, None, n_episodes, seed, resolution_error=resolution_error)
 
     path = Path(cache_dir) / f"{name}_eta{float(speed_ratio)!r}_n{n_episodes}_seed{seed}.json"
     return _cached(path, key, compute)

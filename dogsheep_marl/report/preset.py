@@ -30,7 +30,7 @@ KEYS = {
     "table": ("speed_ratio", "models", "seeds"),
     "improvement": ("speed_ratios", "models", "seeds"),
     "training": ("common", "dqn", "ddpg"),
-    "evaluation": ("large_episodes", "seed"),
+    "evaluation": ("large_episodes", "seed", "resolution_error"),
 }
 
 
@@ -109,6 +109,8 @@ def check(preset: dict) -> dict:
     if not _is_int(ev["large_episodes"], 1):
         _fail("evaluation.large_episodes", ev["large_episodes"], "must be an integer >= 1")
     _check_seed("evaluation.seed", ev["seed"])
+    if not isinstance(ev["resolution_error"], bool):
+        _fail("evaluation.resolution_error", ev["resolution_error"], "must be true or false")
     if not _is_int(preset["trajectories"], 1):
         _fail("trajectories", preset["trajectories"], "must be an integer >= 1")
     if not isinstance(preset["ship_checkpoints"], bool):

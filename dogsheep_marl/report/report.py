@@ -65,11 +65,12 @@ class Reproduction:
     def __init__(self, preset: dict, runs):
         self.preset, self.runs = preset, Path(runs)
         self.large, self.seed = preset["evaluation"]["large_episodes"], preset["evaluation"]["seed"]
+        self.resolution_error = preset["evaluation"]["resolution_error"]
         self.reference_dir = self.runs / "references"
         self.rows, self.gammas = [], {}
         for path in collect.result_files(self.runs):
             results = collect.load_results(path)
-            grade = grade_run(path.parent, self.large, self.seed)
+            grade = grade_run(path.parent, self.large, self.seed, self.resolution_error)
             self.rows.append(collect.run_row(results, path.parent.relative_to(self.runs).as_posix(), grade))
             self.gammas.setdefault(MODEL_LABELS[results["model"]], set()).add(results["config"]["model"]["gamma"])
         self.by_run = {(r["model"], float(r["speed_ratio"]), int(r["seed"])): r for r in self.rows}
@@ -78,7 +79,7 @@ class Reproduction:
         self.codes = sorted({str(r["training_code"]) for r in self.rows})  # the grades are all this report's
 
     def reference(self, name: str, speed_ratio: float) -> dict:
-        return grade_reference(name, speed_ratio, self.large, self.seed, self.reference_dir)
+        return grade_reference(name, speed_ratio, self.large, self.seed, self.reference_dir, self.resolution_error)
 
     def model_rows(self, model: str, speed_ratio: float, seeds) -> list[dict]:
         return [self.by_run[(model, speed_ratio, s)] for s in seeds if (model, speed_ratio, s) in self.by_run]
