@@ -178,8 +178,8 @@ def test_alternating_phases_really_freeze_the_frozen_side(tmp_path, monkeypatch)
 def training_config(run_dir, *extra):
     """A tiny scripted-dog training in the tiny self-play's game."""
     return config("dqn", [f"run_dir={run_dir}", *QUIET, *GAME, "env.dog_action=discrete", "model.hidden=[32,32]",
-                          "budget.train_episodes=10", "budget.eval_every=0", "budget.checkpoint_every=0",
-                          "budget.eval_episodes=50", "model.learning_starts=50", "model.updates_per_frame=0.2", *extra])
+                          "budget.train_episodes=10", "budget.eval_every=0", "budget.select_best=false",
+                          "budget.checkpoint_every=0", "budget.eval_episodes=50", "model.learning_starts=50", "model.updates_per_frame=0.2", *extra])
 
 
 def test_the_dog_checkpoint_is_the_dog_of_the_scripted_dog_training_and_of_the_evaluation(tiny_run, tmp_path):
