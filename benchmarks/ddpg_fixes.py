@@ -22,6 +22,7 @@ Run: ``python benchmarks/ddpg_fixes.py [--etas 3.5 4] [--seeds 0 1 2 3 4]
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import multiprocessing
 import tempfile
@@ -80,9 +81,11 @@ def main() -> None:
     parser.add_argument("--eval-episodes", type=int, default=10_000)
     parser.add_argument("--processes", type=int, default=2)
     parser.add_argument("--json", help="also write the rows here")
+    parser.add_argument("--keep", help="train the runs here (<keep>/<variant>/eta<η>/seed<seed>) and keep them; "
+                                       "default: a temporary folder")
     args = parser.parse_args()
     variants = [parse_variant(v) for v in args.variants]
-    with tempfile.TemporaryDirectory() as root:
+    with (contextlib.nullcontext(str(Path(args.keep).resolve())) if args.keep else tempfile.TemporaryDirectory()) as root:
         jobs = [(label, ovs, args.config, args.etas, args.seeds, args.eval_episodes, root) for label, ovs in variants]
         with multiprocessing.get_context("spawn").Pool(min(args.processes, len(jobs))) as pool:
             rows = [row for part in pool.map(train, jobs) for row in part]

@@ -164,8 +164,9 @@ def test_the_report_writes_only_under_out(smoke):
     assert {"report.md", "runs.csv", "table2.csv", "fig8.csv", "fixed_angles.csv", "claims.json"} <= written
 
 
-SHIPPED = sorted((REPO / "results" / "paper" / "checkpoints").glob("*.pt"))
-IN_CI = re.compile(r"_eta2_seed0\.pt$")  # CI re-evaluates these; DOGSHEEP_ALL_SHIPPED=1 every one
+SHIPPED = sorted((REPO / "results" / "paper" / "checkpoints").glob("*.pt")) + \
+    sorted((REPO / "results" / "eta4.5" / "checkpoints").glob("*.pt"))  # docs/training.md: DDPG at eta 4.5
+IN_CI = re.compile(r"_eta(2|4\.5)_seed0\.pt$")  # CI re-evaluates these; DOGSHEEP_ALL_SHIPPED=1 every one
 
 
 @pytest.mark.skipif(not SHIPPED, reason="no shipped checkpoints in results/paper/checkpoints/ (train/reproduce.py paper writes them)")
