@@ -32,6 +32,10 @@ from pathlib import Path
 import torch
 
 
+def _share(value) -> str:
+    return "—" if value is None else f"{value:.1%}"  # DQN has no saturation share
+
+
 def parse_variant(text: str) -> tuple[str, list[str]]:
     if ":" not in text:
         raise SystemExit(f"--variants: {text!r} is not LABEL:OVERRIDE;OVERRIDE (use 'base:' for the defaults)")
@@ -95,7 +99,7 @@ def main() -> None:
     for r in rows:
         print(f"| {r['variant']} | {r['speed_ratio']:g} | {r['seed']} | {r['escape_rate']:.4f} | "
               f"{r['fraction_of_oracle']:.1%} | {r['escape_rate'] / r['robust_ceiling_2']:.1%} of "
-              f"{r['robust_ceiling_2']:.4f} | {r['saturation_rate']:.1%} | {r['truncation_rate']:.1%} | "
+              f"{r['robust_ceiling_2']:.4f} | {_share(r['saturation_rate'])} | {r['truncation_rate']:.1%} | "
               f"{r['train_episodes']:,} | {r['train_frames']:,} |")
     for label, _ in variants:
         mine = [r for r in rows if r["variant"] == label]
