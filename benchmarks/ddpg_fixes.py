@@ -72,8 +72,41 @@ def train(args) -> list[dict]:
                      "saturation_rate": g["saturation_rate"], "truncation_rate": g["truncation_rate"],
                      "robust_ceiling_2": g["robust"]["2"]["ceiling"],
                      "train_episodes": r["train_episodes"], "train_frames": r["train_frames"],
-                     "curve": curve, "population_seconds": seconds})
+                     "curve": curve, "population_seconds": seconds,
+                     "run_dir": f"{root}/{label}/eta{r['speed_ratio']}/seed{r['seed']}"})
     return rows
+
+
+def ship_runs(rows: list[dict], out: Path) -> None:
+    """Strip every run into ``<out>/checkpoints/`` (``dogsheep_marl.report.ship``) and
+    write ``<out>/runs.csv``: each run's grade, robust ceiling, budget and kept episode."""
+    import csv
+
+    from dogsheep_marl.report import ship
+
+    (out / "checkpoints").mkdir(parents=True, exist_ok=True)
+    table = []
+    for r in rows:
+        folder = Path(r["run_dir"])
+        results = json.loads((folder / "results.json").read_text())
+        name = ship.shipped_name(results["model"], r["speed_ratio"], r["seed"])
+        ship.strip_checkpoint(folder / "checkpoint.pt", out / "checkpoints" / name, results,
+                              f"{results['model']}/eta{r['speed_ratio']}/seed{r['seed']}")
+        g, prov = results["grade"], results["provenance"]
+        table.append({
+            "model": results["model"], "speed_ratio": r["speed_ratio"], "seed": r["seed"],
+            "train_episodes": results["train_episodes"], "train_frames": results["train_frames"],
+            "selected_episodes": (results.get("selected") or {}).get("episodes"), "episodes": g["episodes"],
+            "escape_rate": g["escape_rate"], "oracle_escape_rate": g["oracle_escape_rate"],
+            "fraction_of_oracle": g["fraction_of_oracle"], "robust_ceiling_2": g["robust"]["2"]["ceiling"],
+            "fraction_of_robust_ceiling_2": g["escape_rate"] / g["robust"]["2"]["ceiling"],
+            "truncation_rate": g["truncation_rate"], "saturation_rate": g["saturation_rate"],
+            "git_commit": prov["git_commit"], "training_code": prov["code_hash"]["training"][:12],
+            "checkpoint": f"checkpoints/{name}"})
+    with open(out / "runs.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(table[0]))
+        writer.writeheader()
+        writer.writerows(table)
 
 
 def main() -> None:
@@ -86,13 +119,16 @@ def main() -> None:
     parser.add_argument("--processes", type=int, default=2)
     parser.add_argument("--json", help="also write the rows here")
     parser.add_argument("--keep", help="train the runs here (<keep>/<variant>/eta<η>/seed<seed>) and keep them; "
-                                       "default: a temporary folder")
+                                       "default: a temporary folder. A finished run there is not trained again")
+    parser.add_argument("--ship", help="strip every run into <ship>/checkpoints/ and write <ship>/runs.csv")
     args = parser.parse_args()
     variants = [parse_variant(v) for v in args.variants]
     with (contextlib.nullcontext(str(Path(args.keep).resolve())) if args.keep else tempfile.TemporaryDirectory()) as root:
         jobs = [(label, ovs, args.config, args.etas, args.seeds, args.eval_episodes, root) for label, ovs in variants]
         with multiprocessing.get_context("spawn").Pool(min(args.processes, len(jobs))) as pool:
             rows = [row for part in pool.map(train, jobs) for row in part]
+        if args.ship:
+            ship_runs(rows, Path(args.ship))
     print("| variant | η | seed | escape | of the oracle | of the robust ceiling (margin > 2) | saturated | timed out "
           "| episodes | frames |")
     print("|---|---|---|---|---|---|---|---|---|---|")
