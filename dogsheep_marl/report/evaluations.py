@@ -51,8 +51,11 @@ def _cached(path: Path, key: dict, compute) -> dict:
     return result
 
 
-def _key(**fields) -> dict:
-    return {**fields, "protocol": evaluation.PROTOCOL_VERSION, "grade_code": code_hash("grade"), "reward": "paper"}
+def _key(resolution_error: bool = True, **fields) -> dict:
+    """A cached grade's key; a grade without the DP's resolution error says so (one with
+    it keeps the key it had before the choice existed)."""
+    extra = {} if resolution_error else {"resolution_error": False}
+    return {**fields, **extra, "protocol": evaluation.PROTOCOL_VERSION, "grade_code": code_hash("grade"), "reward": "paper"}
 
 
 def grade_run(run_dir, n_episodes: int, seed: int, resolution_error: bool = True) -> dict:
@@ -64,7 +67,7 @@ def grade_run(run_dir, n_episodes: int, seed: int, resolution_error: bool = True
     run_dir = Path(run_dir)
     ckpt = run_dir / CHECKPOINT
     sha = hashlib.sha256(ckpt.read_bytes()).hexdigest()
-    key = _key(checkpoint_sha256=sha, episodes=n_episodes, seed=seed, **({} if resolution_error else {"resolution_error": False}))
+    key = _key(resolution_error, checkpoint_sha256=sha, episodes=n_episodes, seed=seed)
 
     def compute():
         own = _own_grade(run_dir, sha, n_episodes, seed)
@@ -111,8 +114,7 @@ def grade_reference(name: str, speed_ratio: float, n_episodes: int, seed: int, c
                     resolution_error: bool = True) -> dict:
     """A reference sheep graded on ``n_episodes`` protocol starts. Cached in ``cache_dir``.
     ``resolution_error=False`` skips the fine-resolution solve that measures the DP's error."""
-    key = _key(sheep=name, speed_ratio=float(speed_ratio), episodes=n_episodes, seed=seed,
-               **({} if resolution_error else {"resolution_error": False}))
+    key = _key(resolution_error, sheep=name, speed_ratio=float(speed_ratio), episodes=n_episodes, seed=seed)
 
     def compute():
         sheep, params = reference_policy(name, speed_ratio)
