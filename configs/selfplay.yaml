@@ -28,6 +28,7 @@ selfplay:
   dog_init: null              # a checkpoint the dog's learner starts from (e.g. another run's dog.pt)
   sheep_init: null            # a checkpoint the sheep's learner starts from (e.g. train/dqn.py's checkpoint.pt)
   best_response_episodes: 1500  # a dog reading more than (rs, dtheta) is graded against a sheep trained this long
+  sheep_selection: least_exploitable  # last: the final sheep; least_exploitable: the graded sheep that keeps most against its best dog (docs/game_value.md)
 
 seed: 0
 eval_seed: 0

@@ -397,6 +397,19 @@ def grade_dog(dog, params: GameParams, n_episodes: int, seed: int) -> dict:
     return {"against_named_sheep": named, "best_response": best}
 
 
+def worst_case(sheep, params: GameParams, n_episodes: int, seed: int) -> dict:
+    """A sheep's exploitability: its escape rate on the protocol's starts against
+    the best dog that knows its rule (:func:`~dogsheep_marl.analysis.oracle.solve_dog_response`,
+    the dog's DP best response to this sheep, played against the real sheep;
+    ``escape_rate`` and its 95% interval), and what the DP predicts
+    (``escape_probability``: the sheep as the DP sees it, time features frozen).
+    Solved once and not cached."""
+    dog = oracle_module.solve_dog_response(params, sheep)
+    ev = evaluation.evaluate(sheep, dog.dog_policy(), params, n_episodes, seed)
+    return {"method": "dog best response (DP)", "escape_rate": ev["escape_rate"], "ci_low": ev["ci_low"],
+            "ci_high": ev["ci_high"], "escape_probability": float(dog.escape_probability()), "episodes": n_episodes}
+
+
 def conceded(graded_dog: dict) -> float | None:
     """What a graded dog concedes to its best response: the oracle's escape
     probability, or a trained sheep's escape rate."""

@@ -158,7 +158,7 @@ def test_alternating_phases_really_freeze_the_frozen_side(tmp_path, monkeypatch)
     cfg = config("selfplay", [f"run_dir={tmp_path}", *QUIET, *GAME, *SMALL, "selfplay.schedule=alternating",
                               "selfplay.phase_episodes=20", "selfplay.first=sheep", "selfplay.pool_every=10",
                               "selfplay.opponent_every=5", "selfplay.pool_probability=0.5", "budget.train_episodes=40",
-                              "budget.eval_every=0", "budget.checkpoint_every=0",
+                              "budget.eval_every=0", "budget.checkpoint_every=0", "selfplay.sheep_selection=last",
                               "model.learning_starts=20", "dog_model.learning_starts=20"])
     run = SelfPlayRun(cfg)
     run.train()

@@ -171,12 +171,13 @@ def scripted_dog(params: GameParams):
     return lambda rs, dtheta: rules.dog_arc_fraction(scripted_dog_discrete(dtheta, params, NUMPY), params, NUMPY)
 
 
-def dog_from_policy(policy, params: GameParams, t: float = 0.0, r_birth: float | None = None):
-    """A dog policy (observation batch → action batch) as a function
-    ``(rs, Δθ) -> s``, its time features frozen: step ``t`` and birth radius
-    ``r_birth`` (``None``: the sheep's current radius, as on an episode's first
-    step). The observations are float32, as the environment gives them."""
-    def dog(rs, dtheta):
+def policy_on_states(policy, params: GameParams, t: float = 0.0, r_birth: float | None = None):
+    """A policy (observation batch → action batch) as a function ``(rs, Δθ) ->
+    action`` (float64 numbers of its action space, the states' shape), its time
+    features frozen: step ``t`` and birth radius ``r_birth`` (``None``: the
+    sheep's current radius, as on an episode's first step). The observations
+    are float32, as the environment gives them."""
+    def act(rs, dtheta):
         rs, dtheta = np.broadcast_arrays(np.asarray(rs, np.float64), np.asarray(dtheta, np.float64))
         born = rs if r_birth is None else np.full(rs.shape, float(r_birth))
         clock = np.full(rs.size, float(t))
@@ -184,10 +185,16 @@ def dog_from_policy(policy, params: GameParams, t: float = 0.0, r_birth: float |
         action = policy(obs.astype(np.float32))
         if hasattr(action, "detach"):
             action = action.detach().cpu().numpy()
-        action = np.asarray(action, np.float64).reshape(-1)
-        return rules.dog_arc_fraction(action, params, NUMPY).reshape(rs.shape)
+        return np.asarray(action, np.float64).reshape(rs.shape)
 
-    return dog
+    return act
+
+
+def dog_from_policy(policy, params: GameParams, t: float = 0.0, r_birth: float | None = None):
+    """A dog policy (observation batch → action batch) as a function
+    ``(rs, Δθ) -> s``, its time features frozen (:func:`policy_on_states`)."""
+    act = policy_on_states(policy, params, t, r_birth)
+    return lambda rs, dtheta: rules.dog_arc_fraction(act(rs, dtheta), params, NUMPY)
 
 
 def _dog_on_grid(dog, grid: LayerGrid) -> np.ndarray:
@@ -441,13 +448,13 @@ def _check_states(rs, dtheta, radius: float):
     return rs, dtheta
 
 
-class OracleSolution:
-    """A solved game: margin and steps-to-go tables on a :class:`LayerGrid`,
-    the dog they answer and the action set they choose from."""
+class MarginTables:
+    """A solve's margin and steps-to-go tables on a :class:`LayerGrid`, read
+    between the nodes: what every solution below has in common."""
 
-    def __init__(self, solver: _Solver, resolution: Resolution, dog, key: str):
+    def __init__(self, solver: _Solver, resolution: Resolution):
         self.params, self.grid, self.safety = solver.params, solver.grid, solver.safety
-        self.resolution, self.dog, self.key = resolution, dog, key
+        self.resolution = resolution
         self._solver = solver
 
     @property
@@ -468,7 +475,7 @@ class OracleSolution:
         return self.value(rs, dtheta) > 0.0
 
     def steps_to_go(self, rs, dtheta):
-        """Steps the oracle sheep takes to reach the rim (in the DP's plays,
+        """Steps the sheep takes to reach the rim (in the DP's plays,
         which go on through captures), interpolated."""
         return self._interpolate(self._solver.steps, rs, dtheta)
 
@@ -497,6 +504,15 @@ class OracleSolution:
                 parts.append(self.value(rs, rules.relative_angle(theta_s, theta_d, NUMPY)).ravel())
             memo[(p.sheep_spawn, n)] = np.concatenate(parts)
         return int(np.count_nonzero(memo[(p.sheep_spawn, n)] > margin_above)) / (n * n)
+
+
+class OracleSolution(MarginTables):
+    """A solved game: the margin tables (:class:`MarginTables`), the dog they
+    answer and the action set the oracle sheep chooses from."""
+
+    def __init__(self, solver: _Solver, resolution: Resolution, dog, key: str):
+        super().__init__(solver, resolution)
+        self.dog, self.key = dog, key
 
     def decide(self, rs, dtheta):
         """The oracle's choice at states ``(rs, Δθ)`` (1-d float64 arrays):
@@ -903,3 +919,148 @@ def oracle_escape_rate(params: GameParams, spawn: str | None = None, n: int = 20
     """The oracle's escape probability under ``spawn`` (default
     ``params.sheep_spawn``); ``solve_kwargs`` go to :func:`solve`."""
     return solve(params, **solve_kwargs).escape_probability(spawn, n)
+
+
+# -- the best dog against a given sheep ------------------------------------------------------------
+class _ResponseSolver(_Solver):
+    """The tables of :func:`solve_dog_response`: the sheep's action at every
+    state is the given sheep's, and the dog takes the candidate that leaves it
+    the least margin."""
+
+    def __init__(self, params, grid, resolution, safety, margin, steps, dog_table, sheep):
+        super().__init__(params, grid, resolution, safety, margin, steps)
+        self.dog_table, self.sheep = dog_table, sheep
+        self.scripted = scripted_dog(params)
+        self.candidates = dog_candidates(params, resolution)
+
+    def answer(self, rs, dtheta, actions, lowest_layer: int = 0):
+        """The dog's best answer at states ``(rs, Δθ)`` (1-d) to the sheep's
+        ``actions`` there (numbers of the sheep's action space): its arc
+        fraction ``s``, the margin it leaves (the state's value) and the steps
+        to go. Every candidate ``c`` leaves ``min(gap, m(x'))`` after the
+        sheep's move and its own; the dog takes the smallest, eq. 11's choice
+        unless another leaves less by more than the rounding tolerance (ties
+        to eq. 11, then to the first candidate)."""
+        rows = np.arange(rs.shape[0])
+        scripted = np.broadcast_to(np.asarray(self.scripted(rs, dtheta), np.float64), rs.shape)
+        choices = np.concatenate([scripted[:, None], np.broadcast_to(self.candidates, (rs.shape[0],
+                                                                                       self.candidates.size))], axis=1)
+        _, rs1, theta_s1 = self._move(np.asarray(actions, np.float64)[:, None], rs[:, None], dtheta[:, None])
+        q, steps = self._score(rs1, theta_s1, choices, lowest_layer)
+        best = np.argmin(q, axis=1)
+        pick = np.where(q[rows, best] < q[:, 0] - self.tolerance, best, 0)
+        return choices[rows, pick], q[rows, pick], steps[rows, pick]
+
+    def node_values(self, layer: int, rs, dtheta, dog_table):
+        """A layer's margins and steps to go against the dog's best answer,
+        whose choice at its nodes it writes into ``dog_table``."""
+        dog_table[layer], margin, steps = self.answer(rs, dtheta, self.sheep(rs, dtheta), layer + 1)
+        return margin, steps
+
+
+class DogResponseSolution(MarginTables):
+    """A sheep's exploitability, solved by :func:`solve_dog_response`: the
+    margin the best dog leaves the given sheep at every node (the sheep reads
+    the states with its time features frozen, :func:`policy_on_states`; the
+    tables of :class:`MarginTables`, whose ``escape_probability`` is then what
+    the DP says the sheep escapes against that dog), the dog's choice there
+    (:attr:`dog_table`), and the dog as a policy against the *real* sheep
+    (:meth:`dog_policy`), whose measured escape rate is the number to trust."""
+
+    def __init__(self, solver: "_ResponseSolver", resolution: Resolution, sheep_policy):
+        super().__init__(solver, resolution)
+        self.sheep_policy = sheep_policy
+
+    @property
+    def dog_table(self) -> np.ndarray:
+        """The dog's arc fraction ``s`` at every node, shape ``grid.shape``."""
+        return self._solver.dog_table
+
+    def dog_policy(self) -> "ResponseDog":
+        """The best dog against this sheep, as a dog policy."""
+        return ResponseDog(self)
+
+
+class ResponseDog(Policy):
+    """The dog of a :class:`DogResponseSolution` as a dog policy: at every
+    observation it asks the sheep policy what it will do (a greedy learned
+    sheep is a deterministic function of the observation both agents see, so
+    a dog that knows the sheep's rule knows its move) and answers with
+    :meth:`_ResponseSolver.answer`'s one-step look-ahead on the interpolated
+    margin table. Its action is a float32 arc fraction (``"continuous"``) or
+    ``0, 1, 2`` (``"discrete"``), for NumPy or torch observation batches."""
+
+    agent = "dog"
+
+    def __init__(self, solution: DogResponseSolution):
+        super().__init__(solution.params)
+        self.solution = solution
+
+    def __call__(self, obs):
+        rs, dtheta, xp = decode(obs, self.params)
+        on_torch = xp.name == "torch"
+        action = self.solution.sheep_policy(obs)
+        if hasattr(action, "detach"):
+            action = action.detach().cpu().numpy()
+        rs_np = rs.cpu().numpy() if on_torch else np.asarray(rs)
+        dtheta_np = dtheta.cpu().numpy() if on_torch else np.asarray(dtheta)
+        shape = rs_np.shape
+        rs_np, dtheta_np = rs_np.reshape(-1), dtheta_np.reshape(-1)
+        action = np.asarray(action, np.float64).reshape(rs_np.shape)
+        solver = self.solution._solver
+        s = np.empty(rs_np.shape)
+        chunk = max(1, POINTS_PER_CHUNK // (solver.candidates.size + 1))
+        for start in range(0, rs_np.size, chunk):
+            part = slice(start, start + chunk)
+            s[part] = solver.answer(rs_np[part], dtheta_np[part], action[part])[0]
+        s = s.reshape(shape)
+        if self.params.dog_action == "continuous":
+            out = np.asarray(s, np.float32)[..., None]
+        else:
+            out = np.where(s > 0, 1, np.where(s < 0, 2, 0)).astype(np.int64)
+        if on_torch:
+            import torch
+
+            return torch.as_tensor(out, device=rs.device)
+        return out
+
+    def __repr__(self):
+        p = self.params
+        return f"ResponseDog(speed_ratio={p.speed_ratio}, sheep_action={p.sheep_action!r}, dog_action={p.dog_action!r})"
+
+
+def solve_dog_response(params: GameParams, sheep, resolution=None, safety: float | None = None,
+                       max_bytes: float | None = None, max_seconds: float | None = None,
+                       allow_large: bool = False) -> DogResponseSolution:
+    """The sheep's exploitability: the best stationary dog reading ``(rs, Δθ)``
+    against a given sheep, by the margin DP with the roles of :func:`solve`
+    swapped,
+
+        m(x) = min over dog candidates c of  min(gap(x, a(x), c), m(x')),
+
+    where ``a(x)`` is the sheep's own action at ``x`` and the candidates are
+    :func:`solve_best_dog`'s (eq. 11's choice among them, so the dog leaves no
+    more margin than eq. 11 on the grid). Swept from the rim inwards in one
+    pass like :func:`solve`.
+
+    ``sheep``: a sheep policy (observation batch → action batch of the game's
+    sheep action set), read on the nodes with its time features frozen
+    (:func:`policy_on_states`: step 0, born where it stands); a sheep that
+    reads the time features is thus seen as on its first step everywhere.
+    :meth:`DogResponseSolution.dog_policy` plays the real sheep: its escape
+    rate against it (:func:`dogsheep_marl.evaluation.evaluate`) is what the
+    sheep is measured to keep against a dog that knows its rule, an upper
+    bound on its worst case over dogs. Used once per sheep, so not cached;
+    the cost guard is :func:`solve`'s (the sweep tries ``n_dog_actions + 1``
+    dog choices per node instead of the sheep's actions).
+    """
+    if not callable(sheep) or getattr(sheep, "agent", "sheep") != "sheep":
+        raise ValueError(f"invalid sheep={sheep!r}: must be a sheep policy (observation batch -> action batch)")
+    resolution, safety, cost, limits = _prepare(params, resolution, safety, max_bytes, max_seconds, allow_large)
+    grid = LayerGrid(params.radius, params.sheep_speed, resolution.n_theta, resolution.radial)
+    solver = _solved(params, grid, cost, limits, False, None, {"dog": np.float64},
+                     lambda tables: _ResponseSolver(params, grid, resolution, safety, tables["margin"],
+                                                    tables["steps"], tables["dog"],
+                                                    policy_on_states(sheep, params)),
+                     lambda solver: solver.sweep(solver.dog_table), call="solve_dog_response")
+    return DogResponseSolution(solver, resolution, sheep)

@@ -166,6 +166,7 @@ class SelfPlaySchema:
     dog_init: Optional[str] = MISSING      # null or a checkpoint the dog's learner starts from
     sheep_init: Optional[str] = MISSING    # null or a checkpoint the sheep's learner starts from
     best_response_episodes: int = MISSING  # training episodes of the sheep trained against a dog that reads more than (rs, Δθ)
+    sheep_selection: str = "last"       # last: the final sheep; least_exploitable: the graded sheep that keeps most against its best dog
 
 
 MODEL_SCHEMAS = {"dqn": DQNModelSchema, "ddpg": DDPGModelSchema}

@@ -34,7 +34,8 @@ Either side may start from a checkpoint (``selfplay.dog_init``,
 as ``env.dog=checkpoint:PATH`` of the scripted-dog training and as its ``init``),
 ``results.json`` and ``selfplay_curve.png`` (:mod:`dogsheep_marl.grading`). Every
 ``eval_every`` episodes both greedy policies are graded on
-``periodic_eval_episodes`` starts.
+``periodic_eval_episodes`` starts, and the run ends with the sheep that
+:class:`SheepSelection` names (``selfplay.sheep_selection``).
 """
 
 from __future__ import annotations
@@ -58,12 +59,13 @@ from ..provenance import provenance
 from . import loop as training
 from .run_base import (
     RESULTS, Progress, crossed, derive_seed, log_scalars, make_logger, prepare_run_dir, progress_bar, seed_everything,
+    validation_seed,
 )
 from ..atomic import write_json
 from .checkpoint import save_checkpoint, start_from_checkpoint
 from .dog import CHECKPOINT_PREFIX, make_dog_policy
 from .envs import make_env
-from .learned import LEARNED_POLICIES
+from .learned import LEARNED_POLICIES, LearnedSheep
 from .learners import make_learner
 from .opponent_pool import OpponentPool, snapshot_module
 from .population import StackedLearner, lean_arithmetic
@@ -94,6 +96,55 @@ class Seat(TensorDictModuleBase):
         return self.actor(tensordict)
 
 
+class SheepSelection:
+    """Which of its sheep a self-play run ends with (``selfplay.sheep_selection``).
+
+    * ``last``: the final policy.
+    * ``least_exploitable``: at every periodic grading the greedy sheep also
+      plays ``periodic_eval_episodes`` validation starts
+      (:func:`.run_base.validation_seed`, never the final grade's) against the
+      best dog that knows its rule (:func:`dogsheep_marl.grading.worst_case`:
+      the dog's DP best response to this sheep); the run ends with the sheep
+      that kept the most, its least exploitable iterate. No sheep can keep
+      more than the game's value, and one that keeps the value plays the
+      game's equilibrium. The choice sees only the sheep and the rules: the
+      learned dog, the pools and the final grade's starts play no part, and
+      eq. 11's choice enters only as one of the best dog's candidates at each
+      state (as in :func:`~dogsheep_marl.analysis.oracle.solve_best_dog`).
+    """
+
+    def __init__(self, rule: str, n_episodes: int, eval_seed: int):
+        self.rule, self.n_episodes, self.seed = rule, n_episodes, validation_seed(eval_seed)
+        self.best = None  # {"episodes", "worst_case", "policy"}
+
+    @property
+    def on(self) -> bool:
+        return self.rule == "least_exploitable"
+
+    def worst_case(self, sheep, params) -> float | None:
+        """The sheep's escape rate against its best dog on the validation starts (``None`` for ``last``)."""
+        return grading.worst_case(sheep, params, self.n_episodes, self.seed)["escape_rate"] if self.on else None
+
+    def offer(self, row: dict, policy_state: dict) -> None:
+        """A periodic grading's row and the graded sheep's policy state: kept if it is the best so far."""
+        worst = row.get("sheep_worst_case")
+        if worst is not None and (self.best is None or worst > self.best["worst_case"]):
+            self.best = {"episodes": row["episodes"], "worst_case": worst,
+                         "policy": {"architecture": policy_state["architecture"],
+                                    "state_dict": {k: v.detach().clone() for k, v in policy_state["state_dict"].items()}}}
+
+    def final(self, last_policy_state: dict) -> dict:
+        """The policy state the run ends with."""
+        return self.best["policy"] if self.best is not None else last_policy_state
+
+    def selected(self) -> dict | None:
+        """``{"episodes", "validation_worst_case", "validation_episodes"}`` of the chosen sheep, or ``None``."""
+        if self.best is None:
+            return None
+        return {"episodes": self.best["episodes"], "validation_worst_case": self.best["worst_case"],
+                "validation_episodes": self.n_episodes}
+
+
 class SelfPlayRun:
     """A configured self-play run; :meth:`run` trains and grades it."""
 
@@ -121,6 +172,7 @@ class SelfPlayRun:
         self.progress = Progress()
         self.logger = make_logger(self.cfg.logger.backend, self.run_dir)
         self._reference_grades: dict[int, dict] = {}
+        self.selection = SheepSelection(sp.sheep_selection, self.cfg.budget.periodic_eval_episodes, self.cfg.eval_seed)
         self.collector = Collector(self.env, TensorDictSequential(self.seats["sheep"], self.seats["dog"]),
                                    frames_per_batch=self.cfg.collector.frames_per_batch, total_frames=-1,
                                    track_traj_ids=False, auto_register_policy_transforms=False)
@@ -195,11 +247,12 @@ class SelfPlayRun:
             p.losses.setdefault(name, []).append(value)
         if crossed(before, p.episodes, budget.eval_every):
             row = self._grade_row(budget.periodic_eval_episodes)
+            self.selection.offer(row, self.learners["sheep"].policy_state())
             p.history["eval"].append(row)
             # The curve so far, at every periodic grading (the final one adds the final grades).
             curve_so_far(self.run_dir, self.cfg, self.params, p, self._reference_grades)
-            log_scalars(self.logger, {f"eval/{name}": row[name] for name in ("dog_best_response", "sheep_escape_rate")
-                                      if row[name] is not None}, p.episodes)
+            log_scalars(self.logger, {f"eval/{name}": row[name] for name in EVAL_SCALARS if row[name] is not None},
+                        p.episodes)
         if crossed(before, p.episodes, budget.log_every):
             p.history["train"].append({"episodes": p.episodes, "escape_rate": p.recent_escape_rate,
                                        "roles": dict(self.roles), "past_opponents": dict(self.opponents)})
@@ -223,7 +276,7 @@ class SelfPlayRun:
 
     def _grade_row(self, n_episodes: int) -> dict:
         return grade_row(self.greedy("dog"), self.greedy("sheep"), self.params, n_episodes, self.cfg.eval_seed,
-                         self.progress.episodes)
+                         self.progress.episodes, self.selection)
 
     def checkpoint(self) -> None:
         """Write ``dog.pt`` and ``sheep.pt``, each a training checkpoint of one side."""
@@ -257,6 +310,9 @@ class SelfPlayRun:
                 start = time.perf_counter()
                 if done or crossed(before, p.episodes, budget.checkpoint_every):
                     p.finished = done
+                    if done:  # the sheep the run ends with (SheepSelection), in its learner and checkpoint
+                        sheep = self.learners["sheep"].policy_network
+                        sheep.load_state_dict(self.selection.final({"state_dict": sheep.state_dict()})["state_dict"])
                     self.checkpoint()
                 bar.update(p.episodes - before)
                 bar.set_postfix(escape=f"{p.recent_escape_rate:.2f}", dog=self.roles["dog"],
@@ -274,7 +330,7 @@ class SelfPlayRun:
                  for side in SIDES}
         return grade_selfplay(self.run_dir, self.cfg, self.plain_cfg, self.params,
                               {side: self.greedy(side) for side in SIDES}, self.progress, stats,
-                              self._reference_grades)
+                              self._reference_grades, self.selection)
 
     def run(self) -> dict:
         self.train()
@@ -353,6 +409,8 @@ class SelfPlayPopulation:
         self.active = [True] * self.M
         self.loggers = [make_logger(c.logger.backend, d) for c, d in zip(self.cfgs, self.run_dirs)]
         self.reference_grades = [{} for _ in range(self.M)]
+        self.selections = [SheepSelection(c.selfplay.sheep_selection, c.budget.periodic_eval_episodes, c.eval_seed)
+                           for c in self.cfgs]
         self.wall_seconds = 0.0
         self.obs = None
         for m in range(self.M):
@@ -448,16 +506,22 @@ class SelfPlayPopulation:
         learner = self.learners[side]
         return LEARNED_POLICIES[side](learner.export(m), learner.architecture, self.params[m])
 
+    def _policy_state(self, side: str, m: int) -> dict:
+        """Member ``m``'s policy of ``side`` for its checkpoint: the current one, or for
+        the sheep of a finished member the one :class:`SheepSelection` chose."""
+        learner = self.learners[side]
+        state = {"architecture": learner.architecture, "state_dict": learner.export(m).state_dict()}
+        return self.selections[m].final(state) if side == "sheep" and self.progress[m].finished else state
+
     def _checkpoint(self, m: int) -> None:
         cfg = self.cfgs[m]
         for side in SIDES:
-            learner = self.learners[side]
             save_checkpoint(os.path.join(self.run_dirs[m], CHECKPOINTS[side]), {
                 "group": side,
                 "model": (cfg.dog_model if side == "dog" else cfg.model).name,
                 "params": self.params[m].as_dict(),
                 "config": self.plain[m],
-                "policy": {"architecture": learner.architecture, "state_dict": learner.export(m).state_dict()},
+                "policy": self._policy_state(side, m),
                 "progress": self.progress[m].state_dict(),
                 "trainer": "population",
             })
@@ -483,11 +547,11 @@ class SelfPlayPopulation:
             self._draw_roles(m)
         if crossed(before, p.episodes, budget.eval_every):
             row = grade_row(self.greedy("dog", m), self.greedy("sheep", m), self.params[m],
-                            budget.periodic_eval_episodes, cfg.eval_seed, p.episodes)
+                            budget.periodic_eval_episodes, cfg.eval_seed, p.episodes, self.selections[m])
+            self.selections[m].offer(row, self._policy_state("sheep", m))
             p.history["eval"].append(row)
             curve_so_far(self.run_dirs[m], cfg, self.params[m], p, self.reference_grades[m])
-            log_scalars(self.loggers[m], {f"eval/{k}": row[k] for k in ("dog_best_response", "sheep_escape_rate")
-                                          if row[k] is not None}, p.episodes)
+            log_scalars(self.loggers[m], {f"eval/{k}": row[k] for k in EVAL_SCALARS if row[k] is not None}, p.episodes)
         if crossed(before, p.episodes, budget.log_every):
             p.history["train"].append({"episodes": p.episodes, "escape_rate": p.recent_escape_rate,
                                        "roles": {s: self.roles[s][m] for s in SIDES},
@@ -542,9 +606,11 @@ class SelfPlayPopulation:
             p.wall_seconds = self.wall_seconds / self.M  # a member's share of the population's time
             stats = {side: {"updates": self.updates[side][m], "trained_episodes": self.trained[side][m]}
                      for side in SIDES}
+            greedy = {"dog": self.greedy("dog", m),
+                      "sheep": LearnedSheep.from_state(self._policy_state("sheep", m), self.params[m])}
             results.append(grade_selfplay(
-                self.run_dirs[m], self.cfgs[m], self.plain[m], self.params[m],
-                {side: self.greedy(side, m) for side in SIDES}, p, stats, self.reference_grades[m],
+                self.run_dirs[m], self.cfgs[m], self.plain[m], self.params[m], greedy, p, stats,
+                self.reference_grades[m], self.selections[m],
                 trainer="population", population={"members": self.M, "wall_seconds": self.wall_seconds}))
         return results
 
@@ -601,14 +667,20 @@ def scripted_oracle(params) -> float:
     return float(solve(params).escape_probability())
 
 
-def grade_row(dog, sheep, params, n_episodes: int, seed: int, episodes: int) -> dict:
+EVAL_SCALARS = ("dog_best_response", "sheep_escape_rate", "sheep_worst_case")  # the periodic gradings' logged scalars
+
+
+def grade_row(dog, sheep, params, n_episodes: int, seed: int, episodes: int, selection: SheepSelection) -> dict:
     """A periodic grading: what the greedy dog concedes to its best response and to the
-    named sheep, and the greedy sheep's escape rate against the scripted dog."""
+    named sheep, the greedy sheep's escape rate against the scripted dog and, where
+    ``selection`` chooses by it, what the sheep keeps against its best dog
+    (``sheep_worst_case``, on the validation starts; else ``None``)."""
     graded_dog = grading.grade_dog(dog, params, n_episodes, seed)
     ev = evaluation.evaluate(sheep, ScriptedDog(params), params, n_episodes, seed)
     return {"episodes": episodes, "dog_best_response": grading.conceded(graded_dog),
             "dog_against_named_sheep": graded_dog["against_named_sheep"],
-            **{f"sheep_{k}": ev[k] for k in ("escape_rate", "ci_low", "ci_high")}}
+            **{f"sheep_{k}": ev[k] for k in ("escape_rate", "ci_low", "ci_high")},
+            "sheep_worst_case": selection.worst_case(sheep, params)}
 
 
 def curve_so_far(run_dir: str, cfg, params, progress, reference_cache: dict) -> None:
@@ -653,16 +725,20 @@ def value_targets(targets: dict, graded_dog: dict, value: float | None) -> dict:
 
 
 def grade_selfplay(run_dir: str, cfg, plain_cfg: dict, params, greedy: dict, progress, stats: dict,
-                   reference_cache: dict, **extra) -> dict:
-    """Grade a self-play run's final greedy dog and sheep (``greedy``: side → policy)
-    beside the reference dog; write ``results.json`` and the curve. ``stats``: side →
-    its ``updates`` and ``trained_episodes``; ``extra`` adds trainer-specific entries."""
+                   reference_cache: dict, selection: SheepSelection, **extra) -> dict:
+    """Grade a self-play run's final greedy dog and sheep (``greedy``: side → policy;
+    the sheep the one ``selection`` chose) beside the reference dog; write
+    ``results.json`` and the curve. ``stats``: side → its ``updates`` and
+    ``trained_episodes``; ``extra`` adds trainer-specific entries. With
+    ``least_exploitable`` the sheep's worst case (:func:`grading.worst_case`) is
+    also graded, on the final grade's starts."""
     start = time.perf_counter()
     n, seed = cfg.budget.eval_episodes, cfg.eval_seed
     dog = grading.grade_dog(greedy["dog"], params, n, seed)
     if dog["best_response"] is None:
         dog["best_response"] = trained_best_response(run_dir, plain_cfg)
     sheep = grading.grade(greedy["sheep"], params, None, n, seed, resolution_error=cfg.budget.resolution_error)
+    worst = grading.worst_case(greedy["sheep"], params, n, seed) if selection.on else None
     reference = reference_grade(cfg, params, n, reference_cache)
     p = progress
     results = {
@@ -679,7 +755,8 @@ def grade_selfplay(run_dir: str, cfg, plain_cfg: dict, params, greedy: dict, pro
                 "observation": cfg.dog_model.observation, **stats["dog"],
                 "checkpoint": CHECKPOINTS["dog"], **dog},
         "sheep": {"model": cfg.model.name, "algorithm": cfg.model.algorithm, **stats["sheep"],
-                  "checkpoint": CHECKPOINTS["sheep"], "grade": sheep},
+                  "checkpoint": CHECKPOINTS["sheep"], "selection": selection.rule, "selected": selection.selected(),
+                  "worst_case": worst, "grade": sheep},
         "reference_dog": {"dog": cfg.env.dog, **reference},
         "targets": value_targets(grading.selfplay_targets(dog, reference, sheep), dog, game_value(params)),
         "game_value": game_value(params),
@@ -733,6 +810,15 @@ def summary(results: dict) -> str:
     if tg["dog_extra_escapes"] is not None:
         lines.append(f"  dog concedes {100 * tg['dog_extra_escapes']:+.1f} points vs the reference "
                      f"(target <= {100 * tg['dog_target']:.0f}: {'met' if tg['dog_target_met'] else 'not met'})")
+    if sheep.get("selected"):
+        chosen = sheep["selected"]
+        lines.append(f"  sheep chosen at {chosen['episodes']} episodes (least exploitable: kept "
+                     f"{chosen['validation_worst_case']:.3f} against its best dog on {chosen['validation_episodes']} "
+                     "validation starts)")
+    if sheep.get("worst_case"):
+        lines.append(f"  sheep against its best dog (DP best response): {sheep['worst_case']['escape_rate']:.3f}"
+                     + ("" if results.get("game_value") is None else f" (the value, the most any sheep keeps: "
+                                                                       f"{results['game_value']:.3f})"))
     lines.append(f"  sheep {sheep['model']} ({sheep['algorithm']}) against the scripted dog:")
     lines += grading.format_grade(sheep["grade"], indent="    ")
     return "\n".join(lines)

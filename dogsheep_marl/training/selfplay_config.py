@@ -9,7 +9,8 @@ the same way, plus:
   ``env.dog_action=discrete``, ``ddpg`` needs ``continuous``) and
   ``observation``: ``full`` or ``relative`` (the policy reads only the
   ``(rs, Δθ)`` features, :data:`.models.OBSERVATION_FEATURES`);
-* ``selfplay``: the schedule and the opponent pool (:data:`SELFPLAY_KEYS`).
+* ``selfplay``: the schedule, the opponent pool and which sheep the run ends
+  with (``sheep_selection``, :data:`SHEEP_SELECTIONS`) (:data:`SELFPLAY_KEYS`).
 
 ``env.dog`` names the *reference* dog the learned one is graded beside (the
 scripted dog of eq. 11 by default). Self-play runs in one process
@@ -33,6 +34,8 @@ from .schema import DOG_MODEL_SCHEMAS, SelfPlaySchema, check_schema, keys
 
 SIDES = ("dog", "sheep")
 SCHEDULES = ("simultaneous", "alternating")
+# Which of the sheep's policies a self-play run ends with (selfplay.SheepSelection).
+SHEEP_SELECTIONS = ("last", "least_exploitable")
 # The dog's action set each algorithm can act in.
 DOG_ACTIONS = {"dqn": "discrete", "ddpg": "continuous"}
 # The schedule and the opponent pool: their meanings and types are schema.SelfPlaySchema's.
@@ -57,6 +60,7 @@ def _check_selfplay(section: Mapping):
     _check_init(section, "dog_init")
     _check_init(section, "sheep_init")
     _check_int(section, s, "best_response_episodes", 1)
+    _check_choice(section, s, "sheep_selection", SHEEP_SELECTIONS)
 
 
 def _check_dog_model(model: Mapping, params: GameParams):
@@ -76,11 +80,12 @@ def resolve_selfplay_config(cfg) -> tuple[DictConfig, GameParams]:
             raise ConfigError(f"missing config key(s) [{key!r}]")
         if not isinstance(plain[key], Mapping):
             _fail(key, plain[key], "must be a mapping")
-    dog_model, selfplay = plain.pop("dog_model"), plain.pop("selfplay")
+    dog_model, selfplay = plain.pop("dog_model"), {"sheep_selection": "last", **plain.pop("selfplay")}
     if "init" in plain:
         _fail("init", plain["init"], "is not a self-play key: use selfplay.sheep_init (and selfplay.dog_init)")
     if isinstance(plain.get("budget"), Mapping) and plain["budget"].get("select_best"):
-        _fail("budget.select_best", True, "is for a sheep trained against a fixed dog; self-play keeps both last policies")
+        _fail("budget.select_best", True, "is for a sheep trained against a fixed dog; self-play chooses its sheep by "
+              "selfplay.sheep_selection (last or least_exploitable)")
     training, params = resolve_config(plain)
     if training.resume:
         _fail("resume", True, "self-play runs do not resume; use overwrite=true or another run_dir")
@@ -91,6 +96,9 @@ def resolve_selfplay_config(cfg) -> tuple[DictConfig, GameParams]:
     if (training.get("trainer") or "collector") == "collector":
         check_collector_learner(dog_model, "dog_model")
     _check_selfplay(selfplay)
+    if selfplay.get("sheep_selection") == "least_exploitable" and training.budget.eval_every == 0:
+        _fail("selfplay.sheep_selection", "least_exploitable",
+              "chooses among the periodic gradings; budget.eval_every=0 has none (use 'last', or eval_every >= 1)")
     resolved = OmegaConf.create({**OmegaConf.to_container(training), "dog_model": dog_model, "selfplay": selfplay})
     OmegaConf.set_readonly(resolved, True)
     return resolved, params

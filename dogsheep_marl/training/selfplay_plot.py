@@ -14,7 +14,10 @@ def selfplay_curve(path: str, history: dict, results: dict, title: str) -> None:
     min-max dog of ``solve_best_dog`` concedes) as the floor no dog can go
     below: the distance to it is the dog's exploitability. Right, the sheep:
     its greedy escape rate against the scripted dog (95% interval), with the
-    oracle's escape rate and the target fraction of it. ``results`` may be a
+    oracle's escape rate and the target fraction of it, and where the run
+    chooses its sheep by it (``selfplay.sheep_selection=least_exploitable``)
+    what the sheep keeps against its best dog, with the game's value as its
+    ceiling and the chosen grading marked. ``results`` may be a
     run's final results or, during training, only ``reference_dog`` and
     ``game_value``: the panels then show what is known so far."""
     fig, (ax_dog, ax_sheep) = plt.subplots(1, 2, figsize=(11, 4.2), dpi=120)
@@ -49,6 +52,15 @@ def selfplay_curve(path: str, history: dict, results: dict, title: str) -> None:
                               color="C0", alpha=0.2, lw=0)
         ax_sheep.plot(x, [r["sheep_escape_rate"] for r in rows], "o-", color="C0", ms=3,
                       label="greedy sheep vs scripted dog (95% CI)")
+        worst = [r.get("sheep_worst_case") for r in rows]
+        if all(w is not None for w in worst):
+            ax_sheep.plot(x, worst, "s-", color="C1", ms=3, label="greedy sheep vs its best dog (validation starts)")
+    chosen = results.get("sheep", {}).get("selected")
+    if chosen:
+        ax_sheep.axvline(chosen["episodes"], color="C1", ls=":", lw=1, label=f"sheep chosen ({chosen['episodes']})")
+    if results.get("game_value") is not None:
+        ax_sheep.axhline(results["game_value"], color="C3", ls="-", lw=2, alpha=0.6,
+                         label=f"game value: the most a sheep keeps vs its best dog {results['game_value']:.3f}")
     oracle = results.get("oracle_escape_rate") if sheep is None else sheep["oracle_escape_rate"]
     if oracle is not None:
         ax_sheep.axhline(oracle, color="C2", ls="--", label=f"oracle against the scripted dog {oracle:.3f}")
