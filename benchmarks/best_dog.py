@@ -8,6 +8,7 @@ Each part prints one JSON object per line, so its output can be kept as a record
     python benchmarks/best_dog.py rollout      # the oracle's best response to the best dog, played
     python benchmarks/best_dog.py timing       # solve times, best dog vs oracle, cache off
     python benchmarks/best_dog.py figure       # docs/best_dog_difference.png
+    python benchmarks/best_dog.py exploitability [--sheep checkpoint:PATH ...]  # sheep against their best dogs
 
 ``table`` and ``refinement`` solve with the cache on (a cached table costs no
 sweep; the times they print are then load times, marked ``cached``); ``timing``
@@ -16,7 +17,10 @@ the same machine load. ``rollout`` solves the sheep's best response to the best
 dog as any other dog's (``solve(params, dog=best.dog)``), checks that it rebuilds
 the min-max tables, and plays it against the best dog's policy in the rules
 (:func:`dogsheep_marl.evaluation.play`), beside the oracle sheep against eq. 11
-on the same starts.
+on the same starts. ``exploitability`` solves each sheep's best dog
+(``oracle.solve_dog_response``) and plays it against the real sheep, beside eq. 11
+on the same starts and the game's value (named sheep and the oracle at every
+``--etas`` of the continuous set, and each ``--sheep checkpoint:PATH`` in its own game).
 """
 
 from __future__ import annotations
@@ -233,9 +237,36 @@ def run_figure(args):
     emit(part="figure", out=args.out, cases=args.cases)
 
 
+def run_exploitability(args):
+    from dogsheep_marl.policies import make_policy
+    from dogsheep_marl.training.checkpoint import load_policy
+
+    cases = []
+    for eta in args.etas:
+        params = GameParams(speed_ratio=eta, sheep_action="continuous", dog_action=args.dog_action)
+        cases += [(name, params, make_policy(name, params)) for name in ("straight", "tangent")]
+        cases.append(("oracle", params, oracle.solve(params).policy()))
+    for name in args.sheep:
+        sheep = load_policy(name.split(":", 1)[1])
+        cases.append((name, sheep.params, sheep))
+    starts = {}
+    for name, params, sheep in cases:
+        start = time.perf_counter()
+        solution = oracle.solve_dog_response(params, sheep, resolution=args.resolution)
+        seconds = time.perf_counter() - start
+        key = (params.speed_ratio, params.sheep_action, params.dog_action)
+        starts.setdefault(key, evaluation.start_states(args.episodes, params, args.seed))
+        best = evaluation.summarize(evaluation.play(sheep, solution.dog_policy(), params, starts[key]))
+        eq11 = evaluation.summarize(evaluation.play(sheep, ScriptedDog(params), params, starts[key]))
+        emit(part="exploitability", sheep=name, speed_ratio=params.speed_ratio, sheep_action=params.sheep_action,
+             episodes=args.episodes, seed=args.seed, dp=round(solution.escape_probability(), 5),
+             against_best_dog=best["escape_rate"], against_eq11=eq11["escape_rate"],
+             game_value=round(oracle.solve_best_dog(params).escape_probability(), 5), solve_seconds=round(seconds, 1))
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("part", choices=("table", "refinement", "rollout", "timing", "figure"))
+    parser.add_argument("part", choices=("table", "refinement", "rollout", "timing", "figure", "exploitability"))
     parser.add_argument("--etas", type=float, nargs="+", default=list(ETAS))
     parser.add_argument("--action-sets", nargs="+", default=list(ACTION_SETS))
     parser.add_argument("--spawns", nargs="+", default=list(SPAWNS))
@@ -249,9 +280,10 @@ def main():
     parser.add_argument("--cases", nargs="+", default=["continuous:2", "continuous:4", "continuous:4.5", "fixed:4"],
                         help="figure: SHEEP_ACTION:ETA, one row each")
     parser.add_argument("--out", default="docs/best_dog_difference.png")
+    parser.add_argument("--sheep", nargs="*", default=[], help="exploitability: checkpoint:PATH sheep besides the named ones")
     args = parser.parse_args()
     parts = {"table": run_table, "refinement": run_refinement, "rollout": run_rollout, "timing": run_timing,
-             "figure": run_figure}
+             "figure": run_figure, "exploitability": run_exploitability}
     parts[args.part](args)
 
 

@@ -399,15 +399,26 @@ def grade_dog(dog, params: GameParams, n_episodes: int, seed: int) -> dict:
 
 def worst_case(sheep, params: GameParams, n_episodes: int, seed: int) -> dict:
     """A sheep's exploitability: its escape rate on the protocol's starts against
-    the best dog that knows its rule (:func:`~dogsheep_marl.analysis.oracle.solve_dog_response`,
-    the dog's DP best response to this sheep, played against the real sheep;
-    ``escape_rate`` and its 95% interval), and what the DP predicts
-    (``escape_probability``: the sheep as the DP sees it, time features frozen).
-    Solved once and not cached."""
-    dog = oracle_module.solve_dog_response(params, sheep)
-    ev = evaluation.evaluate(sheep, dog.dog_policy(), params, n_episodes, seed)
-    return {"method": "dog best response (DP)", "escape_rate": ev["escape_rate"], "ci_low": ev["ci_low"],
-            "ci_high": ev["ci_high"], "escape_probability": float(dog.escape_probability()), "episodes": n_episodes}
+    the strongest of two dogs found from the rules alone, each played against
+    the real sheep: its own best dog (:func:`~dogsheep_marl.analysis.oracle.solve_dog_response`,
+    the dog's DP best response to this sheep) and the game's min-max dog
+    (:func:`~dogsheep_marl.analysis.oracle.solve_best_dog`, cached). The DP sees
+    the sheep with its time features frozen, so against a sheep that reads them
+    its best dog can be the weaker of the two; the minimum bounds the sheep's
+    worst case over all dogs from above either way. Returns ``escape_rate`` (the
+    minimum) with its 95% interval, ``dog`` (which one), ``against`` (both
+    escape rates) and ``dp`` (what the DP predicts against the sheep's own best
+    dog). The sheep's own best dog is solved once and not cached."""
+    dogs = {"best_response": oracle_module.solve_dog_response(params, sheep),
+            "min_max_dog": oracle_module.solve_best_dog(params)}
+    played = {name: evaluation.evaluate(sheep, solution.dog_policy(), params, n_episodes, seed)
+              for name, solution in dogs.items()}
+    against = {name: ev["escape_rate"] for name, ev in played.items()}
+    strongest = min(against, key=against.get)
+    ev = played[strongest]
+    return {"method": "the stronger of its DP best-response dog and the min-max dog", "escape_rate": ev["escape_rate"],
+            "ci_low": ev["ci_low"], "ci_high": ev["ci_high"], "dog": strongest, "against": against,
+            "dp": float(dogs["best_response"].escape_probability()), "episodes": n_episodes}
 
 
 def conceded(graded_dog: dict) -> float | None:

@@ -18,9 +18,12 @@ def session_cache_dir(tmp_path_factory):
 def caches_in_tmp(session_cache_dir, monkeypatch):
     """``$DOGSHEEP_CACHE_DIR`` (the oracle cache, the project's only cache under
     ``~/.cache``) points into the session's temporary folder, and the limits
-    that a user's environment may set are back at their defaults. A test module
+    that a user's environment may set are back at their defaults; SB3's log
+    folder (``$SB3_LOGDIR``) is there too. A test module
     may point the cache elsewhere (``tests/test_oracle.py`` gives each test its own)."""
     monkeypatch.setenv(oracle_cache.ENV_VAR, str(session_cache_dir / "oracle"))
+    # Stable-Baselines3 makes a log folder for every learn() (tests/test_adapters.py); here, not in the system's /tmp.
+    monkeypatch.setenv("SB3_LOGDIR", str(session_cache_dir / "sb3-logs"))
     for name in (oracle_cache.MAX_MB_ENV, oracle.MAX_MB_ENV, oracle.MAX_SECONDS_ENV):
         monkeypatch.delenv(name, raising=False)
     return session_cache_dir

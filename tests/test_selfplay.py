@@ -15,12 +15,13 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from dogsheep_marl import evaluation
-from dogsheep_marl.policies import RandomSheep
+from dogsheep_marl import evaluation, grading
+from dogsheep_marl.policies import RandomSheep, ScriptedDog
 from dogsheep_marl.training import CheckpointError, LearnedDog, TrainingRun, evaluate_checkpoint, load_policy
 from dogsheep_marl.training.checkpoint import read_checkpoint, start_from_checkpoint
 from dogsheep_marl.grading import reads_relative_state_only
-from dogsheep_marl.training.selfplay import SelfPlayRun, summary
+from dogsheep_marl.training.run_base import validation_seed
+from dogsheep_marl.training.selfplay import SelfPlayRun, SheepSelection, summary
 from dogsheep_marl.training.selfplay_config import resolve_selfplay_config
 
 torch.set_num_threads(1)
@@ -115,6 +116,47 @@ def test_results_json_grades_both_sides_beside_the_scripted_dog(tiny_run):
     assert 100 <= first < 110 and last == 200
     assert (Path(run.run_dir) / "selfplay_curve.png").stat().st_size > 1000
     assert "self-play" in summary(results)
+
+
+def check_least_exploitable_choice(results: dict, run_dir: str, params, eval_seed: int) -> None:
+    """The run ended with the graded sheep that kept most against its best dog on the
+    validation starts: its checkpoint re-plays that number exactly, and it is the sheep
+    the final grade graded."""
+    rows = results["learning_curve"]["eval"]
+    worst = [row["sheep_worst_case"] for row in rows]
+    chosen = results["sheep"]["selected"]
+    assert results["sheep"]["selection"] == "least_exploitable" and len(worst) >= 2
+    assert all(0.0 <= w <= 1.0 for w in worst)
+    assert chosen["validation_worst_case"] == max(worst)
+    assert chosen["episodes"] == rows[worst.index(max(worst))]["episodes"]
+    sheep = load_policy(str(Path(run_dir) / "sheep.pt"))
+    again = grading.worst_case(sheep, params, chosen["validation_episodes"], validation_seed(eval_seed))
+    assert again["escape_rate"] == chosen["validation_worst_case"]
+    graded = results["sheep"]["grade"]
+    n = graded["episodes"]
+    assert evaluation.evaluate(sheep, ScriptedDog(params), params, n, eval_seed)["escape_rate"] == graded["escape_rate"]
+    final = results["sheep"]["worst_case"]  # on the final grade's starts
+    assert final["episodes"] == n and final["escape_rate"] <= graded["escape_rate"] + 0.05
+
+
+def test_the_sheep_selection_keeps_the_first_best_worst_case_and_a_copy_of_its_weights():
+    selection = SheepSelection("least_exploitable", 50, 0)
+    weights = torch.zeros(3)
+    for episodes, worst in ((100, 0.2), (200, 0.5), (300, 0.5), (400, 0.3)):
+        weights += 1
+        selection.offer({"episodes": episodes, "sheep_worst_case": worst},
+                        {"architecture": {"kind": "x"}, "state_dict": {"w": weights}})
+    assert selection.selected() == {"episodes": 200, "validation_worst_case": 0.5, "validation_episodes": 50}
+    assert torch.equal(selection.final({"state_dict": {"w": weights}})["state_dict"]["w"], torch.full((3,), 2.0))
+    last = SheepSelection("last", 50, 0)
+    assert last.worst_case(None, None) is None  # nothing is solved
+    last.offer({"episodes": 100, "sheep_worst_case": None}, {"architecture": {}, "state_dict": {"w": weights}})
+    assert last.selected() is None and last.final({"state_dict": {"w": 7}}) == {"state_dict": {"w": 7}}
+
+
+def test_the_run_ends_with_its_least_exploitable_graded_sheep(tiny_run):
+    run, _, results = tiny_run
+    check_least_exploitable_choice(results, run.run_dir, run.params, run.cfg.eval_seed)
 
 
 def test_the_relative_dog_reads_only_rs_and_dtheta(tiny_run):
@@ -258,6 +300,8 @@ def test_the_default_config_is_a_dqn_dog_against_the_papers_dqn_sheep():
         (["resume=true"], "resume"),
         (["+init=x.pt"], "init"),
         (["model.gamma=2"], "model.gamma"),
+        (["selfplay.sheep_selection=best"], "selfplay.sheep_selection"),
+        (["budget.eval_every=0"], "selfplay.sheep_selection"),  # least_exploitable chooses among gradings: none
     ],
 )
 def test_a_bad_config_value_is_refused_naming_its_key(overrides, key):

@@ -45,6 +45,18 @@ def population(tmp_path_factory):
     return root, pop, untrained, pop.run()
 
 
+def test_every_member_ends_with_its_least_exploitable_graded_sheep(population):
+    from test_selfplay import check_least_exploitable_choice
+
+    root, pop, _, results = population
+    for m, r in enumerate(results):
+        check_least_exploitable_choice(r, pop.run_dirs[m], pop.params[m], pop.cfgs[m].eval_seed)
+        saved = load_policy(str(Path(pop.run_dirs[m]) / "sheep.pt")).network.state_dict()
+        last = pop.learners["sheep"].export(m).state_dict()
+        same = all(torch.equal(saved[k], last[k]) for k in last)
+        assert same == (r["sheep"]["selected"]["episodes"] == r["learning_curve"]["eval"][-1]["episodes"])
+
+
 def test_both_sides_of_every_member_learn_and_each_dog_catches_more_than_a_random_dog(population):
     root, pop, untrained, results = population
     for side in ("dog", "sheep"):

@@ -63,6 +63,14 @@ sheep that knows its rule (:class:`MinMaxDog` evaluates it between nodes by the
 same one-step look-ahead; :class:`BestDog` is its policy). ``docs/game_value.md``
 has the game's value beside eq. 11's, and where the DP's min-max value can be
 trusted (roll-outs, robust margins).
+
+**The best dog against a given sheep.** :func:`solve_dog_response` swaps the
+roles: the sheep's action at every state is a given policy's, and the dog
+takes the candidate that leaves it the least margin, ``m(x) = min over c of
+min(gap(x, a(x), c), m(x'))``. What the sheep keeps against that dog is its
+*exploitability* (self-play's ``selfplay.sheep_selection=least_exploitable``);
+:class:`ResponseDog` plays it against the real sheep, whose move it reads off
+the observation both agents see.
 """
 
 from __future__ import annotations

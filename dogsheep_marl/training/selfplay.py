@@ -103,14 +103,16 @@ class SheepSelection:
     * ``least_exploitable``: at every periodic grading the greedy sheep also
       plays ``periodic_eval_episodes`` validation starts
       (:func:`.run_base.validation_seed`, never the final grade's) against the
-      best dog that knows its rule (:func:`dogsheep_marl.grading.worst_case`:
-      the dog's DP best response to this sheep); the run ends with the sheep
-      that kept the most, its least exploitable iterate. No sheep can keep
-      more than the game's value, and one that keeps the value plays the
-      game's equilibrium. The choice sees only the sheep and the rules: the
-      learned dog, the pools and the final grade's starts play no part, and
-      eq. 11's choice enters only as one of the best dog's candidates at each
-      state (as in :func:`~dogsheep_marl.analysis.oracle.solve_best_dog`).
+      strongest dog the rules give for it (:func:`dogsheep_marl.grading.worst_case`:
+      the stronger of the dog's DP best response to this sheep and the game's
+      min-max dog); the run ends with the sheep that kept the most, its least
+      exploitable iterate. No sheep can keep more than the game's value, and
+      one that keeps the value plays the game's equilibrium. The choice sees
+      only the sheep and the rules: the learned dog, the pools and the final
+      grade's starts play no part. (Where eq. 11 is the min-max dog, at every
+      η ≤ 4 to the grid's resolution, ``docs/game_value.md``, a sheep's worst
+      case is then never above its play against eq. 11: the game makes the
+      least exploitable sheep one that plays the scripted dog well.)
     """
 
     def __init__(self, rule: str, n_episodes: int, eval_seed: int):
@@ -816,7 +818,7 @@ def summary(results: dict) -> str:
                      f"{chosen['validation_worst_case']:.3f} against its best dog on {chosen['validation_episodes']} "
                      "validation starts)")
     if sheep.get("worst_case"):
-        lines.append(f"  sheep against its best dog (DP best response): {sheep['worst_case']['escape_rate']:.3f}"
+        lines.append(f"  sheep against the stronger of its best dog and the min-max dog: {sheep['worst_case']['escape_rate']:.3f}"
                      + ("" if results.get("game_value") is None else f" (the value, the most any sheep keeps: "
                                                                        f"{results['game_value']:.3f})"))
     lines.append(f"  sheep {sheep['model']} ({sheep['algorithm']}) against the scripted dog:")
