@@ -86,7 +86,7 @@ import numpy as np
 
 from .. import rules
 from ..errors import ConfigError, OracleTooLarge
-from ..ops import NUMPY
+from ..ops import NUMPY, ops_for
 from ..params import GameParams
 from ..policies import Policy, decode, deflection_to_action, scripted_dog_discrete, scripted_dog_fraction
 from ..rules import Outcome
@@ -604,19 +604,27 @@ class BestDog(Policy):
         rs, dtheta, xp = decode(obs, self.params)
         on_torch = xp.name == "torch"
         s = self.solution.dog(rs.cpu().numpy() if on_torch else rs, dtheta.cpu().numpy() if on_torch else dtheta)
-        if self.params.dog_action == "continuous":
-            action = np.asarray(s, np.float32)[..., None]
-        else:
-            action = np.where(s > 0, 1, np.where(s < 0, 2, 0)).astype(np.int64)
-        if on_torch:
-            import torch
-
-            return torch.as_tensor(action, device=rs.device)
-        return action
+        return _dog_action(s, self.params, rs)
 
     def __repr__(self):
         p = self.params
-        return f"BestDog(speed_ratio={p.speed_ratio}, sheep_action={p.sheep_action!r}, dog_action={p.dog_action!r})"
+        return (f"{type(self).__name__}(speed_ratio={p.speed_ratio}, sheep_action={p.sheep_action!r}, "
+                f"dog_action={p.dog_action!r})")
+
+
+def _dog_action(s, params: GameParams, like):
+    """Arc fractions ``s`` as the dog's actions: float32 ``(..., 1)``
+    (``"continuous"``) or ``0, 1, 2`` (``"discrete"``), a torch tensor on
+    ``like``'s device where ``like`` (the decoded observation) is one."""
+    if params.dog_action == "continuous":
+        action = np.asarray(s, np.float32)[..., None]
+    else:
+        action = np.where(s > 0, 1, np.where(s < 0, 2, 0)).astype(np.int64)
+    if ops_for(like).name == "torch":
+        import torch
+
+        return torch.as_tensor(action, device=like.device)
+    return action
 
 
 def default_safety(params: GameParams) -> float:
@@ -1021,20 +1029,9 @@ class ResponseDog(Policy):
         for start in range(0, rs_np.size, chunk):
             part = slice(start, start + chunk)
             s[part] = solver.answer(rs_np[part], dtheta_np[part], action[part])[0]
-        s = s.reshape(shape)
-        if self.params.dog_action == "continuous":
-            out = np.asarray(s, np.float32)[..., None]
-        else:
-            out = np.where(s > 0, 1, np.where(s < 0, 2, 0)).astype(np.int64)
-        if on_torch:
-            import torch
+        return _dog_action(s.reshape(shape), self.params, rs)
 
-            return torch.as_tensor(out, device=rs.device)
-        return out
-
-    def __repr__(self):
-        p = self.params
-        return f"ResponseDog(speed_ratio={p.speed_ratio}, sheep_action={p.sheep_action!r}, dog_action={p.dog_action!r})"
+    __repr__ = BestDog.__repr__
 
 
 def solve_dog_response(params: GameParams, sheep, resolution=None, safety: float | None = None,
