@@ -40,7 +40,8 @@ def strip_checkpoint(source, target, results: dict, run_dir: str) -> None:
 SELFPLAY_COLUMNS = ("pair", "speed_ratio", "seed", "train_episodes", "train_frames", "game_value",
                     "dog_best_response", "dog_above_game_value", "reference_best_response",
                     "sheep_escape_rate", "sheep_oracle_escape_rate", "sheep_fraction_of_oracle",
-                    "sheep_saturation_rate", "wall_seconds", "run_dir")
+                    "sheep_saturation_rate", "sheep_selection", "sheep_selected_episodes", "sheep_worst_case",
+                    "wall_seconds", "run_dir")
 
 
 def strip_dog(source, target, results: dict, run_dir: str) -> None:
@@ -88,7 +89,11 @@ def ship_selfplay(runs, out, seeds=(0,)) -> list[str]:
                      "reference_best_response": r["reference_dog"]["best_response"]["escape_probability"],
                      "sheep_escape_rate": sheep["escape_rate"], "sheep_oracle_escape_rate": sheep["oracle_escape_rate"],
                      "sheep_fraction_of_oracle": sheep["fraction_of_oracle"],
-                     "sheep_saturation_rate": sheep.get("saturation_rate"), "wall_seconds": r["wall_seconds"],
+                     "sheep_saturation_rate": sheep.get("saturation_rate"),
+                     "sheep_selection": r["sheep"].get("selection", "last"),
+                     "sheep_selected_episodes": (r["sheep"].get("selected") or {}).get("episodes"),
+                     "sheep_worst_case": (r["sheep"].get("worst_case") or {}).get("escape_rate"),
+                     "wall_seconds": r["wall_seconds"],
                      "run_dir": folder.relative_to(runs).as_posix()})
         if r["seed"] in seeds:
             name = f"{pair}_eta{float(r['speed_ratio']):g}_seed{r['seed']}.pt"

@@ -815,12 +815,14 @@ def summary(results: dict) -> str:
     if sheep.get("selected"):
         chosen = sheep["selected"]
         lines.append(f"  sheep chosen at {chosen['episodes']} episodes (least exploitable: kept "
-                     f"{chosen['validation_worst_case']:.3f} against its best dog on {chosen['validation_episodes']} "
-                     "validation starts)")
+                     f"{chosen['validation_worst_case']:.3f} against its strongest dog on "
+                     f"{chosen['validation_episodes']} validation starts)")
     if sheep.get("worst_case"):
-        lines.append(f"  sheep against the stronger of its best dog and the min-max dog: {sheep['worst_case']['escape_rate']:.3f}"
-                     + ("" if results.get("game_value") is None else f" (the value, the most any sheep keeps: "
-                                                                       f"{results['game_value']:.3f})"))
+        worst = sheep["worst_case"]
+        value = results.get("game_value")
+        lines.append(f"  sheep's worst case (the stronger of its best dog and the min-max dog): {worst['escape_rate']:.3f} "
+                     f"[{worst['ci_low']:.3f}, {worst['ci_high']:.3f}]"
+                     + ("" if value is None else f"; the game value, the most any sheep keeps in probability: {value:.3f}"))
     lines.append(f"  sheep {sheep['model']} ({sheep['algorithm']}) against the scripted dog:")
     lines += grading.format_grade(sheep["grade"], indent="    ")
     return "\n".join(lines)

@@ -54,13 +54,13 @@ def selfplay_curve(path: str, history: dict, results: dict, title: str) -> None:
                       label="greedy sheep vs scripted dog (95% CI)")
         worst = [r.get("sheep_worst_case") for r in rows]
         if all(w is not None for w in worst):
-            ax_sheep.plot(x, worst, "s-", color="C1", ms=3, label="greedy sheep vs its best dog (validation starts)")
+            ax_sheep.plot(x, worst, "s-", color="C1", ms=3, label="greedy sheep's worst case: its strongest dog (validation starts)")
     chosen = results.get("sheep", {}).get("selected")
     if chosen:
         ax_sheep.axvline(chosen["episodes"], color="C1", ls=":", lw=1, label=f"sheep chosen ({chosen['episodes']})")
     if results.get("game_value") is not None:
         ax_sheep.axhline(results["game_value"], color="C3", ls="-", lw=2, alpha=0.6,
-                         label=f"game value: the most a sheep keeps vs its best dog {results['game_value']:.3f}")
+                         label=f"game value: the most a sheep keeps vs its strongest dog {results['game_value']:.3f}")
     oracle = results.get("oracle_escape_rate") if sheep is None else sheep["oracle_escape_rate"]
     if oracle is not None:
         ax_sheep.axhline(oracle, color="C2", ls="--", label=f"oracle against the scripted dog {oracle:.3f}")
@@ -68,7 +68,7 @@ def selfplay_curve(path: str, history: dict, results: dict, title: str) -> None:
         ax_sheep.axhline(target * oracle, color="C2", ls=":", lw=1, label=f"{100 * target:.0f}% of the oracle")
     if sheep is not None:
         ax_sheep.axhline(sheep["baselines"]["straight"], color="C3", ls=":", label="straight sheep")
-    ax_sheep.set_title("learned sheep against the scripted dog", fontsize=9)
+    ax_sheep.set_title("learned sheep against the scripted dog (and its worst case)", fontsize=9)
     for ax in (ax_dog, ax_sheep):
         ax.set_xlabel("training episodes")
         ax.set_ylim(0, 1)
