@@ -124,7 +124,7 @@ class SheepSelection:
         return self.rule == "least_exploitable"
 
     def worst_case(self, sheep, params) -> float | None:
-        """The sheep's escape rate against its best dog on the validation starts (``None`` for ``last``)."""
+        """The sheep's worst case (:func:`grading.worst_case`) on the validation starts (``None`` for ``last``)."""
         return grading.worst_case(sheep, params, self.n_episodes, self.seed)["escape_rate"] if self.on else None
 
     def offer(self, row: dict, policy_state: dict) -> None:
