@@ -26,7 +26,7 @@ from dogsheep_marl.policies import ScriptedDog, make_policy
 from dogsheep_marl.training import load_policy, models
 from dogsheep_marl.training.run_base import validation_seed
 from dogsheep_marl.training.population import (
-    STATE_FILE, Adam, Population, StackedMLP, StackedReplay, clip_per_member, ddpg_update, dqn_update, losses,
+    STATE_FILE, Adam, NStepWindow, Population, StackedMLP, StackedReplay, clip_per_member, ddpg_update, dqn_update, losses,
     train_population,
 )
 
@@ -84,11 +84,12 @@ def _batch(M, B, n_actions=None):
             "terminated": (torch.rand(M, B, 1, generator=g) < 0.3).float()}
 
 
-@pytest.mark.parametrize(("loss", "double"), [("smooth_l1", False), ("l2", True), ("l1", False)])
-def test_the_written_out_dqn_gradient_is_autograds_member_by_member(loss, double):
+@pytest.mark.parametrize(("loss", "double", "n_step"),
+                         [("smooth_l1", False, False), ("l2", True, False), ("l1", False, False), ("l2", True, True)])
+def test_the_written_out_dqn_gradient_is_autograds_member_by_member(loss, double, n_step):
     """Each member's gradient is the standalone DQN loss's (paper Algorithm 1,
     written here with autograd on the plain network); a finished member
-    (weight 0) gets none."""
+    (weight 0) gets none. An n-step transition bootstraps with its own ``γ^k``."""
     torch.manual_seed(1)
     M, B = 3, 16
     plain = [models.q_network(7, 3, [8, 8], "relu") for _ in range(M)]
@@ -96,13 +97,16 @@ def test_the_written_out_dqn_gradient_is_autograds_member_by_member(loss, double
     net, net_target = _stacked(plain, 7, 3, [8, 8]), _stacked(target, 7, 3, [8, 8])
     cfg = type("C", (), {"double_dqn": double, "gamma": 0.9, "loss": loss})
     batch = _batch(M, B, n_actions=3)
+    if n_step:
+        batch["discount"] = 0.9 ** torch.randint(1, 4, (M, B, 1)).float()
     out = dqn_update(net, net_target, batch, cfg, torch.tensor([1.0, 1.0, 0.0]))
     distance = {"smooth_l1": F.smooth_l1_loss, "l2": F.mse_loss, "l1": F.l1_loss}[loss]
     for m in range(M):
         with torch.no_grad():
             nxt = target[m](batch["next_observation"][m])
             best = plain[m](batch["next_observation"][m]).argmax(-1, keepdim=True) if double else nxt.argmax(-1, keepdim=True)
-            y = batch["reward"][m, :, 0] + 0.9 * (1 - batch["terminated"][m, :, 0]) * nxt.gather(-1, best)[:, 0]
+            gamma = batch["discount"][m, :, 0] if n_step else 0.9
+            y = batch["reward"][m, :, 0] + gamma * (1 - batch["terminated"][m, :, 0]) * nxt.gather(-1, best)[:, 0]
         q = plain[m](batch["observation"][m]).gather(-1, batch["action"][m].long())[:, 0]
         value = distance(q, y)
         plain[m].zero_grad()
@@ -228,6 +232,57 @@ def test_each_member_samples_only_its_own_memory():
         assert set(rows[m].tolist()) == {100.0 * (m + 1) + s for s in range(3, 8)}
 
 
+def _n_step_reference(steps, n, gamma):
+    """Every n-step transition of one slot's steps (brute force): ``steps`` is a list of
+    ``(obs, reward, next_obs, terminated, ended)``; a game still running at the end
+    completes only the windows of ``n`` whole steps."""
+    games, game = [], []
+    for step in steps:
+        game.append(step)
+        if step[4]:
+            games.append((game, True))
+            game = []
+    games.append((game, False))
+    out = []
+    for game, over in games:
+        for j in range(len(game)):
+            k = min(n, len(game) - j)
+            if k < n and not over:
+                continue  # pending: the window is not complete yet
+            last = game[j + k - 1]
+            out.append((game[j][0], sum(gamma ** i * game[j + i][1] for i in range(k)), last[2],
+                        float(last[3] and j + k == len(game)), gamma ** k))
+    return sorted(out)
+
+
+@pytest.mark.parametrize(("n", "seed"), [(1, 0), (2, 1), (3, 2), (5, 3)])
+def test_the_n_step_window_completes_every_step_once(n, seed):
+    """Each step of a game starts exactly one transition: ``n`` steps of discounted
+    reward and the observation ``n`` steps on, or, where the game ends sooner (an
+    escape or a capture: terminated; the time-out: not), the steps left and the game's
+    last observation (Sutton & Barto §7.1; TorchRL's ``MultiStep``)."""
+    g = torch.Generator().manual_seed(seed)
+    S, T, gamma = 3, 40, 0.9
+    window = NStepWindow(S, n, gamma, 1, 1, "cpu")
+    got, steps = [[] for _ in range(S)], [[] for _ in range(S)]
+    for t in range(T):
+        obs = torch.tensor([[1000.0 * s + t] for s in range(S)])
+        nxt = obs + 0.5
+        reward = torch.randn(S, generator=g)
+        ended = torch.rand(S, generator=g) < 0.2
+        terminated = ended & (torch.rand(S, generator=g) < 0.5)
+        for s in range(S):
+            steps[s].append((obs[s, 0].item(), reward[s].item(), nxt[s, 0].item(), bool(terminated[s]), bool(ended[s])))
+        for mask, f in window.push(obs, torch.zeros(S), reward, nxt, terminated, ended):
+            for s in mask.nonzero().squeeze(-1).tolist():
+                got[s].append(tuple(f[k][s, 0].item() for k in
+                                    ("observation", "reward", "next_observation", "terminated", "discount")))
+    for s in range(S):
+        want = _n_step_reference(steps[s], n, gamma)
+        assert [w[0] for w in want] == sorted(row[0] for row in got[s])  # one transition per step, no other
+        np.testing.assert_allclose(np.array(sorted(got[s])), np.array(want), rtol=1e-5, atol=1e-5)
+
+
 # -- a population of runs -----------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
@@ -280,6 +335,16 @@ def test_a_dqn_population_learns(tmp_path):
         assert r["grade"]["escape_rate"] > r["grade"]["baselines"]["straight"]
 
 
+def test_an_n_step_ddpg_population_learns(tmp_path):
+    """DDPG with 3-step returns, two members of 150 episodes: both beat the straight-running sheep."""
+    extra = ["budget.train_episodes=150", "budget.eval_every=0", "budget.select_best=false", "budget.eval_episodes=1000",
+             "model.hidden=[32,32]", "model.actor_hidden=[32,32]", "model.batch_size=32", "model.n_step=3"]
+    results = train_population([member(tmp_path / f"m{s}", "ddpg", f"seed={s}", *extra) for s in (0, 1)],
+                               str(tmp_path / "state"))
+    for r in results:
+        assert r["grade"]["escape_rate"] > r["grade"]["baselines"]["straight"]
+
+
 def test_a_ddpg_population_trains_and_grades(tmp_path):
     cfgs = [member(tmp_path / f"m{eta}", "ddpg", f"env.speed_ratio={eta}", "model.actor_hidden=[16,16]",
                    "budget.train_episodes=15") for eta in (2.0, 3.5)]
@@ -310,14 +375,16 @@ def test_select_best_keeps_the_best_validation_policy(tmp_path):
     assert graded["escape_rate"] == r["grade"]["escape_rate"]
 
 
-@pytest.mark.parametrize("select_best", [False, True])
-def test_a_population_stopped_after_a_checkpoint_resumes_exactly(tmp_path, monkeypatch, select_best):
+@pytest.mark.parametrize(("select_best", "n_step"), [(False, 1), (True, 1), (False, 3)])
+def test_a_population_stopped_after_a_checkpoint_resumes_exactly(tmp_path, monkeypatch, select_best, n_step):
     """Stopped after its third checkpoint (member b, with the smaller budget, has
     finished and been compacted out of the stacked tensors by then), resumed:
     every member's results and final weights are the unstopped population's
-    (with ``budget.select_best``, the best policies so far are in the saved state)."""
+    (with ``budget.select_best``, the best policies so far are in the saved state;
+    with n-step returns, the games' pending steps)."""
     def cfgs(root):
         extra = ["budget.select_best=true", "budget.eval_every=5"] if select_best else ["budget.select_best=false"]
+        extra.append(f"model.n_step={n_step}")
         return [member(root / "a", "dqn", "seed=0", "env.speed_ratio=3.0", "resume=true", *extra),
                 member(root / "b", "dqn", "seed=1", "resume=true", "budget.train_episodes=25", *extra)]
 

@@ -97,11 +97,20 @@ def test_each_paper_model_has_a_config_with_the_papers_defaults(model):
         (["logger.backend=paper"], "logger.backend"),
         (["seed=-1"], "seed"),
         (["resume=true", "overwrite=true"], "overwrite"),
+        (["model.n_step=0"], "model.n_step"),
+        (["model.n_step=3", "trainer=collector"], "model.n_step"),  # n-step returns are the population trainer's
     ],
 )
 def test_a_bad_config_value_is_refused_naming_its_key(overrides, key):
     with pytest.raises(ValueError, match=key.replace(".", r"\.")):
         resolve_config(config("dqn", overrides))
+
+
+def test_n_step_returns_are_the_population_trainers():
+    cfg, _ = resolve_config(config("ddpg", ["model.n_step=3", "trainer=population"]))
+    assert cfg.model.n_step == 3
+    with pytest.raises(ValueError, match=r"model\.n_step.*trainer=population"):
+        resolve_config(config("ddpg", ["model.n_step=3", "trainer=collector"]))
 
 
 def test_unknown_and_missing_keys_are_named():

@@ -22,6 +22,7 @@ model:
   learning_starts: 500
   max_grad_norm: 10.0
   reward_scale: 1.0
+  n_step: 1                   # TD(0); n > 1: n-step returns (population trainer; docs/training.md)
   sigma_init: 0.5             # Gaussian action noise (torchrl AdditiveGaussianModule), annealed linearly
   sigma_end: 0.05
   noise_annealing_episodes: 1000

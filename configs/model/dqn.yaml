@@ -18,6 +18,7 @@ model:
   learning_starts: 500        # frames stored before the first update
   max_grad_norm: 10.0
   reward_scale: 1.0           # rewards are multiplied by this before storage
+  n_step: 1                   # TD(0), as the paper; n > 1: n-step returns (population trainer; docs/training.md)
   eps_init: 0.9
   eps_end: 0.01
   eps_annealing_episodes: 1000

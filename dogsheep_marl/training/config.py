@@ -175,6 +175,8 @@ def _check_learner_values(model, where: str) -> None:
     if model["max_grad_norm"] is not None:
         _check_real(model, m, "max_grad_norm", 0.0, low_open=True)
     _check_real(model, m, "reward_scale", 0.0, low_open=True)
+    if "n_step" in model:  # optional (configs written before it are without it)
+        _check_int(model, m, "n_step", 1)
     if model["algorithm"] == "dqn":
         _check_real(model, m, "lr", 0.0, low_open=True)
         _check_choice(model, m, "loss", ("l2", "smooth_l1", "l1"))
@@ -199,15 +201,17 @@ def _check_learner_values(model, where: str) -> None:
 
 
 TD3_KEYS = {"twin_critics": False, "target_noise": 0.0, "policy_delay": 1}  # and their values that turn them off
+# The population trainer's alone, with the values that turn them off: TD3's fixes and n-step returns.
+POPULATION_KEYS = {**TD3_KEYS, "n_step": 1}
 
 
 def check_collector_learner(model, where: str) -> None:
-    """Refuse TD3's fixes for the collector trainer (``DDPGLoss``): they are the
-    population trainer's (``ddpg_update``)."""
-    for key, off in TD3_KEYS.items():
+    """Refuse TD3's fixes and n-step returns for the collector trainer (``DQNLoss``,
+    ``DDPGLoss`` on TD(0)): they are the population trainer's (``dqn_update``, ``ddpg_update``)."""
+    for key, off in POPULATION_KEYS.items():
         if model.get(key, off) != off:
             _fail(f"{where}.{key}", model[key], f"is the population trainer's (trainer=population); "
-                  f"the collector trainer's DDPGLoss needs {off!r}")
+                  f"the collector trainer's losses need {off!r}")
 
 
 def check_learner_config(model, where: str = "model", schemas=MODEL_SCHEMAS) -> None:

@@ -30,7 +30,8 @@ The algorithm, one step of every member's game at a time (:meth:`Population.trai
    annealed per finished episode (the paper's unit);
 2. **step**: every game advances by the rules; a finished game restarts;
 3. **store**: each member's transition ``(s, a, r, s', terminated)`` goes into
-   its own replay memory (:class:`StackedReplay`);
+   its own replay memory (:class:`StackedReplay`); with ``model.n_step > 1``, the
+   n-step transitions its last steps complete (:class:`NStepWindow`);
 4. **update**: once ``learning_starts`` frames are stored, ``updates_per_frame``
    gradient steps: each member samples its own batch, TD(0) targets from its
    target networks and their gradients (:func:`dqn_update`,
@@ -401,6 +402,65 @@ class StackedReplay:
         self.data[:, : self.size] = state["data"].to(self.data.device)
 
 
+class NStepWindow:
+    """n-step returns (Sutton & Barto 2018, §7.1; TorchRL's ``MultiStep``; ``model.n_step``,
+    not in the paper): each slot's last ``n`` steps of its current episode, turned
+    into transitions ``(s_j, a_j, R, s', terminated, γ^k)`` with
+    ``R = r_j + γ·r_{j+1} + … + γ^{k−1}·r_{j+k−1}``, ``k ≤ n`` steps ahead. While a game
+    runs, each step completes the window that started ``n`` steps before (``k = n``,
+    ``s' = s_{j+n}``); when it ends (an escape, a capture or the time-out) every
+    pending start is completed with the steps left (``k = 1 … n``) and the game's
+    last observation, so every step of a game starts exactly one transition. The
+    target is then ``R + γ^k·(1 − terminated)·V(s')``: a time-out still bootstraps.
+
+    All slots step together, so the window is one ring of ``n`` columns for all,
+    written at column ``t mod n``; ``age`` counts each slot's pending steps."""
+
+    def __init__(self, members: int, n: int, gamma: float, n_obs: int, action_width: int, device):
+        self.n, self.gamma = n, gamma
+        self.obs = torch.zeros((members, n, n_obs), dtype=torch.float32, device=device)
+        self.action = torch.zeros((members, n, action_width), dtype=torch.float32, device=device)
+        self.reward = torch.zeros((members, n), dtype=torch.float32, device=device)
+        self.age = torch.zeros(members, dtype=torch.long, device=device)
+        self.t = 0
+
+    def push(self, obs, action, reward, next_obs, terminated, ended) -> list[tuple[torch.Tensor, dict]]:
+        """Add every slot's step; returns the completed transitions as
+        ``(mask, fields)`` pairs, ``mask`` (``[M]`` booleans) naming the slots that
+        store ``fields`` (a slot completes one transition per step while its game
+        runs, and all its pending ones when it ends)."""
+        n, p = self.n, self.t % self.n
+        self.obs[:, p], self.action[:, p], self.reward[:, p] = obs, action.reshape(obs.shape[0], -1), reward
+        self.t += 1
+        self.age = (self.age + 1).clamp(max=n)
+        running = ~ended
+        out, ret = [], torch.zeros_like(reward)
+        for i in range(n):  # the window of i + 1 steps that ends with this one
+            col = (p - i) % n
+            ret = self.reward[:, col] + self.gamma * ret if i else self.reward[:, col].clone()
+            mask = (ended & (i < self.age)) | (running & (self.age == n) & (i == n - 1))
+            if mask.any():
+                out.append((mask, {"observation": self.obs[:, col], "next_observation": next_obs,
+                                   "action": self.action[:, col], "reward": ret.unsqueeze(-1),
+                                   "terminated": terminated.to(torch.float32).unsqueeze(-1),
+                                   "discount": torch.full_like(ret, self.gamma ** (i + 1)).unsqueeze(-1)}))
+        self.age = torch.where(ended, 0, self.age)
+        return out
+
+    def keep(self, idx: torch.Tensor) -> None:
+        """Keep only the windows of the slots ``idx``."""
+        self.obs, self.action, self.reward, self.age = self.obs[idx], self.action[idx], self.reward[idx], self.age[idx]
+
+    def state_dict(self) -> dict:
+        return {"obs": self.obs.clone(), "action": self.action.clone(), "reward": self.reward.clone(),
+                "age": self.age.clone(), "t": self.t}
+
+    def load_state_dict(self, state: dict) -> None:
+        for k in ("obs", "action", "reward", "age"):
+            setattr(self, k, state[k].clone().to(getattr(self, k).device))
+        self.t = state["t"]
+
+
 # -- the losses and their gradients -----------------------------------------------------------
 # Each distance (``model.loss``) as (value, ∂value/∂d) of the TD error d = q − y,
 # element-wise (PyTorch's ``F.mse_loss``, ``F.smooth_l1_loss`` with β = 1, ``F.l1_loss``).
@@ -411,12 +471,20 @@ LOSSES = {
 }
 
 
+def discount(batch: dict, cfg):
+    """The discount of each sampled transition's bootstrap: ``γ``, or ``γ^k`` for an
+    n-step transition of ``k`` steps (:class:`NStepWindow`)."""
+    return cfg.gamma if "discount" not in batch else batch["discount"].squeeze(-1)
+
+
 def dqn_update(net: StackedMLP, target: StackedMLP, batch: dict, cfg, weight: torch.Tensor) -> torch.Tensor:
     """DQN's TD(0) loss (paper Algorithm 1) and its gradient, per member: the
     ``cfg.loss`` distance between ``Q(s, a)`` and
     ``y = r + γ·(1 − terminated)·max_a' Q_target(s', a')`` (double DQN:
     ``Q_target(s', argmax_a' Q(s', a'))``), averaged over the member's batch. A
     truncated game (the time-out) bootstraps; an escape or a capture does not.
+    An n-step transition (``model.n_step``, :class:`NStepWindow`) brings its return
+    as ``r`` and ``γ^k`` in place of ``γ`` (:func:`discount`).
     Writes ``weight[m]`` × member ``m``'s gradient into ``net.grad`` (``weight``:
     1 for a training member, 0 for a finished one) and returns the TD errors
     ``q − y`` ``[M, B]`` (:func:`losses` makes the logged loss of them)."""
@@ -426,7 +494,7 @@ def dqn_update(net: StackedMLP, target: StackedMLP, batch: dict, cfg, weight: to
             next_value = next_q.gather(-1, net(batch["next_features"]).argmax(-1, keepdim=True)).squeeze(-1)
         else:
             next_value = next_q.max(-1).values
-        y = batch["reward"].squeeze(-1) + cfg.gamma * (1.0 - batch["terminated"].squeeze(-1)) * next_value
+        y = batch["reward"].squeeze(-1) + discount(batch, cfg) * (1.0 - batch["terminated"].squeeze(-1)) * next_value
         cache: list = []
         q_all = net(batch["features"], cache)
         action = batch["action"].long()
@@ -471,7 +539,7 @@ def ddpg_update(actor: StackedMLP, critic: StackedMLP, actor_target: StackedMLP,
         next_q = critic_target(next_input)
         if critic2 is not None:
             next_q = torch.minimum(next_q, critic2_target(next_input))
-        y = batch["reward"].squeeze(-1) + cfg.gamma * (1.0 - batch["terminated"].squeeze(-1)) * next_q.squeeze(-1)
+        y = batch["reward"].squeeze(-1) + discount(batch, cfg) * (1.0 - batch["terminated"].squeeze(-1)) * next_q.squeeze(-1)
         scale = (weight[:, None] / obs.shape[1]).unsqueeze(-1)  # the mean over the batch, [M, 1, 1]
         taken = torch.cat([obs, batch["action"]], -1)
         out = {"actor_q": None}  # None on a delayed actor's off-step
@@ -560,6 +628,14 @@ class StackedLearner:
                                **{k: Adam(self.nets[k], c.critic_lr) for k in self.nets if k != "actor"}}
         self.updates = 0  # gradient steps taken (TD3's delayed actor steps every model.policy_delay-th)
         fields = {"observation": N_OBS, "next_observation": N_OBS, "action": 1, "reward": 1, "terminated": 1}
+        self.window = None
+        if getattr(c, "n_step", 1) > 1:  # n-step returns: a slot stores 0 to n transitions a step
+            if uneven:
+                raise ConfigError("model.n_step > 1 is for a sheep trained against the scripted dog "
+                                  "(the population trainer); self-play needs model.n_step=1")
+            self.window = NStepWindow(M, c.n_step, c.gamma, N_OBS, 1, dev)
+            fields["discount"] = 1
+            uneven = True
         self.replay = StackedReplay(M, c.buffer_size, fields, dev, uneven=uneven)
 
     def policy_input(self, obs: torch.Tensor) -> torch.Tensor:
@@ -592,14 +668,25 @@ class StackedLearner:
         noise = torch.randn((S, 1), generator=generator, device=out.device)
         return (out + level[:, None] * noise).clamp(-1.0, 1.0)
 
-    def store(self, obs, next_obs, action, reward, terminated, mask=None) -> None:
+    def store(self, obs, next_obs, action, reward, terminated, mask=None, ended=None) -> None:
         """Every slot's transition (reward scaled by ``model.reward_scale``); with ``mask``
-        only the slots where it is true store theirs."""
-        self.replay.add(mask=mask, observation=obs, next_observation=next_obs, action=action.reshape(-1, 1),
-                        reward=(reward * self.mcfg.reward_scale).unsqueeze(-1), terminated=terminated.unsqueeze(-1))
+        only the slots where it is true store theirs. With ``model.n_step > 1`` the step
+        goes through the :class:`NStepWindow` (``ended``: ``[M]`` booleans, the games that
+        ended with this step, the time-out included) and the transitions it completes are stored."""
+        reward = reward * self.mcfg.reward_scale
+        if self.window is None:
+            self.replay.add(mask=mask, observation=obs, next_observation=next_obs, action=action.reshape(-1, 1),
+                            reward=reward.unsqueeze(-1), terminated=terminated.unsqueeze(-1))
+            return
+        if ended is None or mask is not None:
+            raise ValueError("an n-step learner stores every slot's step with the games that ended (ended=...)")
+        for rows, fields in self.window.push(obs, action.to(torch.float32), reward.to(torch.float32), next_obs,
+                                             terminated, ended):
+            self.replay.add(mask=rows, **fields)
 
     def ready(self) -> torch.Tensor | bool:
-        """Whether each slot's memory holds enough to learn from (``model.learning_starts``)."""
+        """Whether each slot's memory holds enough to learn from (``model.learning_starts``): a
+        bool, or ``[M]`` booleans for memories that fill unevenly (self-play's, n-step ones)."""
         return self.replay.holds(max(self.mcfg.learning_starts, self.mcfg.batch_size))
 
     def update(self, generator: torch.Generator, weight: torch.Tensor, rows: torch.Tensor | None = None) -> dict:
@@ -636,6 +723,8 @@ class StackedLearner:
             self.targets[k].keep(idx)
             self.optimisers[k].keep(idx)
         self.replay.keep(idx)
+        if self.window is not None:
+            self.window.keep(idx)
 
     def export(self, slot: int, flat: torch.Tensor | None = None) -> nn.Module:
         """The plain policy network (the format of every checkpoint) with the weights of
@@ -652,7 +741,8 @@ class StackedLearner:
         return {"nets": {k: n.state_dict() for k, n in self.nets.items()},
                 "targets": {k: n.state_dict() for k, n in self.targets.items()},
                 "optimisers": {k: o.state_dict() for k, o in self.optimisers.items()},
-                "replay": self.replay.state_dict(), "updates": self.updates}
+                "replay": self.replay.state_dict(), "updates": self.updates,
+                **({"window": self.window.state_dict()} if self.window is not None else {})}
 
     def load_state_dict(self, state: dict) -> None:
         for k, n in self.nets.items():
@@ -661,6 +751,8 @@ class StackedLearner:
             self.optimisers[k].load_state_dict(state["optimisers"][k])
         self.replay.load_state_dict(state["replay"])
         self.updates = state.get("updates", 0)
+        if self.window is not None:
+            self.window.load_state_dict(state["window"])
 
 
 def compatible(cfgs) -> None:
@@ -914,7 +1006,7 @@ class Population:
         reward, code = self.env.advance(action.squeeze(-1) if action.dim() > 1 else action, self._dog())
         next_obs = self.env.observe()
         terminated = (code == int(Outcome.CAPTURED)) | (code == int(Outcome.ESCAPED))
-        self.sheep.store(obs, next_obs, action, reward, terminated)
+        self.sheep.store(obs, next_obs, action, reward, terminated, ended=code != int(Outcome.RUNNING))
         self.frames += 1
         ended = (code != int(Outcome.RUNNING)).nonzero().squeeze(-1)
         # Read before the restart: it resets the env's outcome codes, which ``code`` shares.
@@ -926,7 +1018,8 @@ class Population:
         else:
             self.obs = next_obs
         last = None
-        if self.sheep.ready():
+        ready = self.sheep.ready()
+        if ready.all() if torch.is_tensor(ready) else ready:
             self.update_credit += c.updates_per_frame
             n = int(self.update_credit)
             self.update_credit -= n

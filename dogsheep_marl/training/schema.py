@@ -67,6 +67,7 @@ class ModelSchema:
     learning_starts: int = MISSING
     max_grad_norm: Optional[float] = MISSING
     reward_scale: float = MISSING
+    n_step: int = 1  # n-step returns (optional; 1: TD(0), the paper's); the population trainer's
 
 
 @dataclass

@@ -93,6 +93,10 @@ def resolve_selfplay_config(cfg) -> tuple[DictConfig, GameParams]:
         _fail("collector.kind", training.collector.kind,
               "self-play needs 'single' (it swaps opponents in-process); use env.backend=batched for parallel games")
     _check_dog_model(dog_model, params)
+    for where, section in (("model", training.model), ("dog_model", dog_model)):
+        if section.get("n_step", 1) != 1:
+            _fail(f"{where}.n_step", section["n_step"], "is for a sheep trained against the scripted dog; "
+                  "self-play learns from one-step transitions (n_step=1)")
     if (training.get("trainer") or "collector") == "collector":
         check_collector_learner(dog_model, "dog_model")
     _check_selfplay(selfplay)
