@@ -64,7 +64,7 @@ from .plot import learning_curve
 from .run_base import (
     CHECKPOINT, CURVE, RESULTS, Progress, crossed, derive_seed, finished_results, log_scalars, make_logger,
     prepare_run_dir, progress_bar, restore_logger, rng_state, seed_everything, set_rng_state, validation_seed,
-    write_sheep_results,
+    keep_if_best, selection_record, write_sheep_results,
 )
 
 GROUP = "sheep"
@@ -201,9 +201,7 @@ class TrainingRun:
             p.losses.setdefault(name, []).append(value)
         if crossed(before, p.episodes, budget.eval_every):
             row = p.add_evaluation(self.evaluate_now(budget.periodic_eval_episodes), self.logger)
-            if budget.get("select_best") and (self.best is None or row["escape_rate"] > self.best["escape_rate"]):
-                self.best = {"episodes": p.episodes, "escape_rate": row["escape_rate"],
-                             "state_dict": {k: v.detach().clone() for k, v in self.learner.policy_network.state_dict().items()}}
+            self.best = keep_if_best(self.best, budget, p.episodes, row, self.learner.policy_network)
         if crossed(before, p.episodes, budget.log_every):
             p.history["train"].append({"episodes": p.episodes, "escape_rate": p.recent_escape_rate})
             scalars = {"train/escape_rate": p.recent_escape_rate, "train/frames": p.frames,
@@ -250,11 +248,8 @@ class TrainingRun:
         graded = grading.grade(sheep, self.params, self.dog_policy, cfg.budget.eval_episodes, cfg.eval_seed,
                                resolution_error=cfg.budget.resolution_error)
         p.updates = self.learner.updates
-        selected = None if self.best is None else {
-            "episodes": self.best["episodes"], "validation_escape_rate": self.best["escape_rate"],
-            "validation_episodes": cfg.budget.periodic_eval_episodes}
         return write_sheep_results(self.run_dir, cfg, self.plain_cfg, self.params, p, graded, self.logger, start,
-                                   selected=selected)
+                                   selected=selection_record(self.best, cfg.budget))
 
     def run(self) -> dict:
         """Train (unless the checkpoint is of a finished run) and grade."""

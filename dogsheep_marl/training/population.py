@@ -90,7 +90,7 @@ from .learned import LearnedSheep
 from .loop import regrade
 from .run_base import (
     CHECKPOINT, RESULTS, Progress, crossed, finished_results, log_scalars, make_logger, prepare_run_dir, progress_bar,
-    restore_logger, validation_seed, write_sheep_results,
+    keep_if_best, restore_logger, selection_record, validation_seed, write_sheep_results,
 )
 
 GROUP = "sheep"
@@ -957,10 +957,7 @@ class Population:
     def selected(self, m: int) -> dict | None:
         """With ``budget.select_best``, which evaluation member ``m``'s final policy is:
         ``{"episodes", "validation_escape_rate", "validation_episodes"}``."""
-        if m not in self.best:
-            return None
-        return {"episodes": self.best[m]["episodes"], "validation_escape_rate": self.best[m]["escape_rate"],
-                "validation_episodes": self.cfgs[m].budget.periodic_eval_episodes}
+        return selection_record(self.best.get(m), self.cfgs[m].budget)
 
     def _save_member(self, m: int) -> None:
         """Member ``m``'s checkpoint: its policy, game, config and progress (a finished run's)."""
@@ -1041,9 +1038,9 @@ class Population:
             row = p.add_evaluation(evaluation.evaluate(policy, ScriptedDog(self.params[m]), self.params[m],
                                                        budget.periodic_eval_episodes, validation_seed(cfg.eval_seed)),
                                    self.loggers[m])
-            if budget.get("select_best") and (m not in self.best or row["escape_rate"] > self.best[m]["escape_rate"]):
-                self.best[m] = {"episodes": p.episodes, "escape_rate": row["escape_rate"],
-                                "state_dict": {k: v.clone() for k, v in policy.network.state_dict().items()}}
+            best = keep_if_best(self.best.get(m), budget, p.episodes, row, policy.network)
+            if best is not None:
+                self.best[m] = best
         if crossed(before, p.episodes, budget.log_every):
             p.history["train"].append({"episodes": p.episodes, "escape_rate": p.recent_escape_rate})
             scalars = {"train/escape_rate": p.recent_escape_rate, "train/frames": p.frames, "train/updates": p.updates}

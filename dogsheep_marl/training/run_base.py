@@ -75,6 +75,29 @@ def validation_seed(eval_seed: int) -> int:
     return derive_seed(eval_seed, "validation")
 
 
+# -- the best validation policy (budget.select_best) -------------------------------------------
+def keep_if_best(best: dict | None, budget, episodes: int, row: dict, network: torch.nn.Module) -> dict | None:
+    """``budget.select_best``, both trainers' rule: after a periodic evaluation
+    (``row``, on the validation starts, after ``episodes`` episodes) the policy
+    ``network`` is kept when it escapes strictly more often than the best so far
+    (``best``; so the first of equal ones stays). Returns the best so far:
+    ``{"episodes", "escape_rate", "state_dict"}`` (a copy of the weights), or
+    ``None`` without ``select_best``."""
+    if not budget.get("select_best") or (best is not None and row["escape_rate"] <= best["escape_rate"]):
+        return best
+    return {"episodes": episodes, "escape_rate": row["escape_rate"],
+            "state_dict": {k: v.detach().clone() for k, v in network.state_dict().items()}}
+
+
+def selection_record(best: dict | None, budget) -> dict | None:
+    """What ``results.json`` records of the kept policy (``selected``): its episode and
+    validation escape rate, and how many validation starts that was on."""
+    if best is None:
+        return None
+    return {"episodes": best["episodes"], "validation_escape_rate": best["escape_rate"],
+            "validation_episodes": budget.periodic_eval_episodes}
+
+
 def seed_everything(seed: int) -> None:
     """Seed torch (weights, ε-greedy and noise draws, replay sampling), NumPy and Python."""
     torch.manual_seed(seed)

@@ -83,6 +83,25 @@ def other(side: str) -> str:
     return "sheep" if side == "dog" else "dog"
 
 
+def draw_roles(sp, episodes: int, has_past: dict, rng: np.random.Generator) -> dict:
+    """What acts in each seat for the next episode (module docstring), both
+    trainers' rule: under ``alternating`` the phase's learner learns and the other
+    side is frozen, under ``simultaneous`` both learn; then, with probability
+    ``sp.pool_probability``, one learning side whose opponent has a past snapshot
+    (``has_past[opponent]``) meets one: that opponent's seat is ``"past"``.
+    Returns ``{side: "learn" | "frozen" | "past"}``."""
+    if sp.schedule == "alternating":
+        learner = sp.first if (episodes // sp.phase_episodes) % 2 == 0 else other(sp.first)
+        roles = {learner: "learn", other(learner): "frozen"}
+    else:
+        roles = {side: "learn" for side in SIDES}
+    could = [side for side in SIDES if roles[side] == "learn" and has_past[other(side)]]
+    if could and rng.random() < sp.pool_probability:
+        side = could[int(rng.integers(len(could)))]
+        roles[other(side)] = "past"
+    return roles
+
+
 class Seat(TensorDictModuleBase):
     """One side's place in the collector's policy: whatever acts for its group now."""
 
@@ -181,25 +200,10 @@ class SelfPlayRun:
         self._draw_roles()
 
     # -- who plays --------------------------------------------------------------------------
-    def _phase_learner(self) -> str:
-        """The side that learns in the current alternating phase."""
-        sp = self.cfg.selfplay
-        phase = self.progress.episodes // sp.phase_episodes
-        return sp.first if phase % 2 == 0 else other(sp.first)
-
     def _draw_roles(self) -> None:
-        """Draw what acts in each seat (module docstring) and seat it."""
-        sp = self.cfg.selfplay
-        if sp.schedule == "alternating":
-            learner = self._phase_learner()
-            roles = {learner: "learn", other(learner): "frozen"}
-        else:
-            roles = {side: "learn" for side in SIDES}
-        # The sides that could meet a past opponent: those learning whose opponent's pool is not empty.
-        could = [side for side in SIDES if roles[side] == "learn" and len(self.pools[other(side)])]
-        if could and self.rng.random() < sp.pool_probability:
-            side = could[int(self.rng.integers(len(could)))]
-            roles[other(side)] = "past"
+        """Draw what acts in each seat (:func:`draw_roles`) and seat it."""
+        roles = draw_roles(self.cfg.selfplay, self.progress.episodes,
+                           {side: len(self.pools[side]) > 0 for side in SIDES}, self.rng)
         for side, role in roles.items():
             self._seat(side, role)
 
@@ -421,18 +425,10 @@ class SelfPlayPopulation:
 
     # -- who plays --------------------------------------------------------------------------
     def _draw_roles(self, m: int) -> None:
-        """Draw what acts in member ``m``'s seats (as :meth:`SelfPlayRun._draw_roles`)."""
-        sp, p = self.cfgs[m].selfplay, self.progress[m]
-        if sp.schedule == "alternating":
-            learner = sp.first if (p.episodes // sp.phase_episodes) % 2 == 0 else other(sp.first)
-            roles = {learner: "learn", other(learner): "frozen"}
-        else:
-            roles = {side: "learn" for side in SIDES}
-        could = [side for side in SIDES if roles[side] == "learn" and self.pools[other(side)][m]]
+        """Draw what acts in member ``m``'s seats (:func:`draw_roles`)."""
         rng = self.rngs[m]
-        if could and rng.random() < sp.pool_probability:
-            side = could[int(rng.integers(len(could)))]
-            roles[other(side)] = "past"
+        roles = draw_roles(self.cfgs[m].selfplay, self.progress[m].episodes,
+                           {side: len(self.pools[side][m]) > 0 for side in SIDES}, rng)
         for side, role in roles.items():
             self.roles[side][m] = role
             self.opponents[side][m] = None
