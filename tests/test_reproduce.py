@@ -165,7 +165,8 @@ def test_the_report_writes_only_under_out(smoke):
 
 
 SHIPPED = sorted((REPO / "results" / "paper" / "checkpoints").glob("*.pt")) + \
-    sorted((REPO / "results" / "eta4.5" / "checkpoints").glob("*.pt"))  # docs/training.md: DDPG at eta 4.5
+    sorted((REPO / "results" / "eta4.5" / "checkpoints").glob("*.pt")) + \
+    sorted((REPO / "results" / "fine_dqn" / "checkpoints").glob("*.pt"))  # docs/training.md: DDPG at 4.5, DQN on 181
 IN_CI = re.compile(r"_eta(2|4\.5)_seed0\.pt$")  # CI re-evaluates these; DOGSHEEP_ALL_SHIPPED=1 every one
 
 
@@ -176,7 +177,8 @@ def test_the_shipped_checkpoints_load_and_evaluate_as_reported(path):
         pytest.skip("DOGSHEEP_ALL_SHIPPED=1 checks every shipped checkpoint; CI checks each model's at eta 2, seed 0")
     policy = load_policy(str(path))
     trained = torch.load(path, weights_only=True)["trained"]
-    assert policy.agent == "sheep" and path.stat().st_size < 100_000
+    weights = sum(v.numel() for v in policy.network.state_dict().values())
+    assert policy.agent == "sheep" and path.stat().st_size < 50_000 + 4 * weights  # the weights, no replay
     result = evaluate_checkpoint(str(path), trained["eval_episodes"], trained["eval_seed"])
     assert result["escape_rate"] == trained["eval_escape_rate"]
 
