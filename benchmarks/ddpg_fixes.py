@@ -79,7 +79,9 @@ def train(args) -> list[dict]:
 
 def ship_runs(rows: list[dict], out: Path) -> None:
     """Strip every run into ``<out>/checkpoints/`` (``dogsheep_marl.report.ship``) and
-    write ``<out>/runs.csv``: each run's grade, robust ceiling, budget and kept episode."""
+    write ``<out>/runs.csv``: each run's grade, robust ceiling, budget and kept episode.
+    An existing ``runs.csv`` keeps its other checkpoints' rows (a run shipped again
+    replaces its row), so several commands can ship into one folder."""
     import csv
 
     from dogsheep_marl.report import ship
@@ -103,8 +105,13 @@ def ship_runs(rows: list[dict], out: Path) -> None:
             "truncation_rate": g["truncation_rate"], "saturation_rate": g["saturation_rate"],
             "git_commit": prov["git_commit"], "training_code": prov["code_hash"]["training"][:12],
             "checkpoint": f"checkpoints/{name}"})
+    shipped = {row["checkpoint"] for row in table}
+    if (out / "runs.csv").exists():
+        with open(out / "runs.csv", newline="") as fh:
+            earlier = [row for row in csv.DictReader(fh) if row["checkpoint"] not in shipped]
+        table = earlier + table
     with open(out / "runs.csv", "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(table[0]))
+        writer = csv.DictWriter(fh, fieldnames=list(table[-1]))
         writer.writeheader()
         writer.writerows(table)
 
