@@ -33,8 +33,8 @@ The algorithm, one step of every member's game at a time (:meth:`Population.trai
    its own replay memory (:class:`StackedReplay`); with ``model.n_step > 1``, the
    n-step transitions its last steps complete (:class:`NStepWindow`);
 4. **update**: once ``learning_starts`` frames are stored, ``updates_per_frame``
-   gradient steps: each member samples its own batch, TD(0) targets from its
-   target networks and their gradients (:func:`dqn_update`,
+   gradient steps: each member samples its own batch, TD(0) targets (n-step ones
+   with ``model.n_step``) from its target networks and their gradients (:func:`dqn_update`,
    :func:`ddpg_update`), the clip, Adam, soft target updates;
 5. **count**: a member that finishes its ``budget.train_episodes``-th episode is
    done: its final policy is saved to its run directory and it stops learning
