@@ -630,9 +630,6 @@ class StackedLearner:
         fields = {"observation": N_OBS, "next_observation": N_OBS, "action": 1, "reward": 1, "terminated": 1}
         self.window = None
         if getattr(c, "n_step", 1) > 1:  # n-step returns: a slot stores 0 to n transitions a step
-            if uneven:
-                raise ConfigError("model.n_step > 1 is for a sheep trained against the scripted dog "
-                                  "(the population trainer); self-play needs model.n_step=1")
             self.window = NStepWindow(M, c.n_step, c.gamma, N_OBS, 1, dev)
             fields["discount"] = 1
             uneven = True
