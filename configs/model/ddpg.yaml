@@ -5,12 +5,13 @@
 # Algorithm 1's, DQN's): gamma 0.999 here. Under 0.95 waiting for the time-out costs
 # less than a capture and DDPG learned to wait from eta = 3 on; 0.999 discounts a
 # slow escape least; with two updates per frame and budget.select_best (configs/ddpg.yaml)
-# it took eta = 3.5 and 4 to 92-96% of the oracle in 1,500 episodes (docs/training.md).
+# it took eta = 3.5 and 4 to 92-96% of the oracle in 1,500 episodes, and width 128
+# (not the paper's: it gives no sizes) to 94-96% (docs/training.md).
 model:
   name: ddpg
   algorithm: ddpg
-  hidden: [64, 64]            # the critic's hidden layers
-  actor_hidden: [64, 64]
+  hidden: [128, 128]          # the critic's hidden layers; width 128, not 64: docs/training.md
+  actor_hidden: [128, 128]
   activation: relu
   actor_lr: 1.0e-3
   critic_lr: 1.0e-3
