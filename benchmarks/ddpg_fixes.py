@@ -15,8 +15,11 @@ reach 95%, and the learning curve (each periodic greedy evaluation's escape rate
 the oracle's escape rate on the graded starts) with the first budget at which each run
 reached 95% of it.
 
+``--plot FILE`` draws those learning curves, one panel per variant and η, one line per
+seed, with the 95% line and each run's grade (on the graded starts) as a dot at the end.
+
 Run: ``python benchmarks/ddpg_fixes.py [--etas 3.5 4] [--seeds 0 1 2 3 4]
-[--variants base: lambda0:model.preactivation_penalty=0] [--json out.json]``.
+[--variants base: lambda0:model.preactivation_penalty=0] [--json out.json] [--plot curves.png]``.
 """
 
 from __future__ import annotations
@@ -116,6 +119,32 @@ def ship_runs(rows: list[dict], out: Path) -> None:
         writer.writerows(table)
 
 
+def plot_curves(rows: list[dict], path: Path) -> None:
+    """The learning curves of ``rows`` (``train``'s), one panel per (variant, η)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = sorted({(r["variant"], r["speed_ratio"]) for r in rows}, key=lambda k: (k[0], k[1]))
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.4), squeeze=False, sharey=True)
+    for ax, (label, eta) in zip(axes[0], panels):
+        for r in (r for r in rows if (r["variant"], r["speed_ratio"]) == (label, eta)):
+            episodes, fractions = zip(*r["curve"]) if r["curve"] else ((), ())
+            line, = ax.plot(episodes, fractions, lw=1.2, label=f"seed {r['seed']}")
+            ax.plot([r["train_episodes"]], [r["fraction_of_oracle"]], "o", color=line.get_color(), ms=5)
+        ax.axhline(0.95, color="k", ls="--", lw=0.8)
+        ax.set_title(f"{label}, η = {eta:g}")
+        ax.set_xlabel("training episodes")
+        ax.set_ylim(min([0.5] + [f for r in rows for _, f in r["curve"]]) - 0.02, 1.05)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("validation escape / oracle's (dots: the grade)")
+    axes[0][0].legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--etas", type=float, nargs="+", default=[3.5, 4.0])
@@ -125,6 +154,7 @@ def main() -> None:
     parser.add_argument("--eval-episodes", type=int, default=10_000)
     parser.add_argument("--processes", type=int, default=2)
     parser.add_argument("--json", help="also write the rows here")
+    parser.add_argument("--plot", help="draw the learning curves into this image (PNG)")
     parser.add_argument("--keep", help="train the runs here (<keep>/<variant>/eta<η>/seed<seed>) and keep them; "
                                        "default: a temporary folder. A finished run there is not trained again")
     parser.add_argument("--ship", help="strip every run into <ship>/checkpoints/ and write <ship>/runs.csv")
@@ -156,6 +186,8 @@ def main() -> None:
             print(f"  η {r['speed_ratio']:g} seed {r['seed']}: 95% first at {first} episodes; {points}")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
+    if args.plot:
+        plot_curves(rows, Path(args.plot))
 
 
 if __name__ == "__main__":
