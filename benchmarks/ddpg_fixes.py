@@ -9,11 +9,13 @@ processes (one thread each, ``--processes`` at a time), and grades every run on
 
 Prints one row per run: escape rate, fraction of the oracle, the share of starts where
 the greedy actor saturates (``|a| > 0.999``), the share of episodes that time out and
-the training frames, and the escape rate over the robust ceiling (the oracle's escape
-probability counting only starts it escapes by more than 2 distance units); then, per variant, the mean and worst fraction, how many runs
-reach 95%, and the learning curve (each periodic greedy evaluation's escape rate over
-the oracle's escape rate on the graded starts) with the first budget at which each run
-reached 95% of it.
+the training frames, the share of the starts with margin > 2 (the oracle escapes them by
+more than 2 distance units) that the sheep escapes, and the escape rate over the robust
+ceiling (the oracle's escape probability counting only those starts; a ratio, not a
+fraction of an optimum: it exceeds 100% when the sheep also escapes knife-edge starts);
+then, per variant, the mean and worst fraction, how many runs reach 95%, and the learning
+curve (each periodic greedy evaluation's escape rate over the oracle's escape rate on the
+graded starts) with the first budget at which each run reached 95% of it.
 
 ``--plot FILE`` draws those learning curves, one panel per variant and η, one line per
 seed, with the 95% line and each run's grade (on the graded starts) as a dot at the end.
@@ -74,6 +76,7 @@ def train(args) -> list[dict]:
                      "escape_rate": g["escape_rate"], "fraction_of_oracle": g["fraction_of_oracle"],
                      "saturation_rate": g["saturation_rate"], "truncation_rate": g["truncation_rate"],
                      "robust_ceiling_2": g["robust"]["2"]["ceiling"],
+                     "robust_escape_rate_2": g["robust"]["2"]["escape_rate"],
                      "train_episodes": r["train_episodes"], "train_frames": r["train_frames"],
                      "curve": curve, "population_seconds": seconds,
                      "run_dir": f"{root}/{label}/eta{r['speed_ratio']}/seed{r['seed']}"})
@@ -166,12 +169,14 @@ def main() -> None:
             rows = [row for part in pool.map(train, jobs) for row in part]
         if args.ship:
             ship_runs(rows, Path(args.ship))
-    print("| variant | η | seed | escape | of the oracle | of the robust ceiling (margin > 2) | saturated | timed out "
+    print("| variant | η | seed | escape | of the oracle | escaped of the starts with margin > 2 "
+          "| escape ÷ robust ceiling (margin > 2; knife-edge escapes count too) | saturated | timed out "
           "| episodes | frames |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['variant']} | {r['speed_ratio']:g} | {r['seed']} | {r['escape_rate']:.4f} | "
-              f"{r['fraction_of_oracle']:.1%} | {r['escape_rate'] / r['robust_ceiling_2']:.1%} of "
+              f"{r['fraction_of_oracle']:.1%} | {_share(r['robust_escape_rate_2'])} | "
+              f"{r['escape_rate'] / r['robust_ceiling_2']:.1%} of "
               f"{r['robust_ceiling_2']:.4f} | {_share(r['saturation_rate'])} | {r['truncation_rate']:.1%} | "
               f"{r['train_episodes']:,} | {r['train_frames']:,} |")
     for label, _ in variants:
