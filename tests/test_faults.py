@@ -422,8 +422,9 @@ def _training_child(run_dir: Path, log: Path, trainer: str):
 
 def _probe_lines(proc, events):
     for line in proc.stdout:
-        if line.startswith("fault-probe:"):
-            events.put(tuple(line.split()[1:]))
+        fields = tuple(line.split()[1:])
+        if line.startswith("fault-probe:") and line.endswith("\n") and fields:  # a line the kill cut is no event
+            events.put(fields)
     events.put(None)
 
 
