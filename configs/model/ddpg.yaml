@@ -6,7 +6,7 @@
 # less than a capture and DDPG learned to wait from eta = 3 on; 0.999 discounts a
 # slow escape least; with two updates per frame and budget.select_best (configs/ddpg.yaml)
 # it took eta = 3.5 and 4 to 92-96% of the oracle in 1,500 episodes, and width 128
-# (not the paper's: it gives no sizes) to 94-96% (docs/training.md).
+# (not the paper's: it gives no sizes) to 93.9-96.1% (results/paper; docs/training.md).
 model:
   name: ddpg
   algorithm: ddpg
