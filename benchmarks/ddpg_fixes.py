@@ -129,8 +129,9 @@ def plot_curves(rows: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    panels = sorted({(r["variant"], r["speed_ratio"]) for r in rows}, key=lambda k: (k[0], k[1]))
+    panels = sorted({(r["variant"], r["speed_ratio"]) for r in rows})
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.4), squeeze=False, sharey=True)
+    axes[0][0].set_ylim(min([0.5] + [f for r in rows for _, f in r["curve"]]) - 0.02, 1.05)  # shared by every panel
     for ax, (label, eta) in zip(axes[0], panels):
         for r in (r for r in rows if (r["variant"], r["speed_ratio"]) == (label, eta)):
             episodes, fractions = zip(*r["curve"]) if r["curve"] else ((), ())
@@ -139,7 +140,6 @@ def plot_curves(rows: list[dict], path: Path) -> None:
         ax.axhline(0.95, color="k", ls="--", lw=0.8)
         ax.set_title(f"{label}, η = {eta:g}")
         ax.set_xlabel("training episodes")
-        ax.set_ylim(min([0.5] + [f for r in rows for _, f in r["curve"]]) - 0.02, 1.05)
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("validation escape / oracle's (dots: the grade)")
     axes[0][0].legend(fontsize=7, loc="lower right")
