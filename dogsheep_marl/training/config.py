@@ -191,6 +191,8 @@ def _check_learner_values(model, where: str) -> None:
         _check_real(model, m, "sigma_end", 0.0, model["sigma_init"])
         if "preactivation_penalty" in model:  # optional (configs written before it are without it)
             _check_real(model, m, "preactivation_penalty", 0.0)
+        if "preactivation_threshold" in model:
+            _check_real(model, m, "preactivation_threshold", 0.0)
         if "target_noise" in model:  # TD3's, optional as the penalty
             _check_real(model, m, "target_noise", 0.0)
         if "target_noise_clip" in model:

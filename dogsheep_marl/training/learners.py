@@ -271,9 +271,10 @@ class DDPGLearner(GroupLearner):
         losses = self.loss(batch)
         actor_loss = losses["loss_actor"]
         penalty = float(self.cfg.get("preactivation_penalty", 0.0))
-        if penalty:  # λ·z² on the actor's pre-tanh output (docs/training.md)
+        if penalty:  # λ·z² (or its excess beyond ±z₀) on the actor's pre-tanh output (docs/training.md)
             z = models.actor_preactivation(self.policy_network, batch[self.group, "observation"])
-            actor_loss = actor_loss + penalty * z.square().mean()
+            excess = models.preactivation_excess(z, float(self.cfg.get("preactivation_threshold", 0.0)))
+            actor_loss = actor_loss + penalty * excess.square().mean()
         # The actor's loss reads the critic through detached parameters, so the
         # sum's gradient is the critic's loss for the critic and the actor's for the actor.
         self._step(losses["loss_value"] + actor_loss,

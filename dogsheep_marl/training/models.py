@@ -82,6 +82,19 @@ def actor_preactivation(actor: nn.Module, obs: torch.Tensor) -> torch.Tensor:
     return actor[0](obs)
 
 
+def preactivation_excess(z: torch.Tensor, threshold: float = 0.0) -> torch.Tensor:
+    """How far an actor's pre-tanh output ``z`` lies beyond ``±threshold``:
+    ``sign(z)·max(|z| − threshold, 0)`` (``z`` itself for threshold 0). The
+    pre-activation penalty (``model.preactivation_penalty`` λ,
+    ``model.preactivation_threshold`` z₀; not in the paper) is ``λ·excess²``, its
+    gradient ``2λ·excess``: with z₀ = 0 it taxes every turn (``λ·z²``), with z₀ > 0
+    only the near-saturated ones (``|a| > tanh z₀``), as rl_games' bounds loss taxes a
+    mean beyond its bounds; docs/training.md."""
+    if threshold == 0.0:
+        return z
+    return torch.sign(z) * (z.abs() - threshold).clamp(min=0.0)
+
+
 def critic_network(n_obs: int, n_actions: int, hidden, activation: str) -> nn.Module:
     """DDPG's critic: (observation, action) → Q (the MLP concatenates its inputs)."""
     return mlp(n_obs + n_actions, 1, hidden, activation)

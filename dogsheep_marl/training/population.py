@@ -520,6 +520,8 @@ def ddpg_update(actor: StackedMLP, critic: StackedMLP, actor_target: StackedMLP,
     ``cfg.preactivation_penalty`` (λ ≥ 0, not in the paper) adds ``λ·z²`` to the
     actor's loss, ``z`` being the actor's output before its tanh: a saturated actor
     (``|a| → 1``) gets no gradient through the tanh, and the penalty pulls it back.
+    With ``cfg.preactivation_threshold`` z₀ > 0 it is ``λ·max(|z| − z₀, 0)²``
+    (:func:`models.preactivation_excess`): free up to ``|a| = tanh z₀``.
 
     TD3's fixes (Fujimoto et al. 2018; TorchRL's ``TD3Loss``), each optional:
     ``critic2`` (twin critics: both regress to ``y`` with ``min(Q1', Q2')`` in it,
@@ -555,7 +557,8 @@ def ddpg_update(actor: StackedMLP, critic: StackedMLP, actor_target: StackedMLP,
             q = critic(torch.cat([obs, action], -1), critic_cache)
             d_input = critic.backward(critic_cache, (-scale).expand_as(q), grads=False, input_grad=True)
             penalty = getattr(cfg, "preactivation_penalty", 0.0)
-            d_pre = 2.0 * penalty * actor_cache[-2] * scale if penalty else None
+            threshold = getattr(cfg, "preactivation_threshold", 0.0)
+            d_pre = 2.0 * penalty * models.preactivation_excess(actor_cache[-2], threshold) * scale if penalty else None
             actor.backward(actor_cache, d_input[..., obs.shape[-1]:], d_pre=d_pre)
             out["actor_q"] = q.squeeze(-1)
         return out
