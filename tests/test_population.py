@@ -118,12 +118,12 @@ def test_the_written_out_dqn_gradient_is_autograds_member_by_member(loss, double
             assert net.grad[m].abs().max() == 0
 
 
-@pytest.mark.parametrize("penalty", [0.0, 0.1])
-def test_the_written_out_ddpg_gradients_are_autograds_member_by_member(penalty):
+@pytest.mark.parametrize("penalty, threshold", [(0.0, 0.0), (0.1, 0.0), (0.1, 1.0)])
+def test_the_written_out_ddpg_gradients_are_autograds_member_by_member(penalty, threshold):
     """The critic's gradient is its TD loss's alone; the actor's is −Q(s, μ(s))'s
     through the critic (paper Algorithm 2, TorchRL's DDPGLoss), plus
-    ``λ·mean(z²)`` of its pre-tanh output with a pre-activation penalty, both from
-    the weights before the step."""
+    ``λ·mean(z²)`` of its pre-tanh output with a pre-activation penalty (or, with a
+    threshold z₀, ``λ·mean(max(|z| − z₀, 0)²)``), both from the weights before the step."""
     torch.manual_seed(2)
     M, B = 2, 16
     actors = [models.actor_network(7, 1, [8, 8], "relu") for _ in range(M)]
@@ -132,7 +132,7 @@ def test_the_written_out_ddpg_gradients_are_autograds_member_by_member(penalty):
     critic_t = [models.critic_network(7, 1, [8, 8], "relu") for _ in range(M)]
     nets = [_stacked(actors, 7, 1, [8, 8], squash=True), _stacked(critics, 8, 1, [8, 8]),
             _stacked(actor_t, 7, 1, [8, 8], squash=True), _stacked(critic_t, 8, 1, [8, 8])]
-    cfg = type("C", (), {"gamma": 0.99, "preactivation_penalty": penalty})
+    cfg = type("C", (), {"gamma": 0.99, "preactivation_penalty": penalty, "preactivation_threshold": threshold})
     batch = _batch(M, B)
     batch["observation"][0, :4] *= 20  # saturate the actor on some rows: the penalty then matters
     out = ddpg_update(*nets, batch, cfg, torch.ones(M))
@@ -149,7 +149,9 @@ def test_the_written_out_ddpg_gradients_are_autograds_member_by_member(penalty):
         for p in critics[m].parameters():
             p.requires_grad_(False)
         actor_loss = -critics[m](torch.cat([obs, actors[m](obs)], -1)).mean()
-        actor_loss_with_penalty = actor_loss + penalty * models.actor_preactivation(actors[m], obs).square().mean()
+        z = models.actor_preactivation(actors[m], obs)
+        excess = torch.where(z > threshold, z - threshold, torch.where(z < -threshold, z + threshold, 0.0 * z))
+        actor_loss_with_penalty = actor_loss + penalty * excess.square().mean()
         actors[m].zero_grad()
         actor_loss_with_penalty.backward()
         _grads(nets[0], m, actors[m])

@@ -106,6 +106,12 @@ def test_a_bad_config_value_is_refused_naming_its_key(overrides, key):
         resolve_config(config("dqn", overrides))
 
 
+@pytest.mark.parametrize("key", ["model.preactivation_penalty", "model.preactivation_threshold"])
+def test_a_negative_preactivation_penalty_or_threshold_is_refused_naming_its_key(key):
+    with pytest.raises(ValueError, match=key.replace(".", r"\.")):
+        resolve_config(config("ddpg", [f"{key}=-1"]))
+
+
 def test_n_step_returns_are_the_population_trainers():
     cfg, _ = resolve_config(config("ddpg", ["model.n_step=3", "trainer=population"]))
     assert cfg.model.n_step == 3

@@ -27,6 +27,7 @@ model:
   sigma_init: 0.5             # Gaussian action noise (torchrl AdditiveGaussianModule), annealed linearly
   sigma_end: 0.05
   noise_annealing_episodes: 1000
+  preactivation_threshold: 3.0  # z0: the penalty is lambda*max(|z|-z0,0)^2, free up to |a| = tanh 3 = 0.995 (docs/training.md)
   preactivation_penalty: 0.01  # lambda of lambda*z^2 on the actor's pre-tanh output z (not in the paper): keeps the tanh from saturating; docs/training.md
 env:
   sheep_action: continuous
