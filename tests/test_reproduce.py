@@ -221,8 +221,14 @@ def test_every_planned_run_is_in_exactly_one_population_and_one_process():
             for pop in (p for job in jobs for p in job):  # one algorithm and action set per population
                 assert len({(PAPER_MODELS[m]["algorithm"], PAPER_MODELS[m]["sheep_action"]) for m, _, _ in pop.runs}) == 1
     paper = preset.load("paper")
-    assert [p.name for p in sweep.planned_populations(paper)] == ["dqn-attenuated", "dqn-fixed", "ddpg-continuous"]
-    assert [len(p.runs) for p in sweep.planned_populations(paper)] == [35, 5, 35]  # 5 seeds: 75 runs
+    pops = sweep.planned_populations(paper)
+    # DDPG-T's learner config differs from DDPG's (its pre-activation penalty), so it trains apart.
+    assert [p.name for p in pops] == ["dqn-attenuated", "dqn-fixed", "ddpg-continuous", "ddpg-continuous-ddpg_t"]
+    assert [len(p.runs) for p in pops] == [35, 5, 30, 5]  # 5 seeds: 75 runs
+    for pop in pops:  # one learner config per population: the trainer refuses members that differ
+        learners = [sweep.member_config(paper, Path("/r"), m, 2.0, 0)["model"] for m in {m for m, _, _ in pop.runs}]
+        assert all({k: v for k, v in x.items() if k != "name"} == {k: v for k, v in learners[0].items() if k != "name"}
+                   for x in learners)
     assert len(sweep.packs(sweep.planned_populations(paper), 8)) == 8  # split to fill the processes
     cmd = sweep.command([Path("/r/populations/job0.json"), Path("/r/populations/job1.json")], paper, Path("/r"))
     assert cmd[2:5] == ["--multirun", "hydra/launcher=local", "hydra.launcher.n_jobs=2"]

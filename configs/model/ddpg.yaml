@@ -5,8 +5,9 @@
 # Algorithm 1's, DQN's): gamma 0.999 here. Under 0.95 waiting for the time-out costs
 # less than a capture and DDPG learned to wait from eta = 3 on; 0.999 discounts a
 # slow escape least; with two updates per frame and budget.select_best (configs/ddpg.yaml)
-# it took eta = 3.5 and 4 to 92-96% of the oracle in 1,500 episodes, and width 128
-# (not the paper's: it gives no sizes) to 93.9-96.1% (results/paper; docs/training.md).
+# it took eta = 3.5 and 4 to 92-96% of the oracle in 1,500 episodes, width 128
+# (not the paper's: it gives no sizes) to 93.9-96.1% (results/paper at 907cb14), and the
+# pre-activation penalty's free band (z0 = 3) to 95.8-97.0% (docs/training.md).
 model:
   name: ddpg
   algorithm: ddpg
@@ -27,8 +28,8 @@ model:
   sigma_init: 0.5             # Gaussian action noise (torchrl AdditiveGaussianModule), annealed linearly
   sigma_end: 0.05
   noise_annealing_episodes: 1000
-  preactivation_threshold: 3.0  # z0: the penalty is lambda*max(|z|-z0,0)^2, free up to |a| = tanh 3 = 0.995 (docs/training.md)
-  preactivation_penalty: 0.01  # lambda of lambda*z^2 on the actor's pre-tanh output z (not in the paper): keeps the tanh from saturating; docs/training.md
+  preactivation_penalty: 0.01  # lambda of lambda*max(|z|-z0,0)^2 on the actor's pre-tanh output z (not in the paper): keeps the tanh from saturating; docs/training.md
+  preactivation_threshold: 3.0  # z0: free up to |a| = tanh 3 = 0.995, as the tangential escape inside r0 needs; 0: lambda*z^2 (the default before)
 env:
   sheep_action: continuous
   timeout_reward: true

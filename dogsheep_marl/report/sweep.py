@@ -25,6 +25,7 @@ resumed by running the same command again.
 
 from __future__ import annotations
 
+import json
 import re
 import subprocess
 import sys
@@ -135,14 +136,31 @@ def member_config(preset: dict, runs: Path, model: str, speed_ratio: float, seed
         return plain_config(compose(config_name=algorithm, overrides=overrides))
 
 
+def _learner_key(preset: dict, model: str) -> str:
+    """The learner config a run of ``model`` trains with (its ``model`` section, the name
+    left out), as a key: a population's members share one learner config, so models
+    whose configs differ (DDPG-T's pre-activation penalty, docs/training.md) train apart."""
+    learner = member_config(preset, Path("runs"), model, 2.0, 0)["model"]
+    return json.dumps({k: v for k, v in learner.items() if k != "name"}, sort_keys=True)
+
+
 def planned_populations(preset: dict) -> list[PopulationPlan]:
-    """The preset's runs grouped into populations (one per algorithm and action set), in launch order."""
-    pops: dict[tuple[str, str], PopulationPlan] = {}
+    """The preset's runs grouped into populations, one per algorithm, action set and
+    learner config, in launch order. A population is named ``<algorithm>-<action set>``,
+    and ``-<model>`` after it where an earlier one has that name."""
+    pops: dict[tuple[str, str, str], PopulationPlan] = {}
+    keys: dict[str, str] = {}
     for model, eta, seed in planned_runs(preset):
         spec = PAPER_MODELS[model]
-        key = (spec["algorithm"], spec["sheep_action"])
-        name = f"{spec['algorithm']}-{spec['sheep_action']}"
-        pops.setdefault(key, PopulationPlan(name, spec["algorithm"], [])).runs.append((model, eta, seed))
+        if model not in keys:
+            keys[model] = _learner_key(preset, model)
+        key = (spec["algorithm"], spec["sheep_action"], keys[model])
+        if key not in pops:
+            name = f"{spec['algorithm']}-{spec['sheep_action']}"
+            if any(pop.name == name for pop in pops.values()):
+                name = f"{name}-{model}"
+            pops[key] = PopulationPlan(name, spec["algorithm"], [])
+        pops[key].runs.append((model, eta, seed))
     return list(pops.values())
 
 
