@@ -88,7 +88,7 @@ class DDPGModelSchema(ModelSchema):
     sigma_init: float = MISSING
     sigma_end: float = MISSING
     noise_annealing_episodes: int = MISSING
-    preactivation_penalty: float = 0.0  # λ of λ·z² on the actor's pre-tanh output (optional; 0: none)
+    preactivation_penalty: float = 0.0  # λ of λ·max(|z| − z₀, 0)² on the actor's pre-tanh output z (optional; 0: none)
     preactivation_threshold: float = 0.0  # z₀: the penalty is λ·max(|z| − z₀, 0)² (optional; 0: λ·z²)
     # TD3's fixes (optional; the population trainer's): twin critics, target policy smoothing, delayed actor
     twin_critics: bool = False
