@@ -26,7 +26,7 @@ from dogsheep_marl.analysis.oracle import solve
 from dogsheep_marl.grading import SATURATED
 from dogsheep_marl.params import GameParams
 from dogsheep_marl.policies import ScriptedDog, TangentSheep
-from dogsheep_marl.rules import Outcome
+from dogsheep_marl.rules import Outcome, Region
 from dogsheep_marl.training.checkpoint import load_policy
 
 
@@ -43,8 +43,9 @@ def main(argv=None) -> None:
     torch.set_num_threads(1)
     params = GameParams(speed_ratio=args.eta, sheep_action="continuous")
     starts = evaluation.start_states(args.episodes, params, 0)
-    inside = starts[0] < params.r0
     dog = ScriptedDog(params)
+    tangent = evaluation.play(TangentSheep(params), dog, params, starts)
+    inside = tangent["birth_region"] == Region.M0  # the starts inside r0
 
     def escapes(sheep) -> np.ndarray:
         return evaluation.play(sheep, dog, params, starts)["outcome"] == Outcome.ESCAPED
@@ -53,7 +54,7 @@ def main(argv=None) -> None:
     print("| sheep | escape | inside r0 | outside | full turn at start | of those inside r0 | median |a| inside r0 |")
     print("|---|---|---|---|---|---|---|")
     print(f"| oracle | {_split(escapes(solve(params).policy()), inside)} | | | |")
-    print(f"| tangent | {_split(escapes(TangentSheep(params)), inside)} | | | 1 |")
+    print(f"| tangent | {_split(tangent['outcome'] == Outcome.ESCAPED, inside)} | | | 1 |")
     for path in args.checkpoints:
         policy = load_policy(path)
         turns = []

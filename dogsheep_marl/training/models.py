@@ -90,8 +90,6 @@ def preactivation_excess(z: torch.Tensor, threshold: float = 0.0) -> torch.Tenso
     gradient ``2λ·excess``: with z₀ = 0 it taxes every turn (``λ·z²``), with z₀ > 0
     only the near-saturated ones (``|a| > tanh z₀``), as rl_games' bounds loss taxes a
     mean beyond its bounds; docs/training.md."""
-    if threshold == 0.0:
-        return z
     return torch.sign(z) * (z.abs() - threshold).clamp(min=0.0)
 
 
