@@ -84,18 +84,21 @@ def _batch(M, B, n_actions=None):
             "terminated": (torch.rand(M, B, 1, generator=g) < 0.3).float()}
 
 
-@pytest.mark.parametrize(("loss", "double", "n_step"),
-                         [("smooth_l1", False, False), ("l2", True, False), ("l1", False, False), ("l2", True, True)])
-def test_the_written_out_dqn_gradient_is_autograds_member_by_member(loss, double, n_step):
+@pytest.mark.parametrize(("loss", "double", "n_step", "dueling"),
+                         [("smooth_l1", False, False, False), ("l2", True, False, False), ("l1", False, False, False),
+                          ("l2", True, True, False), ("smooth_l1", False, False, True), ("l2", True, True, True)])
+def test_the_written_out_dqn_gradient_is_autograds_member_by_member(loss, double, n_step, dueling):
     """Each member's gradient is the standalone DQN loss's (paper Algorithm 1,
     written here with autograd on the plain network); a finished member
-    (weight 0) gets none. An n-step transition bootstraps with its own ``γ^k``."""
+    (weight 0) gets none. An n-step transition bootstraps with its own ``γ^k``.
+    A dueling Q-network's (``model.dueling``) goes back through its aggregation."""
     torch.manual_seed(1)
     M, B = 3, 16
-    plain = [models.q_network(7, 3, [8, 8], "relu") for _ in range(M)]
-    target = [models.q_network(7, 3, [8, 8], "relu") for _ in range(M)]
-    net, net_target = _stacked(plain, 7, 3, [8, 8]), _stacked(target, 7, 3, [8, 8])
-    cfg = type("C", (), {"double_dqn": double, "gamma": 0.9, "loss": loss})
+    plain = [models.q_network(7, 3, [8, 8], "relu", dueling) for _ in range(M)]
+    target = [models.q_network(7, 3, [8, 8], "relu", dueling) for _ in range(M)]
+    n_out = 4 if dueling else 3
+    net, net_target = _stacked(plain, 7, n_out, [8, 8]), _stacked(target, 7, n_out, [8, 8])
+    cfg = type("C", (), {"double_dqn": double, "gamma": 0.9, "loss": loss, "dueling": dueling})
     batch = _batch(M, B, n_actions=3)
     if n_step:
         batch["discount"] = 0.9 ** torch.randint(1, 4, (M, B, 1)).float()

@@ -10,6 +10,7 @@ model:
   lr: 1.0e-3
   loss: smooth_l1
   double_dqn: false
+  dueling: false              # the dueling Q-network (Wang et al. 2016): V and advantages; not the paper's, docs/training.md
   batch_size: 64
   gamma: 0.95
   tau: 0.01                   # soft target update: target <- (1 - tau) target + tau online

@@ -185,7 +185,8 @@ class DQNLearner(GroupLearner):
     def _build(self):
         g, c = self.group, self.cfg
         self.policy_network = models.reading(models.features_of(c), models.q_network, self.n_obs,
-                                             self.n_actions, c["hidden"], c["activation"])
+                                             self.n_actions, c["hidden"], c["activation"],
+                                             bool(c.get("dueling", False)))
         self.policy = TensorDictSequential(
             TensorDictModule(self.policy_network, in_keys=[(g, "observation")], out_keys=[(g, "action_value")]),
             QValueModule(

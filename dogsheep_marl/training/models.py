@@ -19,7 +19,7 @@ from torchrl.modules import MLP
 
 ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU}
 ARCHITECTURE_KEYS = ("algorithm", "n_obs", "n_actions", "hidden", "activation")
-OPTIONAL_ARCHITECTURE_KEYS = ("features",)
+OPTIONAL_ARCHITECTURE_KEYS = ("features", "dueling")
 # The observation columns a policy network reads (spec, *Observations*:
 # ``[rs/R, sin Δθ, cos Δθ, Δθ/π, t/max_cycles, r_birth/R, 1/η]``). "relative":
 # only the relative state (rs, Δθ), so the policy is a function dog(rs, Δθ) and
@@ -64,8 +64,36 @@ def features_of(model_cfg):
     return OBSERVATION_FEATURES[model_cfg.get("observation", "full")]
 
 
-def q_network(n_obs: int, n_actions: int, hidden, activation: str) -> nn.Module:
-    """DQN: observation → one Q-value per action."""
+def dueling_q(x: torch.Tensor) -> torch.Tensor:
+    """The dueling architecture's aggregation (Wang et al. 2016, eq. 9; not in the paper):
+    ``x = [V, A_1 … A_n]`` (the last dimension) → ``Q_i = V + A_i − mean_j A_j``. The
+    value ``V`` of the state is learned once for all ``n`` actions and the advantages
+    only tell them apart, which helps where many actions are worth nearly the same (the
+    181 deflections of ``sheep_action=discrete``). ``argmax Q = argmax A``."""
+    advantage = x[..., 1:]
+    return x[..., :1] + advantage - advantage.mean(-1, keepdim=True)
+
+
+def dueling_q_backward(d_q: torch.Tensor) -> torch.Tensor:
+    """The chain rule through :func:`dueling_q`: ∂loss/∂Q ``[..., n]`` → ∂loss/∂x
+    ``[..., 1 + n]`` (``∂/∂V = Σ_i ∂/∂Q_i``, ``∂/∂A_i = ∂/∂Q_i − mean_j ∂/∂Q_j``)."""
+    return torch.cat([d_q.sum(-1, keepdim=True), d_q - d_q.mean(-1, keepdim=True)], -1)
+
+
+class DuelingHead(nn.Module):
+    """:func:`dueling_q` as a module without parameters: an MLP of ``1 + n`` outputs
+    followed by it is the dueling Q-network (one stream whose last layer gives the value
+    and the advantages, rather than Wang et al.'s two heads on shared layers)."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return dueling_q(x)
+
+
+def q_network(n_obs: int, n_actions: int, hidden, activation: str, dueling: bool = False) -> nn.Module:
+    """DQN: observation → one Q-value per action; with ``dueling`` (``model.dueling``)
+    through :class:`DuelingHead` from ``1 + n_actions`` outputs."""
+    if dueling:
+        return nn.Sequential(mlp(n_obs, n_actions + 1, hidden, activation), DuelingHead())
     return mlp(n_obs, n_actions, hidden, activation)
 
 
@@ -112,13 +140,18 @@ def architecture(model_cfg, n_obs: int, n_actions: int) -> dict:
     features = features_of(model_cfg)
     if features is not None:
         arch["features"] = list(features)
+    if algorithm == "dqn" and model_cfg.get("dueling", False):
+        arch["dueling"] = True
     return arch
 
 
 def policy_network(arch: dict) -> nn.Module:
     """The untrained policy network of an :func:`architecture` record."""
-    build = {"dqn": q_network, "ddpg": actor_network}[arch["algorithm"]]
-    return reading(arch.get("features"), build, arch["n_obs"], arch["n_actions"], arch["hidden"], arch["activation"])
+    if arch["algorithm"] == "dqn":
+        return reading(arch.get("features"), q_network, arch["n_obs"], arch["n_actions"], arch["hidden"],
+                       arch["activation"], bool(arch.get("dueling", False)))
+    return reading(arch.get("features"), actor_network, arch["n_obs"], arch["n_actions"], arch["hidden"],
+                   arch["activation"])
 
 
 def greedy_action(arch: dict, net: nn.Module, obs: torch.Tensor) -> torch.Tensor:

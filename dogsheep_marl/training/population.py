@@ -477,6 +477,12 @@ def discount(batch: dict, cfg):
     return cfg.gamma if "discount" not in batch else batch["discount"].squeeze(-1)
 
 
+def q_values(out: torch.Tensor, cfg) -> torch.Tensor:
+    """A Q-network's Q-values from its last layer ``out``: ``out`` itself, or, with
+    ``cfg.dueling``, :func:`models.dueling_q` of it (the value and the advantages)."""
+    return models.dueling_q(out) if getattr(cfg, "dueling", False) else out
+
+
 def dqn_update(net: StackedMLP, target: StackedMLP, batch: dict, cfg, weight: torch.Tensor) -> torch.Tensor:
     """DQN's TD(0) loss (paper Algorithm 1) and its gradient, per member: the
     ``cfg.loss`` distance between ``Q(s, a)`` and
@@ -487,21 +493,26 @@ def dqn_update(net: StackedMLP, target: StackedMLP, batch: dict, cfg, weight: to
     as ``r`` and ``γ^k`` in place of ``γ`` (:func:`discount`).
     Writes ``weight[m]`` × member ``m``'s gradient into ``net.grad`` (``weight``:
     1 for a training member, 0 for a finished one) and returns the TD errors
-    ``q − y`` ``[M, B]`` (:func:`losses` makes the logged loss of them)."""
+    ``q − y`` ``[M, B]`` (:func:`losses` makes the logged loss of them).
+    With ``cfg.dueling`` every Q-value is :func:`q_values`' aggregation of the
+    network's value and advantages, and the gradient goes back through it
+    (:func:`models.dueling_q_backward`)."""
     with torch.no_grad():
-        next_q = target(batch["next_features"])
+        next_q = q_values(target(batch["next_features"]), cfg)
         if cfg.double_dqn:
-            next_value = next_q.gather(-1, net(batch["next_features"]).argmax(-1, keepdim=True)).squeeze(-1)
+            chosen = q_values(net(batch["next_features"]), cfg).argmax(-1, keepdim=True)
+            next_value = next_q.gather(-1, chosen).squeeze(-1)
         else:
             next_value = next_q.max(-1).values
         y = batch["reward"].squeeze(-1) + discount(batch, cfg) * (1.0 - batch["terminated"].squeeze(-1)) * next_value
         cache: list = []
-        q_all = net(batch["features"], cache)
+        q_all = q_values(net(batch["features"], cache), cfg)
         action = batch["action"].long()
         d = q_all.gather(-1, action).squeeze(-1) - y
         slope = LOSSES[cfg.loss][1]
         scale = weight[:, None] / d.shape[-1]  # the mean over the batch
-        net.backward(cache, torch.zeros_like(q_all).scatter_(-1, action, (slope(d) * scale).unsqueeze(-1)))
+        d_q = torch.zeros_like(q_all).scatter_(-1, action, (slope(d) * scale).unsqueeze(-1))
+        net.backward(cache, models.dueling_q_backward(d_q) if getattr(cfg, "dueling", False) else d_q)
         return {"td_error": d}
 
 
@@ -607,8 +618,9 @@ class StackedLearner:
         n_features = N_OBS if self.features is None else len(self.features)
         self.n_actions = n_actions
         self.architecture = models.architecture(vars(c), N_OBS, n_actions)
-        if self.algorithm == "dqn":
-            self.net = StackedMLP(M, n_features, n_actions, c.hidden, c.activation, device=dev)
+        if self.algorithm == "dqn":  # a dueling Q-network's last layer gives V and the n advantages
+            self.net = StackedMLP(M, n_features, n_actions + int(getattr(c, "dueling", False)), c.hidden,
+                                  c.activation, device=dev)
             self.nets = {"q": self.net}
         else:
             self.net = StackedMLP(M, n_features, 1, c.actor_hidden, c.activation, squash=True, device=dev)
@@ -654,7 +666,7 @@ class StackedLearner:
         policy network of this shape, such as a past snapshot): ``[S]`` integers for
         DQN, ``[S, 1]`` in (−1, 1) for DDPG."""
         out = (net or self.net)(self.policy_input(obs).unsqueeze(1)).squeeze(1)
-        return out.argmax(-1) if self.algorithm == "dqn" else out
+        return q_values(out, self.mcfg).argmax(-1) if self.algorithm == "dqn" else out
 
     def act(self, obs: torch.Tensor, level: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
         """Every slot's exploring action: ε-greedy (DQN) or the actor's plus Gaussian noise of
@@ -664,7 +676,7 @@ class StackedLearner:
         if self.algorithm == "dqn":
             u = torch.rand((2, S), generator=generator, device=out.device)
             random_action = (u[1] * self.n_actions).long().clamp(max=self.n_actions - 1)
-            return torch.where(u[0] < level, random_action, out.argmax(-1))
+            return torch.where(u[0] < level, random_action, q_values(out, self.mcfg).argmax(-1))
         noise = torch.randn((S, 1), generator=generator, device=out.device)
         return (out + level[:, None] * noise).clamp(-1.0, 1.0)
 

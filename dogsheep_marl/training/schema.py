@@ -75,6 +75,7 @@ class DQNModelSchema(ModelSchema):
     lr: float = MISSING
     loss: str = MISSING
     double_dqn: bool = MISSING
+    dueling: bool = False  # the dueling Q-network (Wang et al. 2016; optional, not the paper's)
     eps_init: float = MISSING
     eps_end: float = MISSING
     eps_annealing_episodes: int = MISSING
