@@ -340,6 +340,29 @@ def test_a_dqn_population_learns(tmp_path):
         assert r["grade"]["escape_rate"] > r["grade"]["baselines"]["straight"]
 
 
+def test_a_dueling_dqn_population_learns_and_its_checkpoint_is_a_dueling_network(tmp_path):
+    """DQN with the dueling Q-network (``model.dueling``) on the paper's two actions: it
+    beats the straight-running sheep, its checkpoint rebuilds the value-and-advantage
+    network, and that network plays the member's graded result."""
+    extra = ["budget.train_episodes=150", "model.eps_annealing_episodes=100", "budget.eval_every=0", "budget.select_best=false",
+             "budget.eval_episodes=1000", "model.hidden=[32,32]", "model.batch_size=32", "model.dueling=true"]
+    (r,) = train_population([member(tmp_path / "m", "dqn", *extra)], str(tmp_path / "state"))
+    assert r["grade"]["escape_rate"] > r["grade"]["baselines"]["straight"]
+    policy = load_policy(str(tmp_path / "m" / "checkpoint.pt"))
+    assert policy.architecture["dueling"] is True
+    assert isinstance(policy.network[-1], models.DuelingHead) and policy.network[0][-1].out_features == 3
+    again = evaluation.evaluate(policy, ScriptedDog(policy.params), policy.params, 1000, 0)
+    assert again["escape_rate"] == r["grade"]["escape_rate"]
+
+
+def test_the_dueling_aggregation_keeps_the_greedy_action_and_centres_the_advantages():
+    """Q = V + A − mean A (Wang et al. 2016, eq. 9): the mean Q is V, argmax Q is argmax A."""
+    x = torch.randn(50, 1 + 9, generator=torch.Generator().manual_seed(0))
+    q = models.dueling_q(x)
+    torch.testing.assert_close(q.mean(-1), x[:, 0])
+    assert torch.equal(q.argmax(-1), x[:, 1:].argmax(-1))
+
+
 def test_an_n_step_ddpg_population_learns(tmp_path):
     """DDPG with 3-step returns, two members of 150 episodes: both beat the straight-running sheep."""
     extra = ["budget.train_episodes=150", "budget.eval_every=0", "budget.select_best=false", "budget.eval_episodes=1000",

@@ -162,6 +162,16 @@ def test_a_tiny_dqn_run_learns_to_beat_the_random_sheep_and_its_untrained_self(t
     assert trained > before + 0.05
 
 
+def test_the_collector_trainer_trains_a_dueling_q_network(tmp_path):
+    """``model.dueling`` through TorchRL's ``DQNLoss``: the Q-network is the dueling one
+    (one more output than actions, then the aggregation), and its checkpoint plays the grade."""
+    results = train(tiny(tmp_path, "dqn", "model.dueling=true"))
+    policy = load_policy(str(tmp_path / "checkpoint.pt"))
+    assert policy.architecture["dueling"] is True and policy.network[0][-1].out_features == 3
+    again = evaluation.evaluate(policy, ScriptedDog(policy.params), policy.params, 100, 0)
+    assert again["escape_rate"] == results["grade"]["escape_rate"]
+
+
 def test_select_best_keeps_the_best_validation_policy_in_the_collector_trainer_too(tmp_path):
     results = train(tiny(tmp_path, "dqn", "budget.select_best=true", "budget.eval_every=5"))
     curve = results["learning_curve"]["eval"]
