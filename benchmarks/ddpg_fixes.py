@@ -117,9 +117,40 @@ def ship_runs(rows: list[dict], out: Path) -> None:
             earlier = [row for row in csv.DictReader(fh) if row["checkpoint"] not in shipped]
         table = earlier + table
     with open(out / "runs.csv", "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(table[-1]))
+        writer = csv.DictWriter(fh, fieldnames=list(table[-1]), lineterminator="\n")
         writer.writeheader()
         writer.writerows(table)
+
+
+def regrade_shipped(out: Path, episodes: int) -> None:
+    """Grade every checkpoint of ``<out>/runs.csv`` (a folder :func:`ship_runs` wrote) again
+    on ``episodes`` starts of its recorded seed (``ship.regrade_checkpoint``, which also
+    rewrites the checkpoint's record), and rewrite its row's grade columns."""
+    import csv
+
+    from dogsheep_marl.atomic import atomic_write
+    from dogsheep_marl.report import ship
+
+    with open(out / "runs.csv", newline="") as fh:
+        table = list(csv.DictReader(fh))
+    for row in table:
+        g = ship.regrade_checkpoint(out / row["checkpoint"], episodes)
+        row.update({"episodes": g["episodes"], "escape_rate": g["escape_rate"],
+                    "oracle_escape_rate": g["oracle_escape_rate"], "fraction_of_oracle": g["fraction_of_oracle"],
+                    "robust_ceiling_2": g["robust"]["2"]["ceiling"],
+                    "fraction_of_robust_ceiling_2": g["escape_rate"] / g["robust"]["2"]["ceiling"],
+                    "truncation_rate": g["truncation_rate"], "saturation_rate": g["saturation_rate"]})
+        print(f"{row['checkpoint']}: {g['escape_rate']:.5f} on {g['episodes']:,} starts, "
+              f"{g['fraction_of_oracle']:.2%} of the oracle (regret {g['regret_points']:.2f} points "
+              f"[{g['regret_points_low']:.2f}, {g['regret_points_high']:.2f}]), timed out {g['truncation_rate']:.2%}",
+              flush=True)
+
+    def write(fh):
+        writer = csv.DictWriter(fh, fieldnames=list(table[0]), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(table)
+
+    atomic_write(str(out / "runs.csv"), write, mode="w")
 
 
 def plot_curves(rows: list[dict], path: Path) -> None:
@@ -161,7 +192,12 @@ def main() -> None:
     parser.add_argument("--keep", help="train the runs here (<keep>/<variant>/eta<η>/seed<seed>) and keep them; "
                                        "default: a temporary folder. A finished run there is not trained again")
     parser.add_argument("--ship", help="strip every run into <ship>/checkpoints/ and write <ship>/runs.csv")
+    parser.add_argument("--regrade", metavar="DIR", help="train nothing: grade the checkpoints a --ship wrote into DIR "
+                                                          "again on --eval-episodes starts, rewriting DIR/runs.csv")
     args = parser.parse_args()
+    if args.regrade:
+        regrade_shipped(Path(args.regrade), args.eval_episodes)
+        return
     variants = [parse_variant(v) for v in args.variants]
     with (contextlib.nullcontext(str(Path(args.keep).resolve())) if args.keep else tempfile.TemporaryDirectory()) as root:
         jobs = [(label, ovs, args.config, args.etas, args.seeds, args.eval_episodes, root) for label, ovs in variants]

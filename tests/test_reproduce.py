@@ -157,6 +157,23 @@ def test_a_stripped_checkpoint_is_small_and_acts_like_the_original(smoke, tmp_pa
     assert torch.load(target, weights_only=True)["config"]["run_dir"] == "dqn/eta2.0/seed0"  # no machine path
 
 
+def test_a_regraded_shipped_checkpoint_records_its_new_grade_and_keeps_its_weights(smoke, tmp_path):
+    runs, out, chosen = smoke
+    model, eta, seed = sweep.planned_runs(chosen)[0]
+    folder = sweep.run_dir(runs, model, eta, seed)
+    target = tmp_path / ship.shipped_name(model, eta, seed)
+    ship.strip_checkpoint(folder / "checkpoint.pt", target, json.loads((folder / "results.json").read_text()),
+                          "dqn/eta2.0/seed0")
+    before = torch.load(target, weights_only=True)
+    g = ship.regrade_checkpoint(target, 700)
+    after = torch.load(target, weights_only=True)
+    assert after["trained"] == dict(before["trained"], eval_episodes=700, eval_escape_rate=g["escape_rate"])
+    assert all(torch.equal(after["policy"]["state_dict"][k], v) for k, v in before["policy"]["state_dict"].items())
+    assert evaluate_checkpoint(str(target), 700, before["trained"]["eval_seed"])["escape_rate"] == g["escape_rate"]
+    with pytest.raises(ValueError, match="not a shipped one"):
+        ship.regrade_checkpoint(folder / "checkpoint.pt", 700)
+
+
 def test_the_report_writes_only_under_out(smoke):
     runs, out, chosen = smoke
     assert not chosen["ship_checkpoints"] or (out / "checkpoints").is_dir()

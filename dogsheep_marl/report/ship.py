@@ -36,6 +36,25 @@ def strip_checkpoint(source, target, results: dict, run_dir: str) -> None:
     save_checkpoint(str(target), kept)
 
 
+def regrade_checkpoint(path, episodes: int) -> dict:
+    """Grade the shipped checkpoint ``path`` again on ``episodes`` starts of its recorded
+    evaluation seed (``trained["eval_seed"]``) against eq. 11's dog, and rewrite its
+    ``trained`` record (``eval_episodes``, ``eval_escape_rate``) atomically, so the
+    shipped weights stay checked against the number reported. The weights are not
+    touched. Returns the grade (:func:`dogsheep_marl.grading.grade`)."""
+    from .. import grading
+    from ..training.checkpoint import load_policy
+
+    ckpt = read_checkpoint(str(path))
+    if "trained" not in ckpt:
+        raise ValueError(f"invalid checkpoint {str(path)!r}: not a shipped one (no 'trained' record)")
+    policy = load_policy(str(path))
+    g = grading.grade(policy, policy.params, None, episodes, ckpt["trained"]["eval_seed"], resolution_error=False)
+    ckpt["trained"] = dict(ckpt["trained"], eval_episodes=g["episodes"], eval_escape_rate=g["escape_rate"])
+    save_checkpoint(str(path), {k: v for k, v in ckpt.items() if k not in ("format", "version")})
+    return g
+
+
 # -- self-play's learned dogs ---------------------------------------------------------------------
 SELFPLAY_COLUMNS = ("pair", "speed_ratio", "seed", "train_episodes", "train_frames", "game_value",
                     "dog_best_response", "dog_above_game_value", "reference_best_response",
