@@ -390,9 +390,11 @@ def test_select_best_keeps_the_best_validation_policy(tmp_path):
     cfg = member(tmp_path / "a", "dqn", "budget.select_best=true", "budget.eval_every=10", "env.speed_ratio=3.0")
     (r,) = train_population([cfg], str(tmp_path / "state"))
     curve = r["learning_curve"]["eval"]
-    best = max(e["escape_rate"] for e in curve)
-    first = next(e["episodes"] for e in curve if e["escape_rate"] == best)
-    assert r["selected"] == {"episodes": first, "validation_escape_rate": best, "validation_episodes": 50}
+    eligible = [e for e in curve if e["truncation_rate"] <= 0.01] or curve  # budget.select_max_truncation
+    best = max(e["escape_rate"] for e in eligible)
+    chosen = next(e for e in eligible if e["escape_rate"] == best)
+    assert r["selected"] == {"episodes": chosen["episodes"], "validation_escape_rate": best,
+                             "validation_truncation_rate": chosen["truncation_rate"], "validation_episodes": 50}
     policy = load_policy(str(tmp_path / "a" / "checkpoint.pt"))
     params = policy.params
     again = evaluation.evaluate(policy, ScriptedDog(params), params, 50, validation_seed(0))

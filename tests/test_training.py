@@ -33,7 +33,7 @@ from dogsheep_marl.training import (
 )
 from dogsheep_marl.atomic import atomic_write
 from dogsheep_marl.training.checkpoint import read_checkpoint, save_checkpoint
-from dogsheep_marl.training.run_base import validation_seed
+from dogsheep_marl.training.run_base import keep_if_best, validation_seed
 
 torch.set_num_threads(1)
 CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
@@ -70,8 +70,9 @@ def test_each_paper_model_has_a_config_with_the_papers_defaults(model):
     assert params.sheep_action == PAPER_MODELS[model]["sheep_action"]
     assert params.timeout_reward == PAPER_MODELS[model]["timeout_reward"]
     assert params == GameParams(sheep_action=params.sheep_action, timeout_reward=params.timeout_reward)
-    # The paper gives DQN's discount (0.95, for Algorithm 1); DDPG's is this project's choice (docs/training.md).
-    assert (cfg.model.gamma, cfg.model.buffer_size, len(cfg.model.hidden)) == (0.95 if primary == "dqn" else 0.999, 10_000, 2)
+    # The paper gives DQN's discount and replay (0.95 and 10,000, §6); DDPG's are this project's choice (docs/training.md).
+    assert (cfg.model.gamma, cfg.model.buffer_size, len(cfg.model.hidden)) == \
+        ((0.95, 10_000, 2) if primary == "dqn" else (0.999, 100_000, 2))
     assert (cfg.budget.train_episodes, cfg.budget.eval_episodes) == (1500, 10_000)  # the paper's 500 are its first
     if primary == "dqn":
         assert (cfg.model.eps_init, cfg.model.eps_end) == (0.9, 0.01)
@@ -98,6 +99,7 @@ def test_each_paper_model_has_a_config_with_the_papers_defaults(model):
         (["seed=-1"], "seed"),
         (["resume=true", "overwrite=true"], "overwrite"),
         (["model.n_step=0"], "model.n_step"),
+        (["budget.select_max_truncation=1.5"], "budget.select_max_truncation"),
         (["model.n_step=3", "trainer=collector"], "model.n_step"),  # n-step returns are the population trainer's
     ],
 )
@@ -175,14 +177,36 @@ def test_the_collector_trainer_trains_a_dueling_q_network(tmp_path):
 def test_select_best_keeps_the_best_validation_policy_in_the_collector_trainer_too(tmp_path):
     results = train(tiny(tmp_path, "dqn", "budget.select_best=true", "budget.eval_every=5"))
     curve = results["learning_curve"]["eval"]
-    best = max(e["escape_rate"] for e in curve)
-    first = next(e["episodes"] for e in curve if e["escape_rate"] == best)
-    assert results["selected"] == {"episodes": first, "validation_escape_rate": best, "validation_episodes": 50}
+    eligible = [e for e in curve if e["truncation_rate"] <= 0.01] or curve  # budget.select_max_truncation
+    best = max(e["escape_rate"] for e in eligible)
+    chosen = next(e for e in eligible if e["escape_rate"] == best)
+    assert results["selected"] == {"episodes": chosen["episodes"], "validation_escape_rate": best,
+                                   "validation_truncation_rate": chosen["truncation_rate"], "validation_episodes": 50}
     policy = load_policy(str(tmp_path / "checkpoint.pt"))
     again = evaluation.evaluate(policy, ScriptedDog(policy.params), policy.params, 50, validation_seed(0))
     assert again["escape_rate"] == best
     assert evaluation.evaluate(policy, ScriptedDog(policy.params), policy.params, 100, 0)["escape_rate"] == \
         results["grade"]["escape_rate"]
+
+
+def test_select_best_passes_over_a_policy_that_waits_while_one_that_does_not_is_at_hand():
+    """``budget.select_max_truncation``: a validated policy that times out on more of the
+    validation starts than the limit is kept only while no policy within it has been seen;
+    among those alike the higher escape rate wins, the first of equal ones stays."""
+    from omegaconf import OmegaConf
+    net = torch.nn.Linear(2, 1)
+
+    def select(rows, limit):
+        budget, best = OmegaConf.create({"select_best": True, "select_max_truncation": limit}), None
+        for i, (escape, truncation) in enumerate(rows):
+            best = keep_if_best(best, budget, 100 * (i + 1), {"escape_rate": escape, "truncation_rate": truncation}, net)
+        return best["episodes"]
+
+    rows = [(0.50, 0.0), (0.60, 0.05), (0.55, 0.0), (0.55, 0.0)]
+    assert select(rows, 0.01) == 300   # 0.60 waits on 5% of its starts; 0.55's first stays
+    assert select(rows, 1.0) == 200    # without a limit, the escape rate alone
+    assert select([(0.60, 0.05), (0.40, 0.02), (0.30, 0.01)], 0.01) == 300  # the first within the limit displaces both
+    assert select([(0.60, 0.05), (0.62, 0.03)], 0.01) == 200  # none within it: the best escape rate
 
 
 def test_results_json_holds_the_graded_result_and_its_provenance(tmp_path):

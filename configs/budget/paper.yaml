@@ -7,3 +7,4 @@ checkpoint_every: 250       # training episodes between checkpoints (0: only the
 log_every: 10               # training episodes between log rows
 resolution_error: true      # the final grade also solves the oracle at the fine resolution to give the DP's error
 select_best: true          # the final policy is the best periodic evaluation's (validation starts); false: the last (the paper's protocol)
+select_max_truncation: 0.01  # select_best keeps a policy that times out on more than 1% of the validation starts only while no other is at hand (the grade's time-out check)

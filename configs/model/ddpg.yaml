@@ -1,8 +1,8 @@
 # @package _global_
 # DDPG (paper §5.3, Algorithm 2): continuous deflections and the time-out reward.
-# Paper values: 3-layer MLPs, replay of 10,000, soft updates of both target
-# networks. The rest is not in the paper, the discount included (its 0.95 is
-# Algorithm 1's, DQN's): gamma 0.999 here. Under 0.95 waiting for the time-out costs
+# Paper values: 3-layer MLPs, soft updates of both target networks. The rest is not in
+# the paper, the discount and the replay's size included (its 0.95 and 10,000 are given
+# for DQN, §6): gamma 0.999 and a replay of 100,000 here. Under 0.95 waiting for the time-out costs
 # less than a capture and DDPG learned to wait from eta = 3 on; 0.999 discounts a
 # slow escape least; with two updates per frame and budget.select_best (configs/ddpg.yaml)
 # it took eta = 3.5 and 4 to 92-96% of the oracle in 1,500 episodes, width 128
@@ -20,7 +20,7 @@ model:
   batch_size: 64
   gamma: 0.999                # not given by the paper for DDPG (0.95 is its DQN's); see docs/training.md
   tau: 0.01
-  buffer_size: 10000
+  buffer_size: 100000         # all of 1,500 episodes (about 50,000 frames); not in the paper (10,000 is its DQN's): docs/training.md
   updates_per_frame: 2.0      # gradient steps per frame (DQN's: 1); docs/training.md
   learning_starts: 500
   max_grad_norm: 10.0

@@ -254,6 +254,8 @@ def _check_sections(cfg):
         _check_int(budget, "budget.", key, 1)
     for key in ("eval_every", "checkpoint_every"):  # 0 turns them off
         _check_int(budget, "budget.", key, 0)
+    if "select_max_truncation" in budget:
+        _check_real(budget, "budget.", "select_max_truncation", 0.0, 1.0)
     if budget.get("select_best") and budget["eval_every"] == 0:
         _fail("budget.select_best", True, "needs periodic evaluations to select from (budget.eval_every >= 1)")
     log = cfg["logger"]

@@ -76,16 +76,27 @@ def validation_seed(eval_seed: int) -> int:
 
 
 # -- the best validation policy (budget.select_best) -------------------------------------------
+def _selection_key(entry: dict, budget) -> tuple[bool, float]:
+    """What :func:`keep_if_best` ranks a validated policy by: first whether at most
+    ``budget.select_max_truncation`` of its validation episodes timed out (a policy
+    that waits is not kept while one that does not is at hand), then its escape rate."""
+    limit = budget.get("select_max_truncation", 1.0)
+    return entry.get("truncation_rate", 0.0) <= limit, entry["escape_rate"]
+
+
 def keep_if_best(best: dict | None, budget, episodes: int, row: dict, network: torch.nn.Module) -> dict | None:
     """``budget.select_best``, both trainers' rule: after a periodic evaluation
     (``row``, on the validation starts, after ``episodes`` episodes) the policy
-    ``network`` is kept when it escapes strictly more often than the best so far
-    (``best``; so the first of equal ones stays). Returns the best so far:
-    ``{"episodes", "escape_rate", "state_dict"}`` (a copy of the weights), or
-    ``None`` without ``select_best``."""
-    if not budget.get("select_best") or (best is not None and row["escape_rate"] <= best["escape_rate"]):
+    ``network`` is kept when it ranks strictly above the best so far (``best``; so
+    the first of equal ones stays): a policy within ``budget.select_max_truncation``
+    time-outs ranks above any beyond it, and among those alike the one that escapes
+    more often ranks higher (with the limit's default, 1, the escape rate alone).
+    Returns the best so far: ``{"episodes", "escape_rate", "truncation_rate",
+    "state_dict"}`` (a copy of the weights), or ``None`` without ``select_best``."""
+    if not budget.get("select_best") or (best is not None and
+                                         _selection_key(row, budget) <= _selection_key(best, budget)):
         return best
-    return {"episodes": episodes, "escape_rate": row["escape_rate"],
+    return {"episodes": episodes, "escape_rate": row["escape_rate"], "truncation_rate": row.get("truncation_rate", 0.0),
             "state_dict": {k: v.detach().clone() for k, v in network.state_dict().items()}}
 
 
@@ -95,6 +106,7 @@ def selection_record(best: dict | None, budget) -> dict | None:
     if best is None:
         return None
     return {"episodes": best["episodes"], "validation_escape_rate": best["escape_rate"],
+            "validation_truncation_rate": best.get("truncation_rate", 0.0),
             "validation_episodes": budget.periodic_eval_episodes}
 
 
@@ -161,7 +173,7 @@ class Progress:
         """A periodic evaluation (:func:`dogsheep_marl.evaluation.evaluate`'s
         result) as a row of the history and of the logs; returns the row."""
         row = {"episodes": self.episodes, "frames": self.frames,
-               **{k: ev[k] for k in ("escape_rate", "ci_low", "ci_high", "mean_return")}}
+               **{k: ev[k] for k in ("escape_rate", "ci_low", "ci_high", "mean_return", "truncation_rate")}}
         self.history["eval"].append(row)
         log_scalars(logger, {"eval/escape_rate": ev["escape_rate"], "eval/mean_return": ev["mean_return"]},
                     self.episodes)

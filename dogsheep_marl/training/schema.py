@@ -115,6 +115,7 @@ class BudgetSchema:
     log_every: int = MISSING
     resolution_error: bool = MISSING
     select_best: bool = False  # the final policy is the best periodic evaluation's (optional; population trainer)
+    select_max_truncation: float = 1.0  # select_best prefers policies timing out on at most this share of validation episodes
 
 
 @dataclass
