@@ -143,13 +143,19 @@ def test_fig7_trajectories_end_as_the_canonical_evaluation_says(smoke):
 
 
 # -- checkpoints --------------------------------------------------------------------------------
-def test_a_stripped_checkpoint_is_small_and_acts_like_the_original(smoke, tmp_path):
+def _strip_first_run(smoke, tmp_path):
+    """The smoke sweep's first run, stripped into ``tmp_path``: (its run folder, the shipped file)."""
     runs, out, chosen = smoke
     model, eta, seed = sweep.planned_runs(chosen)[0]
     folder = sweep.run_dir(runs, model, eta, seed)
     target = tmp_path / ship.shipped_name(model, eta, seed)
     ship.strip_checkpoint(folder / "checkpoint.pt", target, json.loads((folder / "results.json").read_text()),
                           "dqn/eta2.0/seed0")
+    return folder, target
+
+
+def test_a_stripped_checkpoint_is_small_and_acts_like_the_original(smoke, tmp_path):
+    folder, target = _strip_first_run(smoke, tmp_path)
     assert target.name == "dqn_eta2_seed0.pt"
     assert target.stat().st_size < 100_000 and target.stat().st_size <= (folder / "checkpoint.pt").stat().st_size * 1.5
     obs = np.random.default_rng(0).random((64, 7), dtype=np.float32)
@@ -158,12 +164,7 @@ def test_a_stripped_checkpoint_is_small_and_acts_like_the_original(smoke, tmp_pa
 
 
 def test_a_regraded_shipped_checkpoint_records_its_new_grade_and_keeps_its_weights(smoke, tmp_path):
-    runs, out, chosen = smoke
-    model, eta, seed = sweep.planned_runs(chosen)[0]
-    folder = sweep.run_dir(runs, model, eta, seed)
-    target = tmp_path / ship.shipped_name(model, eta, seed)
-    ship.strip_checkpoint(folder / "checkpoint.pt", target, json.loads((folder / "results.json").read_text()),
-                          "dqn/eta2.0/seed0")
+    folder, target = _strip_first_run(smoke, tmp_path)
     before = torch.load(target, weights_only=True)
     g = ship.regrade_checkpoint(target, 700)
     after = torch.load(target, weights_only=True)
