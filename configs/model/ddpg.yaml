@@ -8,7 +8,7 @@
 # it took eta = 3.5 and 4 to 92-96% of the oracle in 1,500 episodes, width 128
 # (not the paper's: it gives no sizes) to 93.9-96.1% (results/paper at 907cb14), and the
 # pre-activation penalty's free band (z0 = 3) to 95.8-97.0% in a benchmark and 94.7-97.5%
-# in results/paper (docs/training.md).
+# in results/paper, and the replay of 100,000 to 95.8-97.9% and 95.2-98.1% at eta >= 3 (docs/training.md).
 model:
   name: ddpg
   algorithm: ddpg

@@ -175,8 +175,8 @@ class Progress:
         row = {"episodes": self.episodes, "frames": self.frames,
                **{k: ev[k] for k in ("escape_rate", "ci_low", "ci_high", "mean_return", "truncation_rate")}}
         self.history["eval"].append(row)
-        log_scalars(logger, {"eval/escape_rate": ev["escape_rate"], "eval/mean_return": ev["mean_return"]},
-                    self.episodes)
+        log_scalars(logger, {"eval/escape_rate": ev["escape_rate"], "eval/mean_return": ev["mean_return"],
+                             "eval/truncation_rate": ev["truncation_rate"]}, self.episodes)
         return row
 
     def postfix(self) -> dict:
