@@ -22,6 +22,10 @@ seed, with the 95% line and each run's grade (on the graded starts) as a dot at 
 
 Run: ``python benchmarks/ddpg_fixes.py [--etas 3.5 4] [--seeds 0 1 2 3 4]
 [--variants base: lambda0:model.preactivation_penalty=0] [--json out.json] [--plot curves.png]``.
+
+``--keep DIR --ship OUT`` strips the runs into ``OUT/checkpoints/`` with ``OUT/runs.csv``;
+``--regrade OUT --eval-episodes N`` trains nothing and grades those shipped checkpoints
+again on ``N`` starts (``results/fine_dqn`` and ``results/eta4.5`` are graded on 100,000).
 """
 
 from __future__ import annotations
