@@ -87,6 +87,14 @@ def train(args) -> list[dict]:
     return rows
 
 
+def grade_columns(g: dict) -> dict:
+    """A ``runs.csv`` row's grade columns, from a grade (``dogsheep_marl.grading.grade``)."""
+    return {"episodes": g["episodes"], "escape_rate": g["escape_rate"], "oracle_escape_rate": g["oracle_escape_rate"],
+            "fraction_of_oracle": g["fraction_of_oracle"], "robust_ceiling_2": g["robust"]["2"]["ceiling"],
+            "fraction_of_robust_ceiling_2": g["escape_rate"] / g["robust"]["2"]["ceiling"],
+            "truncation_rate": g["truncation_rate"], "saturation_rate": g["saturation_rate"]}
+
+
 def ship_runs(rows: list[dict], out: Path) -> None:
     """Strip every run into ``<out>/checkpoints/`` (``dogsheep_marl.report.ship``) and
     write ``<out>/runs.csv``: each run's grade, robust ceiling, budget and kept episode.
@@ -108,11 +116,7 @@ def ship_runs(rows: list[dict], out: Path) -> None:
         table.append({
             "model": results["model"], "speed_ratio": r["speed_ratio"], "seed": r["seed"],
             "train_episodes": results["train_episodes"], "train_frames": results["train_frames"],
-            "selected_episodes": (results.get("selected") or {}).get("episodes"), "episodes": g["episodes"],
-            "escape_rate": g["escape_rate"], "oracle_escape_rate": g["oracle_escape_rate"],
-            "fraction_of_oracle": g["fraction_of_oracle"], "robust_ceiling_2": g["robust"]["2"]["ceiling"],
-            "fraction_of_robust_ceiling_2": g["escape_rate"] / g["robust"]["2"]["ceiling"],
-            "truncation_rate": g["truncation_rate"], "saturation_rate": g["saturation_rate"],
+            "selected_episodes": (results.get("selected") or {}).get("episodes"), **grade_columns(g),
             "git_commit": prov["git_commit"], "training_code": prov["code_hash"]["training"][:12],
             "checkpoint": f"checkpoints/{name}"})
     shipped = {row["checkpoint"] for row in table}
@@ -139,11 +143,7 @@ def regrade_shipped(out: Path, episodes: int) -> None:
         table = list(csv.DictReader(fh))
     for row in table:
         g = ship.regrade_checkpoint(out / row["checkpoint"], episodes)
-        row.update({"episodes": g["episodes"], "escape_rate": g["escape_rate"],
-                    "oracle_escape_rate": g["oracle_escape_rate"], "fraction_of_oracle": g["fraction_of_oracle"],
-                    "robust_ceiling_2": g["robust"]["2"]["ceiling"],
-                    "fraction_of_robust_ceiling_2": g["escape_rate"] / g["robust"]["2"]["ceiling"],
-                    "truncation_rate": g["truncation_rate"], "saturation_rate": g["saturation_rate"]})
+        row.update(grade_columns(g))
         print(f"{row['checkpoint']}: {g['escape_rate']:.5f} on {g['episodes']:,} starts, "
               f"{g['fraction_of_oracle']:.2%} of the oracle (regret {g['regret_points']:.2f} points "
               f"[{g['regret_points_low']:.2f}, {g['regret_points_high']:.2f}]), timed out {g['truncation_rate']:.2%}",

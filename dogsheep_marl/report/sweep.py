@@ -34,7 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..resources import train_script
-from ..training.config import PAPER_MODELS
+from ..training.config import PAPER_MODELS, population_learner
 
 SAFE_PATH = re.compile(r"[\w/.\-]+")  # characters Hydra's override grammar takes unquoted
 
@@ -140,8 +140,7 @@ def _learner_key(preset: dict, model: str) -> str:
     """The learner config a run of ``model`` trains with (its ``model`` section, the name
     left out), as a key: a population's members share one learner config, so models
     whose configs differ (DDPG-T's pre-activation penalty, docs/training.md) train apart."""
-    learner = member_config(preset, Path("runs"), model, 2.0, 0)["model"]
-    return json.dumps({k: v for k, v in learner.items() if k != "name"}, sort_keys=True)
+    return json.dumps(population_learner(member_config(preset, Path("runs"), model, 2.0, 0)["model"]), sort_keys=True)
 
 
 def planned_populations(preset: dict) -> list[PopulationPlan]:

@@ -202,6 +202,13 @@ def _check_learner_values(model, where: str) -> None:
         _check_int(model, m, "noise_annealing_episodes", 1)
 
 
+def population_learner(model) -> dict:
+    """A learner section (``model``) as the members of one population must share it: every
+    key but the run's ``name`` (:func:`~.population.compatible` refuses members whose
+    sections differ; ``report.sweep`` groups a preset's runs by it)."""
+    return {k: v for k, v in model.items() if k != "name"}
+
+
 TD3_KEYS = {"twin_critics": False, "target_noise": 0.0, "policy_delay": 1}  # and their values that turn them off
 # The population trainer's alone, with the values that turn them off: TD3's fixes and n-step returns.
 POPULATION_KEYS = {**TD3_KEYS, "n_step": 1}

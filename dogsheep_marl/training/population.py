@@ -85,7 +85,7 @@ from ..ops import torch_ops
 from ..rules import N_OBS, Outcome
 from . import models
 from .checkpoint import save_checkpoint
-from .config import resolve_config
+from .config import population_learner, resolve_config
 from .learned import LearnedSheep
 from .loop import regrade
 from .run_base import (
@@ -770,11 +770,13 @@ class StackedLearner:
 def compatible(cfgs) -> None:
     """Refuse members that cannot share a population, naming the key that differs."""
     first = cfgs[0]
+    shared = population_learner(first.model)
     for cfg in cfgs[1:]:
-        for key in sorted(set(first.model) | set(cfg.model)):
-            if key != "name" and first.model.get(key) != cfg.model.get(key):
+        mine = population_learner(cfg.model)
+        for key in sorted(set(shared) | set(mine)):
+            if shared.get(key) != mine.get(key):
                 raise ConfigError(f"invalid population: model.{key} differs between members "
-                                  f"({first.model.get(key)!r} in {first.run_dir}, {cfg.model.get(key)!r} in {cfg.run_dir}); "
+                                  f"({shared.get(key)!r} in {first.run_dir}, {mine.get(key)!r} in {cfg.run_dir}); "
                                   "a population shares its algorithm and hyper-parameters")
         for key in SHARED_ENV_KEYS:
             if first.env[key] != cfg.env[key]:
