@@ -6,7 +6,7 @@ updates τ = 0.01, ε 0.9 → 0.01, one gradient update per frame after 500
 frames) at speed ratio 2 against the scripted dog, on one thread:
 
 * ``population (1 member)``: what ``train/dqn.py`` runs (the main job), for the
-  paper's 1,500 episodes; its frame count is the budget of the next two;
+  paper's 1,500 episodes (``--episodes``: fewer, a quick check); its frame count is the budget of the next two;
 * ``SB3 DQN``: Stable-Baselines3's DQN on the project's Gymnasium view
   (``dogsheep_marl:SheepVsDog-v0``), one env, the same frames and gradient
   updates (``train_freq=1``, ``gradient_steps=1``), the same network, batch,
@@ -21,7 +21,8 @@ Only training is timed (no grading). Each is run once, in turns, in this
 process. SB3 is installed by this script if it is missing (``pip install
 stable-baselines3``; it is not a dependency of the package).
 
-Run: ``python benchmarks/training_speed.py [--members 45] [--device cpu] [--json out.json]``.
+Run: ``python benchmarks/training_speed.py [--members 45] [--device cpu] [--json out.json]``; a check that
+it runs, in seconds: ``--episodes 20 --members 2 --population-episodes 5 --skip sb3 collector``.
 """
 
 from __future__ import annotations
@@ -46,9 +47,12 @@ ETAS = (1.5, 2.0, 2.5, 3.0, 3.5, 4.0)
 
 
 def run_config(run_dir: Path, *overrides: str):
+    """A DQN run that only trains: no periodic evaluation, hence no best-policy selection
+    (``budget.select_best`` needs the evaluations to select from), and no checkpoints."""
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
         return compose(config_name="dqn", overrides=[f"run_dir={run_dir}", "logger=none", "logger.progress_bar=false",
-                                                      "budget.eval_every=0", "budget.checkpoint_every=0", *overrides])
+                                                      "budget.eval_every=0", "budget.select_best=false",
+                                                      "budget.checkpoint_every=0", *overrides])
 
 
 def population(tmp: Path, members: int, episodes: int | None, device: str) -> dict:
@@ -84,11 +88,12 @@ def sb3(frames: int) -> dict:
     return {"frames": frames, "updates": int(model._n_updates), "seconds": seconds, "frames_per_second": frames / seconds}
 
 
-def collector(tmp: Path, frames_target: int) -> dict:
+def collector(tmp: Path, episodes: int | None) -> dict:
     from dogsheep_marl.training.loop import TrainingRun
 
-    # The collector counts episodes; 1,500 of them take about the population's frames at eta = 2.
-    run = TrainingRun(run_config(tmp / "collector", "trainer=collector"))
+    # The collector counts episodes; as many as the population's take about its frames at eta = 2.
+    run = TrainingRun(run_config(tmp / "collector", "trainer=collector",
+                                 *([f"budget.train_episodes={episodes}"] if episodes else [])))
     start = time.perf_counter()
     run.train()
     seconds = time.perf_counter() - start
@@ -98,6 +103,7 @@ def collector(tmp: Path, frames_target: int) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, help="the 1-member run's episodes (default the paper's 1,500; fewer: a quick check)")
     parser.add_argument("--members", type=int, default=45)
     parser.add_argument("--population-episodes", type=int, default=300)
     parser.add_argument("--device", default="cpu", help="the N-member population's device (the others run on the CPU)")
@@ -109,7 +115,7 @@ def main() -> None:
                        "threads": torch.get_num_threads()}}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        out["population (1 member)"] = one = population(tmp / "one", 1, None, "cpu")
+        out["population (1 member)"] = one = population(tmp / "one", 1, args.episodes, "cpu")
         print(f"population (1 member): {one['frames']} frames in {one['seconds']:.1f} s, {one['frames_per_second']:.0f} frames/s",
               flush=True)
         if "sb3" not in args.skip:
@@ -118,7 +124,7 @@ def main() -> None:
                   f"{peer['frames_per_second']:.0f} frames/s; population / SB3 = "
                   f"{one['frames_per_second'] / peer['frames_per_second']:.2f}", flush=True)
         if "collector" not in args.skip:
-            out["collector (1 run)"] = col = collector(tmp, one["frames"])
+            out["collector (1 run)"] = col = collector(tmp, args.episodes)
             print(f"collector (1 run): {col['frames']} frames in {col['seconds']:.1f} s, {col['frames_per_second']:.0f} frames/s",
                   flush=True)
         out[f"population ({args.members} members)"] = many = population(tmp / "many", args.members,
