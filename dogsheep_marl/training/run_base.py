@@ -50,6 +50,7 @@ from ..compat import csv_logger_rows
 from ..errors import ConfigError
 from ..provenance import provenance
 from ..rules import Outcome
+from ..runlock import acquire as lock_run_dir, release as unlock_run_dir
 from .config import config_differences
 from .plot import learning_curve
 
@@ -214,20 +215,28 @@ def prepare_run_dir(run_dir: str, overwrite: bool, resume: bool, marks=(CHECKPOI
                     resumable: bool = True) -> bool:
     """Make ``run_dir`` ready for a run and say whether it holds one to resume.
 
+    First the directory is locked for this process (:mod:`dogsheep_marl.runlock`:
+    one writer per run directory, held until the process ends, re-entrant within
+    it): while another live process holds it, a :class:`ConfigError` naming that
+    process is raised before anything is read or removed (a run refused below
+    releases what it acquired). The lock file (``.lock``) is in neither
+    ``marks`` nor ``owned``: it is no run's output.
+
     A directory holding any of ``marks`` holds a run: ``overwrite`` removes what
     a run owns (``owned``) and starts again; ``resume`` (where the trainer can,
     ``resumable``) continues it; anything else is refused with a
     :class:`ConfigError` that says what to pass."""
+    lock_run_dir(run_dir)  # makes the directory
     found = [name for name in marks if os.path.exists(os.path.join(run_dir, name))]
     if found and overwrite:
         remove_outputs(run_dir, owned)
         found = []
     if found and not (resume and resumable):
+        unlock_run_dir(run_dir)  # this acquisition's: a refused run holds nothing
         how = "pass resume=true to continue it, overwrite=true" if resumable else "pass overwrite=true"
         key = f"resume={resume}" if resumable else f"overwrite={overwrite}"
         raise ConfigError(f"invalid config {key}: run_dir {run_dir!r} already holds "
                           f"{'a checkpoint' if found == [CHECKPOINT] else found}; {how} to start again, or another run_dir")
-    os.makedirs(run_dir, exist_ok=True)
     return bool(found)
 
 
