@@ -68,7 +68,8 @@ from .envs import make_env
 from .learned import LEARNED_POLICIES, LearnedSheep
 from .learners import make_learner
 from .opponent_pool import OpponentPool, snapshot_module
-from .population import StackedLearner, lean_arithmetic
+from .learner import StackedLearner
+from .population import lean_arithmetic
 from .selfplay_config import SIDES, resolve_selfplay_config
 from .selfplay_plot import selfplay_curve
 
@@ -450,10 +451,7 @@ class SelfPlayPopulation:
             if any(past):
                 rows = [dict(self.pools[side][m])[self.opponents[side][m]] if past[m] else learner.net.flat[m]
                         for m in range(self.M)]
-                net = learner.net.copy()
-                net.flat = torch.stack(rows).to(dev)
-                net._views()
-                self.past[side] = (net, torch.tensor(past, device=dev))
+                self.past[side] = (learner.net.with_rows(torch.stack(rows).to(dev)), torch.tensor(past, device=dev))
 
     # -- one step ---------------------------------------------------------------------------
     def _act(self, side: str, obs: torch.Tensor) -> torch.Tensor:
@@ -490,7 +488,7 @@ class SelfPlayPopulation:
             n = int(self.credit[side])
             self.credit[side] -= n
             for _ in range(n):
-                learner.update(self.gen["sample"], rows.float(), rows)
+                learner.update(self.gen["sample"], rows)
             for m in rows.nonzero().squeeze(-1).tolist():
                 self.updates[side][m] += n
         for m in range(self.M):

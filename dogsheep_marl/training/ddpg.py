@@ -1,0 +1,73 @@
+"""DDPG (paper §5.3, Algorithm 2) and TD3, as losses over stacked actors and critics.
+
+The critic regresses to the TD(0) target
+
+    y = r + γ·(1 − terminated)·Q'(s', μ'(s'))
+
+(its squared error, averaged over the member's batch: ``loss_value``) and the
+actor maximises the critic's value of its action (``loss_actor = −Q(s, μ(s))``),
+whose gradient reaches the actor through the critic but not the critic: the
+actor's term reads the critic's weights as constants. Both are read from the
+weights before either steps, as TorchRL's ``DDPGLoss`` does
+(``tests/test_losses.py`` holds them equal).
+
+Not in the paper, each optional:
+
+* ``model.preactivation_penalty`` λ adds ``λ·excess(z)²`` to the actor's loss, ``z``
+  its output before the tanh (:func:`.models.preactivation_excess`; with
+  ``model.preactivation_threshold`` z₀ it is free up to ``|a| = tanh z₀``): a
+  saturated actor gets no gradient through its tanh, and the penalty pulls it back
+  (docs/training.md);
+* TD3's fixes (Fujimoto et al. 2018; TorchRL's ``TD3Loss``): twin critics
+  (``model.twin_critics``: both regress to ``y`` with ``min(Q1', Q2')`` in it, the
+  actor follows ``Q1``), target policy smoothing (``model.target_noise``: ``μ'(s')``
+  plus clipped Gaussian noise) and the delayed actor (``model.policy_delay``: on the
+  other steps there is no actor loss, :func:`ddpg_loss`'s ``actor_step``).
+"""
+
+from __future__ import annotations
+
+import torch
+
+from . import models
+from .dqn import discount
+from .networks import StackedMLP
+
+
+def ddpg_loss(nets: dict[str, StackedMLP], targets: dict[str, StackedMLP], weights: dict[str, torch.Tensor],
+              batch: dict, cfg, actor_step: bool = True) -> dict:
+    """Each member's losses ``[M]``: ``loss_value`` (and ``loss_value2`` with twin critics)
+    and, on an actor step, ``loss_actor`` (with the penalty, if any); plus the critic's
+    TD errors ``td_error`` ``[M, B]`` (detached). ``nets`` and ``targets``: ``actor``,
+    ``critic`` (and ``critic2``); ``weights``: the leaves the gradients flow into, by
+    the same names (the actor's only on an actor step). Target policy smoothing reads
+    standard normal draws ``batch["target_noise"]`` ``[M, B, 1]``, drawn with the batch."""
+    obs = batch["observation"]
+    with torch.no_grad():
+        next_action = targets["actor"](batch["next_features"])
+        noise = getattr(cfg, "target_noise", 0.0)
+        if noise:
+            clip = cfg.target_noise_clip
+            next_action = (next_action + (noise * batch["target_noise"]).clamp(-clip, clip)).clamp(-1.0, 1.0)
+        next_input = torch.cat([batch["next_observation"], next_action], -1)
+        next_q = targets["critic"](next_input)
+        if "critic2" in nets:
+            next_q = torch.minimum(next_q, targets["critic2"](next_input))
+        y = batch["reward"].squeeze(-1) + discount(batch, cfg) * (1.0 - batch["terminated"].squeeze(-1)) * next_q.squeeze(-1)
+    taken = torch.cat([obs, batch["action"]], -1)
+    out = {}
+    for name, key in (("critic", "loss_value"), ("critic2", "loss_value2")):
+        if name in nets:
+            d = nets[name](taken, weights[name]).squeeze(-1) - y
+            out[key] = d.square().mean(-1)
+            if name == "critic":
+                out["td_error"] = d.detach()
+    if actor_step:
+        z = nets["actor"].preactivation(batch["features"], weights["actor"])
+        q = nets["critic"](torch.cat([obs, torch.tanh(z)], -1))  # the critic's weights as constants
+        out["loss_actor"] = -q.squeeze(-1).mean(-1)
+        penalty = getattr(cfg, "preactivation_penalty", 0.0)
+        if penalty:
+            excess = models.preactivation_excess(z, getattr(cfg, "preactivation_threshold", 0.0))
+            out["loss_penalty"] = penalty * excess.square().squeeze(-1).mean(-1)
+    return out

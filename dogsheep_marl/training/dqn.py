@@ -1,0 +1,57 @@
+"""DQN (paper §5.2, Algorithm 1) as a loss over stacked Q-networks; autograd does the rest.
+
+The TD(0) target of a transition ``(s, a, r, s', terminated)`` is
+
+    y = r + γ·(1 − terminated)·max_a' Q_target(s', a')
+
+(double DQN, ``model.double_dqn``: ``Q_target(s', argmax_a' Q(s', a'))``, van Hasselt
+et al. 2016), and the loss is the ``model.loss`` distance between ``Q(s, a)`` and
+``y``, averaged over the member's batch: TorchRL's ``DQNLoss`` with a TD(0)
+estimator (``tests/test_losses.py`` holds the two equal). A truncated game (the
+time-out) bootstraps; an escape or a capture does not. An n-step transition
+(``model.n_step``, :class:`~.replay.NStepWindow`) brings its return as ``r`` and
+``γ^k`` in place of ``γ``. With ``model.dueling`` every Q-value is the dueling
+aggregation of the network's value and advantages (:func:`.models.dueling_q`).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from . import models
+from .networks import StackedMLP
+
+# model.loss → PyTorch's element-wise distance (TorchRL's ``distance_loss``: l2 is
+# ``mse_loss``, smooth_l1 is ``smooth_l1_loss`` with β = 1).
+DISTANCES = {"l2": F.mse_loss, "smooth_l1": F.smooth_l1_loss, "l1": F.l1_loss}
+
+
+def discount(batch: dict, cfg):
+    """The discount of each sampled transition's bootstrap: ``γ``, or ``γ^k`` of an
+    n-step transition of ``k`` steps (its ``discount`` field)."""
+    return cfg.gamma if "discount" not in batch else batch["discount"].squeeze(-1)
+
+
+def q_values(out: torch.Tensor, cfg) -> torch.Tensor:
+    """A Q-network's Q-values from its last layer: ``out`` itself, or with ``model.dueling``
+    the aggregation of its value and advantages."""
+    return models.dueling_q(out) if getattr(cfg, "dueling", False) else out
+
+
+def dqn_loss(q: StackedMLP, q_target: StackedMLP, weights: torch.Tensor, batch: dict, cfg) -> dict:
+    """Each member's DQN loss ``[M]`` (``"loss"``) and TD errors ``q − y`` ``[M, B]``
+    (``"td_error"``, detached), the Q-network read through ``weights`` (its
+    :meth:`~.networks.StackedMLP.leaf`). ``batch``: ``[M, B, ·]`` fields, the policy
+    network's input columns as ``features`` and ``next_features``."""
+    with torch.no_grad():
+        next_q = q_values(q_target(batch["next_features"]), cfg)
+        if cfg.double_dqn:
+            chosen = q_values(q(batch["next_features"]), cfg).argmax(-1, keepdim=True)
+            next_value = next_q.gather(-1, chosen).squeeze(-1)
+        else:
+            next_value = next_q.max(-1).values
+        y = batch["reward"].squeeze(-1) + discount(batch, cfg) * (1.0 - batch["terminated"].squeeze(-1)) * next_value
+    taken = q_values(q(batch["features"], weights), cfg).gather(-1, batch["action"].long()).squeeze(-1)
+    loss = DISTANCES[cfg.loss](taken, y, reduction="none").mean(-1)
+    return {"loss": loss, "td_error": (taken - y).detach()}

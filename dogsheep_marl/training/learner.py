@@ -1,0 +1,225 @@
+"""One side's learner, for one run or a population of them: networks, exploration, replay, update.
+
+A :class:`StackedLearner` is everything one side (the sheep, or a self-play dog)
+needs to learn, for ``M`` members at once (``M = 1`` for a single run): its
+stacked networks (:mod:`.networks`) and their targets, its exploration, its replay
+memories (:mod:`.replay`), and one gradient step (:meth:`StackedLearner.update`):
+
+1. each member samples its own batch from its own memory;
+2. the algorithm's loss (:func:`.dqn.dqn_loss` or :func:`.ddpg.ddpg_loss`), per member;
+3. autograd: the sum of the members' losses, backward, so each member's row of the
+   gradient is its own loss's;
+4. per member: the gradient clip (:func:`.optim.clip_per_member`), then Adam
+   (:class:`.optim.MemberAdam`), then the soft target update (:func:`.optim.soft_update`).
+
+A member that does not learn at an update (``rows``: it has finished, or its
+side is frozen in this phase of self-play) changes in nothing: no step, no
+moments, no step count, no target move. So member ``m``'s update is its
+standalone update, and only the random draws (starts, exploration, sampling)
+depend on its population.
+
+Exploration is annealed per finished *episode* (the paper's unit): ε linearly from
+``eps_init`` to ``eps_end`` for DQN (ε-greedy, TorchRL's ``EGreedyModule``), the
+standard deviation σ of Gaussian action noise from ``sigma_init`` to ``sigma_end``
+for DDPG (TorchRL's ``AdditiveGaussianModule``).
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import torch
+from torch import nn
+
+from ..rules import N_OBS
+from . import models
+from .ddpg import ddpg_loss
+from .dqn import dqn_loss, q_values
+from .networks import StackedMLP
+from .optim import MemberAdam, clip_per_member, soft_update
+from .replay import NStepWindow, StackedReplay
+
+
+def linear_schedule(start: float, end: float, episodes: torch.Tensor, over: int) -> torch.Tensor:
+    """The exploration level after ``episodes`` finished episodes: linear from ``start``
+    to ``end`` over ``over`` episodes, then ``end``."""
+    return start + (end - start) * (episodes.double() / over).clamp(max=1.0)
+
+
+def logged_losses(out: dict) -> dict[str, torch.Tensor]:
+    """The losses of an update, per member ``[M]``, as TorchRL's losses name them (the log rows')."""
+    return {k: v.detach() for k, v in out.items() if k.startswith("loss")}
+
+
+class StackedLearner:
+    """One side's DQN (Algorithm 1: a Q-network, ε-greedy) or DDPG (Algorithm 2: an
+    actor and a critic, Gaussian action noise; TD3 with its options) learner for ``M``
+    members (module docstring).
+
+    ``mcfg``: the model config (plain attributes); ``n_actions``: the action set's
+    size for DQN (1 for DDPG); ``seeds``: member ``m`` starts from the weights that
+    ``torch.manual_seed(seeds[m])`` gives the plain networks, as a standalone run of
+    that seed does. The policy network reads the observation columns
+    ``models.features_of(mcfg)``; DDPG's critic reads all of them. ``uneven``: the
+    memories may store for some members only (:class:`~.replay.StackedReplay`)."""
+
+    def __init__(self, mcfg: SimpleNamespace, n_actions: int, seeds, device="cpu", uneven: bool = False):
+        c, M, dev = mcfg, len(seeds), device
+        self.mcfg, self.algorithm, self.n_actions = c, c.algorithm, n_actions
+        self.features = models.features_of(vars(c))
+        self._columns = None if self.features is None else list(self.features)
+        n_features = N_OBS if self.features is None else len(self.features)
+        self.architecture = models.architecture(vars(c), N_OBS, n_actions)
+        if self.algorithm == "dqn":  # a dueling Q-network's last layer gives V and the n advantages
+            self.net = StackedMLP(M, n_features, n_actions + int(getattr(c, "dueling", False)), c.hidden,
+                                  c.activation, device=dev)
+            self.nets = {"q": self.net}
+        else:
+            self.net = StackedMLP(M, n_features, 1, c.actor_hidden, c.activation, squash=True, device=dev)
+            self.nets = {"actor": self.net, "critic": StackedMLP(M, N_OBS + 1, 1, c.hidden, c.activation, device=dev)}
+            if getattr(c, "twin_critics", False):  # TD3's second critic
+                self.nets["critic2"] = StackedMLP(M, N_OBS + 1, 1, c.hidden, c.activation, device=dev)
+        for m, seed in enumerate(seeds):
+            torch.manual_seed(seed)
+            self.net.load_member(m, models.policy_network(self.architecture))
+            for k in ("critic", "critic2"):  # critic2 drawn after the others, which stay a plain DDPG's
+                if k in self.nets:
+                    self.nets[k].load_member(m, models.critic_network(N_OBS, 1, c.hidden, c.activation))
+        self.targets = {k: net.copy() for k, net in self.nets.items()}
+        lrs = {"q": getattr(c, "lr", None), "actor": getattr(c, "actor_lr", None)}
+        self.optimisers = {k: MemberAdam(net, lrs.get(k) or c.critic_lr) for k, net in self.nets.items()}
+        self.updates = 0  # gradient steps taken (TD3's delayed actor steps every model.policy_delay-th)
+        fields = {"observation": N_OBS, "next_observation": N_OBS, "action": 1, "reward": 1, "terminated": 1}
+        self.window = None
+        if getattr(c, "n_step", 1) > 1:  # n-step returns: a slot stores 0 to n transitions a step
+            self.window = NStepWindow(M, c.n_step, c.gamma, N_OBS, 1, dev)
+            fields["discount"] = 1
+            uneven = True
+        self.replay = StackedReplay(M, c.buffer_size, fields, dev, uneven=uneven)
+
+    # -- acting -----------------------------------------------------------------------------
+    def policy_input(self, obs: torch.Tensor) -> torch.Tensor:
+        """The columns of ``obs`` the policy network reads."""
+        return obs if self._columns is None else obs[..., self._columns]
+
+    def level(self, episodes: torch.Tensor) -> torch.Tensor:
+        """Every slot's exploration level (ε or σ) after ``episodes`` finished training episodes."""
+        c = self.mcfg
+        if self.algorithm == "dqn":
+            return linear_schedule(c.eps_init, c.eps_end, episodes, c.eps_annealing_episodes).float()
+        return linear_schedule(c.sigma_init, c.sigma_end, episodes, c.noise_annealing_episodes).float()
+
+    @torch.no_grad()
+    def greedy(self, obs: torch.Tensor, net: StackedMLP | None = None) -> torch.Tensor:
+        """Every slot's greedy action for its observation ``[S, 7]`` (``net``: another policy
+        network of this shape, such as past snapshots): ``[S]`` integers for DQN, ``[S, 1]``
+        in (−1, 1) for DDPG."""
+        out = (net or self.net)(self.policy_input(obs).unsqueeze(1)).squeeze(1)
+        return q_values(out, self.mcfg).argmax(-1) if self.algorithm == "dqn" else out
+
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor, level: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+        """Every slot's exploring action: ε-greedy (DQN) or the actor's plus Gaussian noise of
+        standard deviation σ, clipped to [−1, 1] (DDPG), ``level`` being ε or σ per slot."""
+        out = self.net(self.policy_input(obs).unsqueeze(1)).squeeze(1)  # [S, n_actions]
+        S = out.shape[0]
+        if self.algorithm == "dqn":
+            u = torch.rand((2, S), generator=generator, device=out.device)
+            random_action = (u[1] * self.n_actions).long().clamp(max=self.n_actions - 1)
+            return torch.where(u[0] < level, random_action, q_values(out, self.mcfg).argmax(-1))
+        noise = torch.randn((S, 1), generator=generator, device=out.device)
+        return (out + level[:, None] * noise).clamp(-1.0, 1.0)
+
+    # -- storing ----------------------------------------------------------------------------
+    def store(self, obs, next_obs, action, reward, terminated, mask=None, ended=None) -> None:
+        """Every slot's transition (reward scaled by ``model.reward_scale``); with ``mask``
+        only the slots where it is true store theirs. With ``model.n_step > 1`` the step
+        goes through the :class:`~.replay.NStepWindow` (``ended``: ``[M]`` booleans, the
+        games that ended with this step, the time-out included)."""
+        reward = reward * self.mcfg.reward_scale
+        if self.window is None:
+            self.replay.add(mask=mask, observation=obs, next_observation=next_obs, action=action.reshape(-1, 1),
+                            reward=reward.unsqueeze(-1), terminated=terminated.unsqueeze(-1))
+            return
+        if ended is None or mask is not None:
+            raise ValueError("an n-step learner stores every slot's step with the games that ended (ended=...)")
+        for rows, fields in self.window.push(obs, action.to(torch.float32), reward.to(torch.float32), next_obs,
+                                             terminated, ended):
+            self.replay.add(mask=rows, **fields)
+
+    def ready(self) -> torch.Tensor | bool:
+        """Whether each slot's memory holds enough to learn from (``model.learning_starts``): a
+        bool, or ``[M]`` booleans for memories that fill unevenly (self-play's, n-step ones)."""
+        return self.replay.holds(max(self.mcfg.learning_starts, self.mcfg.batch_size))
+
+    # -- learning ---------------------------------------------------------------------------
+    def sample(self, generator: torch.Generator) -> dict:
+        """Every member's batch from its own memory (``[M, B, ·]`` per field), with the
+        policy network's input columns and, for TD3's target policy smoothing, the
+        standard normal draws of its noise."""
+        c = self.mcfg
+        batch = self.replay.sample(c.batch_size, generator)
+        batch["features"] = self.policy_input(batch["observation"])
+        batch["next_features"] = self.policy_input(batch["next_observation"])
+        if getattr(c, "target_noise", 0.0):
+            batch["target_noise"] = torch.randn(batch["action"].shape, generator=generator, device=batch["action"].device)
+        return batch
+
+    def update(self, generator: torch.Generator, rows: torch.Tensor | None = None, batch: dict | None = None) -> dict:
+        """One gradient step of every member, or with ``rows`` (``[M]`` booleans) of those
+        members only (module docstring), on ``batch`` (default: :meth:`sample`'s); returns
+        the loss's dict (per-member ``[M]`` losses, the TD errors)."""
+        c = self.mcfg
+        batch = self.sample(generator) if batch is None else batch
+        actor_step = self.algorithm == "dqn" or self.updates % getattr(c, "policy_delay", 1) == 0
+        stepping = [k for k in self.nets if k != "actor" or actor_step]
+        weights = {k: self.nets[k].leaf() for k in stepping}
+        with torch.enable_grad():
+            if self.algorithm == "dqn":
+                out = dqn_loss(self.net, self.targets["q"], weights["q"], batch, c)
+            else:
+                out = ddpg_loss(self.nets, self.targets, weights, batch, c, actor_step)
+            sum(v.sum() for k, v in out.items() if k.startswith("loss")).backward()
+        for k in stepping:
+            clip_per_member(weights[k].grad, c.max_grad_norm)
+            self.optimisers[k].step(weights[k].grad, rows)
+            if actor_step:  # TD3 moves the targets with the actor (every step without a delay)
+                soft_update(self.targets[k], self.nets[k], c.tau, rows)
+        self.updates += 1
+        return out
+
+    # -- members ----------------------------------------------------------------------------
+    def keep(self, idx: torch.Tensor) -> None:
+        """Keep only the slots ``idx``: weights, targets, Adam's moments, memories."""
+        for k, net in self.nets.items():
+            net.keep(idx)
+            self.targets[k].keep(idx)
+            self.optimisers[k].keep(idx)
+        self.replay.keep(idx)
+        if self.window is not None:
+            self.window.keep(idx)
+
+    def export(self, slot: int, flat: torch.Tensor | None = None) -> nn.Module:
+        """The plain policy network (the format of every checkpoint) with the weights of
+        ``slot`` (or of ``flat``, one row of a policy network's parameters)."""
+        net = models.policy_network(self.architecture)
+        if flat is None:
+            return self.net.export_member(slot, net).eval()
+        return self.net.with_rows(flat).export_member(0, net).eval()
+
+    def state_dict(self) -> dict:
+        return {"nets": {k: n.state_dict() for k, n in self.nets.items()},
+                "targets": {k: n.state_dict() for k, n in self.targets.items()},
+                "optimisers": {k: o.state_dict() for k, o in self.optimisers.items()},
+                "replay": self.replay.state_dict(), "updates": self.updates,
+                **({"window": self.window.state_dict()} if self.window is not None else {})}
+
+    def load_state_dict(self, state: dict) -> None:
+        for k, n in self.nets.items():
+            n.load_state_dict(state["nets"][k])
+            self.targets[k].load_state_dict(state["targets"][k])
+            self.optimisers[k].load_state_dict(state["optimisers"][k])
+        self.replay.load_state_dict(state["replay"])
+        self.updates = state.get("updates", 0)
+        if self.window is not None:
+            self.window.load_state_dict(state["window"])
