@@ -336,9 +336,10 @@ def anchors(page: Path) -> set[str]:
     return out
 
 
-def test_every_relative_link_between_the_pages_resolves_with_its_anchor():
+def broken_links(pages) -> list[str]:
+    """Every relative link of ``pages`` (outside code) whose file or heading anchor does not exist."""
     broken = []
-    for page in PAGES:
+    for page in pages:
         text = re.sub(r"```.*?```", "", page.read_text(encoding="utf-8"), flags=re.S)
         for target in LINK.findall(text):
             if re.match(r"^[a-z]+:", target):  # http:, https:, mailto:
@@ -346,10 +347,25 @@ def test_every_relative_link_between_the_pages_resolves_with_its_anchor():
             path, _, anchor = target.partition("#")
             dest = (page.parent / path).resolve() if path else page
             if not dest.exists():
-                broken.append(f"{rel(page)}: {target} (no such file)")
+                broken.append(f"{page.name}: {target} (no such file)")
             elif anchor and dest.suffix == ".md" and anchor not in anchors(dest):
-                broken.append(f"{rel(page)}: {target} (no heading with that anchor in {rel(dest)})")
+                broken.append(f"{page.name}: {target} (no heading with that anchor in {dest.name})")
+    return broken
+
+
+def test_every_relative_link_between_the_pages_resolves_with_its_anchor():
+    broken = broken_links(PAGES)
     assert not broken, "\n".join(broken)
+
+
+def test_the_link_check_finds_a_missing_page_and_a_missing_anchor(tmp_path):
+    assert slug("Why DDPG stopped leaving at η ≥ 3 under γ = 0.95") == "why-ddpg-stopped-leaving-at-η--3-under-γ--095"
+    assert slug("Self-play: `train/selfplay.py`") == "self-play-trainselfplaypy"
+    (tmp_path / "b.md").write_text("# Title\n## Part\n## Part\n")
+    (tmp_path / "a.md").write_text("[ok](b.md#part-1) [ok](b.md) [ok](#here)\n## Here\n"
+                                   "[bad](b.md#nowhere) [bad](c.md) [web](https://x.org/c.md)\n")
+    assert broken_links([tmp_path / "a.md"]) == ["a.md: b.md#nowhere (no heading with that anchor in b.md)",
+                                                 "a.md: c.md (no such file)"]
 
 
 # -- the runner itself: it must be able to fail ----------------------------------------------------
