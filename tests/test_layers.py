@@ -8,6 +8,8 @@ its own layer or a lower one, and the module-level imports form no cycle.
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import dogsheep_marl
@@ -16,7 +18,8 @@ PACKAGE = Path(dogsheep_marl.__file__).resolve().parent
 # The lowest layer first; a module's layer is that of the longest prefix listed.
 LAYERS = [
     ("dogsheep_marl.ops", "dogsheep_marl.params", "dogsheep_marl.rules", "dogsheep_marl.actions",
-     "dogsheep_marl.errors", "dogsheep_marl.atomic", "dogsheep_marl.resources", "dogsheep_marl.compat"),
+     "dogsheep_marl.errors", "dogsheep_marl.atomic", "dogsheep_marl.resources", "dogsheep_marl.compat",
+     "dogsheep_marl.runfiles"),
     ("dogsheep_marl.envs", "dogsheep_marl.policies", "dogsheep_marl.dogsheep_v0", "dogsheep_marl.recording"),
     ("dogsheep_marl.evaluation",),
     ("dogsheep_marl.analysis",),
@@ -110,3 +113,31 @@ def test_the_layer_check_sees_a_violation():
     """The checker itself: a rules module importing training would be caught."""
     assert _layer("dogsheep_marl.rules") < _layer("dogsheep_marl.training.loop")
     assert _layer("dogsheep_marl.analysis.oracle") < _layer("dogsheep_marl.grading") < _layer("dogsheep_marl.report.report")
+
+
+# What reads a run directory without training: the file names and the report's modules that need no
+# trained network. TorchRL's collectors (seconds to import) must stay out of them.
+LIGHT_READERS = ("dogsheep_marl.runfiles", "dogsheep_marl.report", "dogsheep_marl.report.collect",
+                 "dogsheep_marl.report.preset", "dogsheep_marl.report.claims")
+
+
+def _imports_collectors(*modules: str) -> bool:
+    """Whether importing ``modules`` in a fresh interpreter imports ``torchrl.collectors``."""
+    code = f"import sys, {', '.join(modules)}; print('torchrl.collectors' in sys.modules)"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return done.stdout.strip() == "True"
+
+
+def test_the_run_file_names_and_the_report_readers_import_no_torchrl_collectors():
+    from dogsheep_marl import runfiles
+
+    assert (runfiles.CHECKPOINT, runfiles.RESULTS, runfiles.CURVE, runfiles.LOG_DIR) == \
+        ("checkpoint.pt", "results.json", "learning_curve.png", "logs")
+    assert (runfiles.DOG_CHECKPOINT, runfiles.SHEEP_CHECKPOINT, runfiles.SELFPLAY_CURVE, runfiles.POPULATION_STATE) == \
+        ("dog.pt", "sheep.pt", "selfplay_curve.png", "population.pt")
+    assert not _imports_collectors(*LIGHT_READERS)
+
+
+def test_the_import_check_sees_torchrl_collectors():
+    """The check itself: the training loop does import the collectors."""
+    assert _imports_collectors("dogsheep_marl.runfiles", "dogsheep_marl.training.loop")

@@ -6,11 +6,18 @@ machinery works, not the paper's results); the other tests read what it left.
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
+import io
 import json
 import math
 import os
 import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -24,10 +31,10 @@ from dogsheep_marl.policies import ScriptedDog, make_policy
 from dogsheep_marl.report import claims, collect, figures, preset, ship, sweep
 from dogsheep_marl.report.evaluations import REFERENCES
 from dogsheep_marl.resources import config_dir, train_script
-from dogsheep_marl.report.report import MODEL_LABELS, REFERENCE_LABELS
+from dogsheep_marl.report.report import REFERENCE_LABELS, build, label
 from dogsheep_marl.training import evaluate_checkpoint, load_policy, train
 from dogsheep_marl.training.loop import finished_results
-from dogsheep_marl.training.config import PAPER_MODELS, resolve_config
+from dogsheep_marl.training.config import resolve_config
 
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[1]
@@ -45,7 +52,10 @@ def _reproduce_main():
 def smoke(tmp_path_factory):
     root = tmp_path_factory.mktemp("smoke")
     runs, out = root / "runs", root / "results"
-    assert _reproduce_main()(["smoke", "--runs", str(runs), "--out", str(out)]) == 0
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert _reproduce_main()(["smoke", "--runs", str(runs), "--out", str(out)]) == 0
+    (root / "printed.txt").write_text(printed.getvalue())  # what it printed: tests read it
     return runs, out, preset.load("smoke")
 
 
@@ -62,10 +72,109 @@ def test_the_smoke_preset_trains_every_planned_run_and_writes_the_report(smoke):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert f"]({name})" in text
     for model in chosen["table"]["models"]:
-        assert f"| {MODEL_LABELS[model]} | 0 |" in text
+        assert f"| {label(model)} | 0 |" in text
     assert len(json.loads((out / "claims.json").read_text())) == 5
     timings = json.loads((runs / "timings.json").read_text())
     assert len(timings[-1]["sweeps"]) == 1 and timings[-1]["sweeps"][0]["runs"] == len(sweep.planned_runs(chosen))
+
+
+def test_the_smoke_preset_prints_a_line_per_run_as_it_finishes_and_the_runs_done(smoke):
+    runs, out, chosen = smoke
+    printed = (runs.parent / "printed.txt").read_text().splitlines()
+    planned = sweep.planned_runs(chosen)
+    for model, eta, seed in planned:
+        results = json.loads((sweep.run_dir(runs, model, eta, seed) / "results.json").read_text())
+        line = (f"finished {model} η={eta:g} seed {seed}: escape {results['grade']['escape_rate']:.4f}, "
+                f"{results['grade']['fraction_of_oracle']:.1%} of the oracle, ")
+        assert sum(p.startswith(line) for p in printed) == 1, line
+    overall = [p for p in printed if re.fullmatch(r"\d+/\d+ runs done, .* elapsed(, about .* left \(the sweep's cost model\))?", p)]
+    assert overall and overall[-1].startswith(f"{len(planned)}/{len(planned)} runs done")
+    assert all(p.endswith("left (the sweep's cost model)") for p in overall[:-1])
+
+
+def test_a_folder_with_a_run_of_another_model_builds_a_report(smoke, tmp_path):
+    """The report reads each run's model and algorithm: a TD3 run (not one of the paper's five)
+    beside the smoke runs is tabulated, labelled and shipped like them."""
+    runs, _, _ = smoke
+    mine = tmp_path / "runs"
+    shutil.copytree(runs, mine)  # with its cached grades
+    chosen = preset.load("smoke", ["table.models=[dqn,td3]", "ship_checkpoints=true"])
+    train(sweep.member_config(chosen, mine, "td3", 2.0, 0))
+    path = build(chosen, mine, tmp_path / "out")
+    rows = {r["model"]: r for r in collect.read_csv(tmp_path / "out" / "runs.csv")}
+    assert set(rows) == {"dqn", "dqn_a", "td3"} and rows["td3"]["algorithm"] == "ddpg"
+    text = path.read_text()
+    assert "| TD3 | 0 |" in text and "Missing runs" not in text and re.search(r"TD3 \d+ s \(1 runs\)", text)
+    td3 = next(r for r in collect.read_csv(tmp_path / "out" / "table2.csv") if r["label"] == "TD3")
+    continuous = next(r for r in collect.read_csv(tmp_path / "out" / "table2.csv")
+                      if r["label"] == REFERENCE_LABELS["oracle_continuous"])
+    assert float(td3["oracle"]) == float(continuous["escape_mean"])  # its ceiling: the continuous oracle's
+    assert (tmp_path / "out" / "checkpoints" / "td3_eta2_seed0.pt").is_file()
+
+
+def _processes() -> dict[int, tuple[int, str, str]]:
+    """pid -> (parent pid, start time, state) of every process, read from /proc."""
+    table = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+            except OSError:
+                continue
+            fields = stat[stat.rindex(")") + 2:].split()  # from field 3, the state, on
+            table[int(entry)] = (int(fields[1]), fields[19], fields[0])
+    return table
+
+
+def _descendants(root: int) -> dict[int, str]:
+    """pid -> start time of every process below ``root``."""
+    table, found, todo = _processes(), {}, [root]
+    while todo:
+        parent = todo.pop()
+        for pid, (ppid, start, _) in table.items():
+            if ppid == parent and pid not in found:
+                found[pid] = start
+                todo.append(pid)
+    return found
+
+
+def _alive(processes: dict[int, str]) -> list[int]:
+    table = _processes()
+    return [pid for pid, start in processes.items() if pid in table and table[pid][1] == start and table[pid][2] != "Z"]
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").is_file(), reason="reads the process table from /proc (Linux)")
+def test_a_terminated_reproduction_ends_its_training_workers(tmp_path):
+    """SIGTERM to train/reproduce.py ends the multirun and its joblib workers (two jobs: n_jobs=2)."""
+    cmd = [sys.executable, str(train_script("reproduce")), "smoke", "n_jobs=2",
+           "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "out")]
+    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    seen: dict[int, str] = {}
+    workers: list[int] = []
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            below = _descendants(proc.pid)
+            seen.update(below)
+            workers = [pid for pid in below if _processes().get(pid, (0,))[0] != proc.pid]  # the multirun's children
+            if workers:
+                break
+            time.sleep(0.2)
+        assert proc.poll() is None and workers, "the multirun's workers never started"
+        time.sleep(1.0)
+        seen.update(_descendants(proc.pid))
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=30) == 128 + signal.SIGTERM
+        assert "stopped by SIGTERM" in proc.stderr.read()
+        deadline = time.monotonic() + 5  # a process sent SIGKILL is gone within moments
+        while _alive(seen) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not _alive(seen), f"processes of the reproduction left running: {_alive(seen)}"
+    finally:
+        for pid in _alive(seen) + ([proc.pid] if proc.poll() is None else []):
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
 
 
 def test_runs_csv_holds_every_run_with_its_grade(smoke):
@@ -92,7 +201,7 @@ def test_table2_lists_every_model_and_reference_sheep(smoke):
     runs, out, chosen = smoke
     table = collect.read_csv(out / "table2.csv")
     labels = [r["label"] for r in table]
-    assert labels == [MODEL_LABELS[m] for m in chosen["table"]["models"]] + [REFERENCE_LABELS[n] for n in REFERENCES]
+    assert labels == [label(m) for m in chosen["table"]["models"]] + [REFERENCE_LABELS[n] for n in REFERENCES]
     straight = next(r for r in table if r["label"] == REFERENCE_LABELS["straight"])
     params = GameParams(sheep_action="continuous")
     direct = evaluation.evaluate(make_policy("straight", params), ScriptedDog(params), params,
@@ -104,7 +213,7 @@ def test_table2_lists_every_model_and_reference_sheep(smoke):
 
 
 def _one_run_config(runs, chosen, model, eta, seed):
-    algorithm = "dqn" if model.startswith("dqn") else "ddpg"
+    algorithm = "ddpg" if model in ("ddpg", "ddpg_t", "td3") else "dqn"  # the training script's config
     overrides = [*sweep.run_overrides(chosen, algorithm, runs), f"model={model}", f"seed={seed}", f"env.speed_ratio={eta}"]
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
         return compose(config_name=algorithm, overrides=overrides)
@@ -232,12 +341,16 @@ def test_every_planned_run_is_in_exactly_one_population_and_one_process():
         wanted = {(m, table["speed_ratio"], s) for m in table["models"] for s in table["seeds"]}
         wanted |= {(m, eta, s) for m in fig8["models"] for eta in fig8["speed_ratios"] for s in fig8["seeds"]}
         assert len(runs) == len(set(runs)) and set(runs) == wanted
+        kinds = {}  # model -> (algorithm, action set), as its run config composes them
+        for m in {m for m, _, _ in runs}:
+            cfg = _one_run_config(Path("/r"), chosen, m, 2.0, 0)
+            kinds[m] = (cfg.model.algorithm, cfg.env.sheep_action)
         for n_jobs in (1, 2, 3, 8):
             jobs = sweep.packs(sweep.planned_populations(chosen), n_jobs)
             packed = [run for job in jobs for pop in job for run in pop.runs]
             assert sorted(packed) == sorted(runs) and 1 <= len(jobs) <= n_jobs
             for pop in (p for job in jobs for p in job):  # one algorithm and action set per population
-                assert len({(PAPER_MODELS[m]["algorithm"], PAPER_MODELS[m]["sheep_action"]) for m, _, _ in pop.runs}) == 1
+                assert len({kinds[m] for m, _, _ in pop.runs}) == 1
     paper = preset.load("paper")
     pops = sweep.planned_populations(paper)
     # DDPG-T's learner config differs from DDPG's (its pre-activation penalty), so it trains apart.

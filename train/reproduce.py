@@ -12,6 +12,13 @@ the current directory, as is ``results/<preset>``) through Hydra
 multiruns of ``train/dqn.py`` and ``train/ddpg.py`` (finished runs are skipped,
 killed ones resumed, so rerunning the command continues a killed
 reproduction); the report goes to ``results/<preset>/report.md``.
+
+While it trains it prints a line per run as the run finishes (model, η, seed,
+escape rate, fraction of the oracle, time) and the runs done out of all, the time
+elapsed and an estimate of the time left; on a terminal a progress bar runs across
+the populations (``dogsheep_marl.report.progress``). A SIGTERM or Ctrl-C ends the
+training's worker processes too, and exits with 128 + the signal's number
+(``dogsheep_marl.report.launch``).
 """
 
 import argparse
@@ -26,6 +33,7 @@ import torch
 from dogsheep_marl.atomic import write_json
 from dogsheep_marl.report import preset as presets
 from dogsheep_marl.report import report, sweep
+from dogsheep_marl.report.launch import Stopped
 
 COMMAND = "python train/reproduce.py"
 
@@ -56,7 +64,11 @@ def main(argv=None, command: str = COMMAND) -> int:
     start = time.perf_counter()
     if not args.no_train:
         print(f"training {len(sweep.planned_runs(chosen))} runs in {runs} (n_jobs={chosen['n_jobs']})", flush=True)
-        invocation["sweeps"] = sweep.run_sweeps(chosen, runs)
+        try:
+            invocation["sweeps"] = sweep.run_sweeps(chosen, runs)
+        except Stopped as stop:
+            print(f"{stop}: training ended, its workers too; the same command resumes it", file=sys.stderr, flush=True)
+            return 128 + stop.signum
     invocation["train_wall_seconds"] = time.perf_counter() - start
     timings_path = runs / report.TIMINGS
     history = json.loads(timings_path.read_text()) if timings_path.is_file() else []

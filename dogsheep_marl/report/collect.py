@@ -15,7 +15,7 @@ from pathlib import Path
 
 from ..atomic import atomic_path
 from ..provenance import code_hash
-from ..training.loop import RESULTS
+from ..runfiles import RESULTS
 
 COLUMNS = (
     "model", "algorithm", "speed_ratio", "seed", "sheep_action", "timeout_reward", "gamma",

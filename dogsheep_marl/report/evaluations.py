@@ -22,15 +22,15 @@ from pathlib import Path
 from .. import evaluation, grading
 from ..analysis import oracle
 from ..atomic import write_json
-from ..params import GameParams
+from ..params import SHEEP_ACTION_SETS, GameParams
 from ..policies import make_policy
 from ..provenance import code_hash
 from ..training.checkpoint import load_policy
-from ..training.loop import CHECKPOINT
+from ..runfiles import CHECKPOINT, RESULTS
 
 PAPER_EPISODES = grading.PAPER_EPISODES
 NAMED_SHEEP = ("straight", "random", "kinematic", "tangent")
-ORACLE_ACTION_SETS = ("attenuated", "continuous", "fixed")  # the ceilings of DQN, DDPG and DQN-A
+ORACLE_ACTION_SETS = ("attenuated", "continuous", "fixed")  # the ceilings of DQN, DDPG and DQN-A, in Table 2
 AWAY_ACTION_SETS = ("attenuated", "fixed")  # "always turn away", in DQN's and DQN-A's action sets
 REFERENCES = NAMED_SHEEP + tuple(f"away_{a}" for a in AWAY_ACTION_SETS) + tuple(f"oracle_{a}" for a in ORACLE_ACTION_SETS)
 FIXED_ANGLES = {"π/6": math.pi / 6, "π/4": math.pi / 4, "π/3": math.pi / 3}  # DQN-A's angle is not given by the paper
@@ -81,7 +81,7 @@ def grade_run(run_dir, n_episodes: int, seed: int, resolution_error: bool = True
 
 
 def _own_grade(run_dir: Path, sha: str, n_episodes: int, seed: int) -> dict | None:
-    path = run_dir / "results.json"
+    path = run_dir / RESULTS
     if not path.is_file():
         return None
     results = json.loads(path.read_text())
@@ -96,7 +96,8 @@ def reference_policy(name: str, speed_ratio: float):
     """A reference sheep by name (:data:`REFERENCES`) and the game it plays:
     the named sheep with exact deflections (``sheep_action="continuous"``, as
     the training's baselines), ``away_<set>`` and ``oracle_<set>`` in their own
-    action set."""
+    action set (the oracle of any set, ``oracle_discrete`` too: the ceiling of a model that acts
+    in it, though Table 2 lists only :data:`ORACLE_ACTION_SETS`)."""
     if name in NAMED_SHEEP:
         params = paper_game(speed_ratio)
         return make_policy(name, params), params
@@ -104,7 +105,7 @@ def reference_policy(name: str, speed_ratio: float):
     if kind == "away" and action_set in AWAY_ACTION_SETS:
         params = paper_game(speed_ratio, action_set)
         return make_policy("away", params), params
-    if kind == "oracle" and action_set in ORACLE_ACTION_SETS:
+    if kind == "oracle" and action_set in SHEEP_ACTION_SETS:
         params = paper_game(speed_ratio, action_set)
         return oracle.solve(params).policy(), params
     raise ValueError(f"unknown reference sheep {name!r}; known: {list(REFERENCES)}")

@@ -1,8 +1,8 @@
 """The reproduction presets: ``configs/reproduce/<name>.yaml``, checked once.
 
 A preset says which runs to train (the Table 2 models at one speed ratio, and
-the Fig. 8 models over several), with which Hydra overrides, and how large the
-second evaluation is. ``key=value`` overrides (OmegaConf dot-list syntax, e.g.
+the Fig. 8 models over several; a model is any config of ``configs/model/``),
+with which Hydra overrides, and how large the second evaluation is. ``key=value`` overrides (OmegaConf dot-list syntax, e.g.
 ``n_jobs=1`` or ``table.seeds=[0]``) change it for one invocation.
 """
 
@@ -15,8 +15,7 @@ from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from ..errors import ConfigError
-from ..resources import launcher_dir, preset_dir
-from ..training.config import PAPER_MODELS
+from ..resources import config_dir, launcher_dir, preset_dir
 
 # submitit_local: the submitit plugin's own local launcher (Hydra's hydra/launcher=submitit_local, no file
 # here): slurm's launcher code with submitit's local executor, one process per run on this machine, so the
@@ -37,6 +36,12 @@ KEYS = {
 def available() -> list[str]:
     """The names of the shipped presets."""
     return sorted(p.stem for p in preset_dir().glob("*.yaml"))
+
+
+def models() -> list[str]:
+    """The models a preset may train: the model configs in ``configs/model/`` (the paper's five,
+    and any other, e.g. ``td3`` or ``dqn_fine``); each run's algorithm is its config's."""
+    return sorted(p.stem for p in (config_dir() / "model").glob("*.yaml"))
 
 
 def launchers() -> list[str]:
@@ -75,8 +80,8 @@ def _check_list(key: str, values, check):
 
 
 def _check_model(key: str, v):
-    if v not in PAPER_MODELS:
-        _fail(key, v, f"must name the paper's models, from {sorted(PAPER_MODELS)}")
+    if v not in models():
+        _fail(key, v, f"must name a model config of configs/model/, from {models()}")
 
 
 def _check_seed(key: str, v):

@@ -5,7 +5,10 @@ paper's 500 episodes and on the preset's large N, the baselines and oracles on
 the same starts; :mod:`.evaluations`), writes ``runs.csv`` (every run),
 ``table2.csv``, ``fig8.csv``, the figures (:mod:`.figures`) and ``report.md``, and
 copies every run's model into ``<out>/checkpoints/`` when the preset ships them.
-Runs the preset planned but that did not finish are listed as missing.
+Runs the preset planned but that did not finish are listed as missing. Every
+run's model, algorithm and action set are read from the run (its ``results.json``)
+or, for a planned run not yet finished, from the config the preset trains it
+with: any model config (``td3``, ``dqn_fine``, ...) is reported as the paper's are.
 """
 
 from __future__ import annotations
@@ -17,28 +20,30 @@ from pathlib import Path
 
 from .. import grading
 from ..provenance import code_hash
+from ..runfiles import CHECKPOINT, RESULTS
 from ..analysis.oracle import solve
 from ..atomic import atomic_path, write_json
 from ..params import GameParams
 from ..policies import ScriptedDog
 from ..training.checkpoint import load_policy
-from ..training.config import PAPER_MODELS
-from ..training.loop import CHECKPOINT, RESULTS
 from . import claims, collect, figures, ship
 from .evaluations import (FIXED_ANGLES, PAPER_EPISODES, REFERENCES, fixed_angle_ceilings, grade_reference, grade_run,
                           paper_game, reference_policy)
-from .sweep import planned_runs, run_dir
+from .sweep import member_config, planned_runs, run_dir
 
-MODEL_LABELS = {"dqn": "DQN", "dqn_t": "DQN-T", "dqn_a": "DQN-A", "ddpg": "DDPG", "ddpg_t": "DDPG-T"}
 REFERENCE_LABELS = {
     "straight": "straight (baseline 1)", "random": "random (baseline 2)", "kinematic": "kinematic (§4.2)",
     "tangent": "tangent", "away_attenuated": "away, attenuated", "away_fixed": "away, fixed π/4",
     "oracle_attenuated": "oracle, attenuated", "oracle_continuous": "oracle, continuous",
     "oracle_fixed": "oracle, fixed π/4",
 }
-ORACLE_OF = {m: f"oracle_{spec['sheep_action']}" for m, spec in PAPER_MODELS.items()}  # each model's ceiling
-FIG7_MODELS = ("dqn", "ddpg")
+FIG7_MODELS = ("dqn", "ddpg")  # the paper's Fig. 7 draws these two, where their runs finished
 TIMINGS = "timings.json"  # in the runs folder: every sweep reproduce.py launched there
+
+
+def label(model: str) -> str:
+    """A model's name as the tables print it: ``dqn_t`` -> ``DQN-T``, ``td3`` -> ``TD3``."""
+    return model.upper().replace("_", "-")
 
 
 def _range(summary: dict, scale: float = 1.0, digits: int = 3) -> str:
@@ -72,7 +77,7 @@ class Reproduction:
             results = collect.load_results(path)
             grade = grade_run(path.parent, self.large, self.seed, self.resolution_error)
             self.rows.append(collect.run_row(results, path.parent.relative_to(self.runs).as_posix(), grade))
-            self.gammas.setdefault(MODEL_LABELS[results["model"]], set()).add(results["config"]["model"]["gamma"])
+            self.gammas.setdefault(label(results["model"]), set()).add(results["config"]["model"]["gamma"])
         self.by_run = {(r["model"], float(r["speed_ratio"]), int(r["seed"])): r for r in self.rows}
         self.missing = [run for run in planned_runs(preset) if run not in self.by_run]
         self.commits = sorted({str(r["git_commit"]) + ("+dirty" if r["git_dirty"] else "") for r in self.rows})
@@ -80,6 +85,18 @@ class Reproduction:
 
     def reference(self, name: str, speed_ratio: float) -> dict:
         return grade_reference(name, speed_ratio, self.large, self.seed, self.reference_dir, self.resolution_error)
+
+    def action_set(self, model: str) -> str:
+        """The action set ``model``'s sheep act in: its finished runs' (``results.json``),
+        else that of the config the preset trains it with."""
+        for r in self.rows:
+            if r["model"] == model:
+                return r["sheep_action"]
+        return member_config(self.preset, self.runs, model, self.preset["table"]["speed_ratio"], 0)["env"]["sheep_action"]
+
+    def ceiling(self, model: str, speed_ratio: float) -> float:
+        """The escape rate of the oracle of ``model``'s action set on the report's starts."""
+        return self.reference(f"oracle_{self.action_set(model)}", speed_ratio)["escape_rate"]
 
     def model_rows(self, model: str, speed_ratio: float, seeds) -> list[dict]:
         return [self.by_run[(model, speed_ratio, s)] for s in seeds if (model, speed_ratio, s) in self.by_run]
@@ -93,13 +110,13 @@ class Reproduction:
             rows = self.model_rows(model, eta, seeds)
             pick = lambda key: collect.seed_summary([r[key] for r in rows if r[key] is not None])  # noqa: E731
             entries.append({
-                "name": model, "label": MODEL_LABELS[model], "kind": "model", "seeds": [r["seed"] for r in rows],
+                "name": model, "label": label(model), "kind": "model", "seeds": [r["seed"] for r in rows],
                 "paper_escape": [r["paper_escape_rate"] for r in rows],
                 "paper": pick("paper_escape_rate"), "paper_reward": pick("paper_mean_return"),
                 "escape": pick("escape_rate"), "reward": pick("mean_return"), "regret": pick("regret_points"),
                 "fraction": pick("fraction_of_oracle"), "timed_out": pick("truncation_rate"),
                 "beats_oracle": sum(int(r["beats_oracle"] or 0) for r in rows),
-                "oracle": self.reference(ORACLE_OF[model], eta)["escape_rate"],
+                "oracle": self.ceiling(model, eta),
             })
         for name in REFERENCES:
             g = self.reference(name, eta)
@@ -124,15 +141,15 @@ class Reproduction:
         straight = [self.reference("straight", eta)["escape_rate"] for eta in etas]
         series, seeds, ceilings, timeouts = {}, {}, {}, {}
         for model in sweep["models"]:
-            label = MODEL_LABELS[model]
+            name = label(model)
             points, per_seed, timed_out = [], [], []
             for eta, base in zip(etas, straight):
                 rows = self.model_rows(model, eta, sweep["seeds"])
                 per_seed.append([r["escape_rate"] - base for r in rows])
                 points.append(collect.seed_summary(per_seed[-1]) if rows else None)
                 timed_out.append(statistics.fmean(r["truncation_rate"] for r in rows) if rows else None)
-            series[label], seeds[label], timeouts[label] = points, per_seed, timed_out
-            ceilings[label] = [self.reference(ORACLE_OF[model], eta)["escape_rate"] - base for eta, base in zip(etas, straight)]
+            series[name], seeds[name], timeouts[name] = points, per_seed, timed_out
+            ceilings[name] = [self.ceiling(model, eta) - base for eta, base in zip(etas, straight)]
         return {"speed_ratios": etas, "straight": straight, "series": series, "seeds": seeds, "ceilings": ceilings,
                 "timeouts": timeouts}
 
@@ -153,13 +170,13 @@ class Reproduction:
         for model in FIG7_MODELS:
             if (model, eta, seed0) in self.by_run:
                 policy = load_policy(str(run_dir(self.runs, model, eta, seed0) / CHECKPOINT))
-                sheep[f"{MODEL_LABELS[model]} (seed {seed0})"] = (policy, policy.params)
+                sheep[f"{label(model)} (seed {seed0})"] = (policy, policy.params)
         sheep[REFERENCE_LABELS["oracle_continuous"]] = (oracle.policy(), params)
         columns = {}
-        for label, (policy, game) in sheep.items():
+        for name, (policy, game) in sheep.items():
             if hasattr(policy, "seed"):
                 policy.seed(self.seed + 1)
-            columns[label] = [figures.trajectory(policy, ScriptedDog(game), game, start) for start in starts]
+            columns[name] = [figures.trajectory(policy, ScriptedDog(game), game, start) for start in starts]
         return columns, params
 
 
@@ -168,9 +185,8 @@ def _claims(table: list[dict], fig8: dict, fixed_angles: dict, gammas: dict) -> 
     by = {e["name"]: e for e in table}
     have = {name for name, e in by.items() if e["kind"] != "model" or e["escape"]["n"] > 0}
     summary = lambda name: by[name]["escape"]  # noqa: E731
-    label = lambda name: by[name]["label"]  # noqa: E731
     results = []
-    models = [m for m in MODEL_LABELS if m in have]
+    models = [e["name"] for e in table if e["kind"] == "model" and e["name"] in have]
 
     def untested(claim, needs):
         return {"claim": claim, "metric": "escape rate", "verdict": "not tested", "why": f"needs finished runs of {needs}",
@@ -178,7 +194,7 @@ def _claims(table: list[dict], fig8: dict, fixed_angles: dict, gammas: dict) -> 
 
     if models:
         results.append(claims.improvement_over_baselines(
-            {label(m): summary(m) for m in models},
+            {by[m]["label"]: summary(m) for m in models},
             {"straight": by["straight"]["escape"]["mean"], "random": by["random"]["escape"]["mean"]},
             by["oracle_continuous"]["oracle"]))
     else:
@@ -191,10 +207,10 @@ def _claims(table: list[dict], fig8: dict, fixed_angles: dict, gammas: dict) -> 
     refined = [m for m in ("dqn", "ddpg") if m in have]
     ablations = [m for m in ("dqn_t", "ddpg_t", "dqn_a") if m in have]
     if refined and ablations:
-        ceilings = {label(m): by[ORACLE_OF[m]]["oracle"] for m in MODEL_LABELS if m in by}
+        ceilings = {e["label"]: e["oracle"] for e in table if e["kind"] == "model"}
         ceilings.update({"DQN": by["oracle_attenuated"]["oracle"], "DQN-A": by["oracle_fixed"]["oracle"]})
-        results.append(claims.refined_beat_ablations({label(m): summary(m) for m in refined},
-                                                     {label(m): summary(m) for m in ablations}, ceilings))
+        results.append(claims.refined_beat_ablations({by[m]["label"]: summary(m) for m in refined},
+                                                     {by[m]["label"]: summary(m) for m in ablations}, ceilings))
     else:
         results.append(untested("DQN and DDPG both beat DQN-T, DDPG-T and DQN-A.", "DQN or DDPG and an ablation"))
     if {"dqn", "dqn_t", "dqn_a"} <= have:
@@ -280,7 +296,7 @@ def _timings_markdown(rows: list[dict], runs: Path) -> list[str]:
         for r in rows:
             per_model.setdefault(r["model"], []).append(float(r["train_wall_seconds"]))
         lines.append("- Mean training time per run: " + ", ".join(
-            f"{MODEL_LABELS[m]} {sum(v) / len(v):.0f} s ({len(v)} runs)" for m, v in per_model.items()) + ".")
+            f"{label(m)} {sum(v) / len(v):.0f} s ({len(v)} runs)" for m, v in per_model.items()) + ".")
     path = runs / TIMINGS
     if path.is_file():
         # Training invocations only: a --no-train one times nothing but a report, and the last is below.
@@ -355,7 +371,7 @@ def build(preset: dict, runs, out) -> Path:
                   f"(`grade_code` {code_hash('grade')[:12]}).", ""]
     if rep.missing:
         lines += [f"**Missing runs** ({len(rep.missing)} planned, not finished): "
-                  + ", ".join(f"{MODEL_LABELS[m]} η={e:g} seed {s}" for m, e, s in rep.missing) + ".", ""]
+                  + ", ".join(f"{label(m)} η={e:g} seed {s}" for m, e, s in rep.missing) + ".", ""]
     lines += [f"## Table 2 / Fig. 6 at η = {eta:g}", "",
               "Both of the paper's metrics, escape rate and mean reward. Models: mean over seeds (smallest–largest "
               "seed). Reference sheep: one graded policy [95% Wilson interval]. Regret: the oracle's escapes minus the "

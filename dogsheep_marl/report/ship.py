@@ -10,6 +10,7 @@ read a shipped file like the original; it cannot be resumed.
 
 from __future__ import annotations
 
+from ..runfiles import DOG_CHECKPOINT, RESULTS
 from ..training.checkpoint import REQUIRED_KEYS, read_checkpoint, save_checkpoint
 
 
@@ -64,7 +65,7 @@ SELFPLAY_COLUMNS = ("pair", "speed_ratio", "seed", "train_episodes", "train_fram
 
 
 def strip_dog(source, target, results: dict, run_dir: str) -> None:
-    """Write ``target``: the policy-only copy of a self-play run's ``dog.pt``, with the
+    """Write ``target``: the policy-only copy of a self-play run's ``dog.pt`` (:data:`~dogsheep_marl.runfiles.DOG_CHECKPOINT`), with the
     grade it was reported with (``trained``: the named sheep's escapes against it on the
     grade's starts and what its exact best response escapes), so a test can check the
     shipped weights against those numbers. ``run_dir`` replaces the config's."""
@@ -95,7 +96,7 @@ def ship_selfplay(runs, out, seeds=(0,)) -> list[str]:
 
     runs, out = Path(runs), Path(out)
     rows, shipped = [], []
-    for path in sorted(runs.glob("*/eta*/seed*/results.json")):
+    for path in sorted(runs.glob(f"*/eta*/seed*/{RESULTS}")):
         r = json.loads(path.read_text())
         folder = path.parent
         pair = folder.parent.parent.name
@@ -117,7 +118,7 @@ def ship_selfplay(runs, out, seeds=(0,)) -> list[str]:
         if r["seed"] in seeds:
             name = f"{pair}_eta{float(r['speed_ratio']):g}_seed{r['seed']}.pt"
             (out / "dogs").mkdir(parents=True, exist_ok=True)
-            strip_dog(folder / "dog.pt", out / "dogs" / name, r, folder.relative_to(runs).as_posix())
+            strip_dog(folder / DOG_CHECKPOINT, out / "dogs" / name, r, folder.relative_to(runs).as_posix())
             shipped.append(f"dogs/{name}")
 
     def write(fh):

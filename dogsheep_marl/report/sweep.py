@@ -27,14 +27,14 @@ from __future__ import annotations
 
 import json
 import re
-import subprocess
 import sys
 import time
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
-from ..resources import train_script
-from ..training.config import PAPER_MODELS, population_learner
+from ..resources import config_dir, train_script
+from ..training.config import population_learner
 
 SAFE_PATH = re.compile(r"[\w/.\-]+")  # characters Hydra's override grammar takes unquoted
 
@@ -85,10 +85,23 @@ def run_dir(runs: Path, model: str, speed_ratio: float, seed: int) -> Path:
     return Path(runs) / model / f"eta{float(speed_ratio)!r}" / f"seed{seed}"
 
 
+@lru_cache(maxsize=None)
+def model_algorithm(model: str) -> str:
+    """The algorithm of the model config ``configs/model/<model>.yaml`` (``dqn`` for DQN,
+    DQN-T, DQN-A and ``dqn_fine``; ``ddpg`` for DDPG, DDPG-T and ``td3``), as Hydra composes
+    it: which training script's config its runs compose and which overrides of the preset
+    they take. Read from the config, so a new model config needs no list here."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        # dqn.yaml and ddpg.yaml differ only in their default model, which this replaces.
+        return str(compose(config_name="dqn", overrides=[f"model={model}"]).model.algorithm)
+
+
 def _by_algorithm(models) -> dict[str, tuple[str, ...]]:
     groups: dict[str, list[str]] = {}
     for m in models:
-        groups.setdefault(PAPER_MODELS[m]["algorithm"], []).append(m)
+        groups.setdefault(model_algorithm(m), []).append(m)
     return {alg: tuple(ms) for alg, ms in groups.items()}
 
 
@@ -126,21 +139,23 @@ def member_config(preset: dict, runs: Path, model: str, speed_ratio: float, seed
     """A run's resolved config, as its training script composes it (plain containers)."""
     from hydra import compose, initialize_config_dir
 
-    from ..resources import config_dir
     from ..training.config import plain_config
 
-    algorithm = PAPER_MODELS[model]["algorithm"]
+    algorithm = model_algorithm(model)
     overrides = [*run_overrides(preset, algorithm, runs), f"model={model}", f"seed={seed}",
                  f"env.speed_ratio={speed_ratio}"]
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
         return plain_config(compose(config_name=algorithm, overrides=overrides))
 
 
-def _learner_key(preset: dict, model: str) -> str:
-    """The learner config a run of ``model`` trains with (its ``model`` section, the name
-    left out), as a key: a population's members share one learner config, so models
-    whose configs differ (DDPG-T's pre-activation penalty, docs/training.md) train apart."""
-    return json.dumps(population_learner(member_config(preset, Path("runs"), model, 2.0, 0)["model"]), sort_keys=True)
+def _population_key(preset: dict, model: str) -> tuple[str, str, str]:
+    """What the runs of one population share, read from the config a run of ``model``
+    composes: its algorithm, its action set (``env.sheep_action``) and its learner config
+    (its ``model`` section, the name left out) as a key: models whose configs differ
+    (DDPG-T's pre-activation penalty, docs/training.md) train apart."""
+    cfg = member_config(preset, Path("runs"), model, 2.0, 0)
+    return (cfg["model"]["algorithm"], cfg["env"]["sheep_action"],
+            json.dumps(population_learner(cfg["model"]), sort_keys=True))
 
 
 def planned_populations(preset: dict) -> list[PopulationPlan]:
@@ -148,17 +163,17 @@ def planned_populations(preset: dict) -> list[PopulationPlan]:
     learner config, in launch order. A population is named ``<algorithm>-<action set>``,
     and ``-<model>`` after it where an earlier one has that name."""
     pops: dict[tuple[str, str, str], PopulationPlan] = {}
-    keys: dict[str, str] = {}
+    keys: dict[str, tuple[str, str, str]] = {}
     for model, eta, seed in planned_runs(preset):
-        spec = PAPER_MODELS[model]
         if model not in keys:
-            keys[model] = _learner_key(preset, model)
-        key = (spec["algorithm"], spec["sheep_action"], keys[model])
+            keys[model] = _population_key(preset, model)
+        key = keys[model]
+        algorithm, action_set, _ = key
         if key not in pops:
-            name = f"{spec['algorithm']}-{spec['sheep_action']}"
+            name = f"{algorithm}-{action_set}"
             if any(pop.name == name for pop in pops.values()):
                 name = f"{name}-{model}"
-            pops[key] = PopulationPlan(name, spec["algorithm"], [])
+            pops[key] = PopulationPlan(name, algorithm, [])
         pops[key].runs.append((model, eta, seed))
     return list(pops.values())
 
@@ -227,16 +242,28 @@ def command(specs: list[Path], preset: dict, runs: Path) -> list[str]:
     ]
 
 
-def run_sweeps(preset: dict, runs: Path) -> list[dict]:
+def run_sweeps(preset: dict, runs: Path, bar: bool | None = None) -> list[dict]:
     """Train every run of a preset (one multirun of populations); returns its command and wall time.
-    A failed multirun raises ``RuntimeError`` naming its command."""
+    A line is printed per run as it finishes, with the runs done and the time left, and on a
+    terminal (or with ``bar``) a progress bar across populations (:mod:`.progress`). A failed
+    multirun raises ``RuntimeError`` naming its command; a SIGTERM or SIGINT ends it, workers
+    included, and raises :class:`.launch.Stopped` (:mod:`.launch`)."""
+    from . import launch, progress
+
     specs = write_specs(preset, runs)
     cmd = command(specs, preset, runs)
     print("+ " + " ".join(cmd[1:]), flush=True)
     start = time.perf_counter()
-    done = subprocess.run(cmd)
-    if done.returncode:
-        raise RuntimeError(f"training failed (exit {done.returncode}): {' '.join(cmd)}")
+    watch = progress.Watch(progress.read_jobs(specs))
+    if watch.done:
+        print(f"{len(watch.done)}/{watch.total} runs already finished", flush=True)
+    printer = progress.Printer(watch, bar)
+    try:
+        returncode = launch.run(cmd, printer)
+    finally:
+        printer.close()
+    if returncode:
+        raise RuntimeError(f"training failed (exit {returncode}): {' '.join(cmd)}")
     shown = ["python", "train/population.py", *cmd[2:]]  # the script as the checkout names it
     timing = {"command": " ".join(shown).replace(str(Path.cwd()) + "/", ""),
               "runs": len(planned_runs(preset)), "processes": len(specs),
