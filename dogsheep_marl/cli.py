@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import math
 import sys
 
 from . import evaluation
@@ -71,15 +72,16 @@ def _make_sheep(name: str, params: GameParams):
     return make_policy(name, params), params
 
 
-def _make_dog(name: str, params: GameParams):
+def _make_dog(name: str, params: GameParams, resolution=None):
     """A dog policy by name: one of :data:`DOG_POLICIES`, or ``"best"``, the
     min-max dog of ``params`` (its sheep's action set; docs/game_value.md),
-    solved by the oracle module (cached like the oracle), or ``"checkpoint:PATH"``,
-    a learned dog (:func:`_checkpoint_dog`)."""
+    solved by the oracle module (cached like the oracle) at ``resolution``
+    (``None``: the default), or ``"checkpoint:PATH"``, a learned dog
+    (:func:`_checkpoint_dog`)."""
     if name == "best":
         from .analysis.oracle import solve_best_dog
 
-        return solve_best_dog(params).dog_policy()
+        return solve_best_dog(params, resolution=resolution).dog_policy()
     if name.startswith("checkpoint:"):
         return _checkpoint_dog(name.split(":", 1)[1], params)
     if name not in DOG_POLICIES:
@@ -246,6 +248,20 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--fps", type=int, default=20)
     rec.add_argument("--out", default="episode.gif", help="output path, ending in .gif")
     _add_game_options(rec, EVAL_DEFAULTS)
+    ply = sub.add_parser("play", help="play the sheep (or the dog) yourself, with the keyboard or mouse, in a window, "
+                         "against a dog or a sheep, with the oracle's escape set (docs/play.md)")
+    ply.add_argument("--you", choices=("sheep", "dog"), default="sheep", help="the side you play (default sheep)")
+    ply.add_argument("--dog", default=None, help=f"your opponent when you play the sheep: one of "
+                     f"{sorted(DOG_POLICIES) + ['best']} ('best': the min-max dog) or 'checkpoint:PATH' (default scripted)")
+    ply.add_argument("--sheep", default=None, help="your opponent when you play the dog: a named sheep "
+                     f"{sorted(SHEEP_POLICIES)}, 'oracle' or 'checkpoint:PATH' (default tangent)")
+    ply.add_argument("--seed", type=int, default=0, help="the first game's start (reset seed); each new game the next")
+    ply.add_argument("--steps-per-second", type=float, default=12.0, help="the game's pace (default 12)")
+    ply.add_argument("--record", metavar="PATH.gif", default=None,
+                     help="write each finished game, with the oracle's replay, to this GIF (later games: PATH-2.gif, ...)")
+    ply.add_argument("--resolution", choices=("coarse", "default", "fine"), default="default",
+                     help="the oracle's DP resolution (docs/oracle.md; coarse solves in about a quarter of the time)")
+    _add_game_options(ply, EVAL_DEFAULTS)
     fig2 = sub.add_parser("fig2", help="the paper's Fig. 2 (M0, M1, Mr\\M1) with the oracle's escapable set (the DP's), as PNG")
     fig2.add_argument("--out", default="fig2.png", help="output PNG path")
     _add_game_options(fig2, EVAL_DEFAULTS)
@@ -293,6 +309,56 @@ def run_record(args) -> str:
     save_gif(frames, args.out, fps=args.fps)
     outcome = Outcome(info["outcome"]).name.lower()
     return f"wrote {args.out}: {len(frames) - 1} steps, {outcome}"
+
+
+PLAY_OPPONENTS = {"sheep": ("dog", "scripted"), "dog": ("sheep", "tangent")}  # your side: (the other, its default)
+PLAY_NAMES = {"scripted": "the scripted dog (eq. 11)", "best": "the min-max dog", "oracle": "the oracle sheep"}
+
+
+def _play_setup(args):
+    """``dogsheep play``'s input, checked before anything is solved or opened:
+    ``(params, opponent, the opponent's name on screen)``."""
+    other, default = PLAY_OPPONENTS[args.you]
+    if getattr(args, args.you) is not None:
+        raise ValueError(f"invalid --{args.you} {getattr(args, args.you)!r}: you play the {args.you} (--you {args.you}); "
+                         f"name your opponent with --{other}, or play the other side with --you {other}")
+    if not (args.steps_per_second > 0 and math.isfinite(args.steps_per_second)):
+        raise ValueError(f"invalid --steps-per-second {args.steps_per_second}: must be a finite number > 0")
+    if args.record is not None and not args.record.lower().endswith(".gif"):
+        raise ValueError(f"invalid --record {args.record!r}: must be a path ending in .gif")
+    name = getattr(args, other) or default
+    params = _game_params(args)
+    if other == "dog":
+        opponent = _make_dog(name, params, resolution=args.resolution)
+    else:
+        opponent, params = _make_sheep(name, params)
+        if getattr(opponent, "agent", "sheep") != "sheep":
+            raise ValueError(f"invalid --sheep {name}: it holds a {opponent.agent}, not a sheep")
+    shown = PLAY_NAMES.get(name, f"the {other} of {name}" if ":" in name else f"the {name} {other}")
+    return params, opponent, shown
+
+
+def run_play(args) -> None:
+    """``dogsheep play``: a person against a policy in a window (:mod:`dogsheep_marl.play`,
+    :mod:`dogsheep_marl.play_window`)."""
+    from gymnasium.error import DependencyNotInstalled
+
+    from .play import solve_oracle
+
+    with _input("play"):
+        params, opponent, shown = _play_setup(args)
+        try:
+            from .play_window import PlayWindow, check_display
+
+            check_display()
+        except DependencyNotInstalled as err:  # no pygame: how to install it
+            raise ValueError(str(err)) from None
+        cached = "once; then it is cached" if args.you == "sheep" else "the best dog against this sheep"
+        print(f"dogsheep play: solving the oracle of this game ({cached})...", file=sys.stderr)
+        oracle = solve_oracle(args.you, opponent, params, args.resolution)
+        window = PlayWindow(args.you, opponent, shown, oracle, params, seed=args.seed,
+                            steps_per_second=args.steps_per_second, record=args.record)
+    window.run()
 
 
 def _load_script(name: str):
@@ -349,6 +415,8 @@ def main(argv=None) -> int:
                 write_json(args.json, report)
         elif args.command == "record":
             print(run_record(args))
+        elif args.command == "play":
+            run_play(args)
         else:
             print(run_plot(args))
     except USER_ERRORS as err:  # bad input; any other error is a bug and keeps its traceback
