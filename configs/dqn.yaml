@@ -10,6 +10,7 @@ defaults:
   - collector: single
   - budget: paper
   - logger: csv
+  - override hydra/job_logging: stdout  # log to the terminal, not to a file in run_dir
   - _self_
 
 trainer: population  # population: the stacked trainer (one member); collector: TorchRL's Collector (env.backend, collector.*)
@@ -28,3 +29,4 @@ hydra:
     subdir: ${run_dir}
   job:
     chdir: false
+  output_subdir: null  # nothing of Hydra's in run_dir: a refused second run writes nothing there (docs/reliability.md)

@@ -13,6 +13,7 @@ defaults:
   - collector: single
   - budget: selfplay
   - logger: csv
+  - override hydra/job_logging: stdout  # log to the terminal, not to a file in run_dir
   - _self_
 
 trainer: population  # population: the stacked trainer (a one-member population); collector: TorchRL's Collector
@@ -45,3 +46,4 @@ hydra:
     subdir: ${run_dir}
   job:
     chdir: false
+  output_subdir: null  # nothing of Hydra's in run_dir: a refused second run writes nothing there (docs/reliability.md)

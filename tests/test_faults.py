@@ -563,7 +563,7 @@ def test_a_run_killed_at_five_random_points_resumes_to_the_unkilled_result(tmp_p
     a, b = read_checkpoint(str(run_dir / "checkpoint.pt")), read_checkpoint(str(ref_dir / "checkpoint.pt"))
     # A population's member checkpoint holds its final policy and progress (its learner state
     # lived in population.pt, removed once every member is graded).
-    for key in ("policy", "learner", "rng", "env") if trainer == "collector" else ("policy",):
+    for key in ("policy", "learning", "explore_generator", "rng", "env") if trainer == "collector" else ("policy",):
         _assert_tensors_equal(_filled(a[key]), _filled(b[key]), key)
     _assert_tensors_equal({k: v for k, v in a["progress"].items() if k != "wall_seconds"},
                           {k: v for k, v in b["progress"].items() if k != "wall_seconds"}, "progress")

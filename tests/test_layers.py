@@ -19,13 +19,14 @@ PACKAGE = Path(dogsheep_marl.__file__).resolve().parent
 LAYERS = [
     ("dogsheep_marl.ops", "dogsheep_marl.params", "dogsheep_marl.rules", "dogsheep_marl.actions",
      "dogsheep_marl.errors", "dogsheep_marl.atomic", "dogsheep_marl.resources", "dogsheep_marl.compat",
-     "dogsheep_marl.runfiles"),
+     "dogsheep_marl.runfiles", "dogsheep_marl.runlock"),
     ("dogsheep_marl.envs", "dogsheep_marl.policies", "dogsheep_marl.dogsheep_v0", "dogsheep_marl.recording"),
     ("dogsheep_marl.evaluation",),
     ("dogsheep_marl.analysis",),
     ("dogsheep_marl.grading", "dogsheep_marl.provenance", "dogsheep_marl.adapters"),
     ("dogsheep_marl.training",),
-    ("dogsheep_marl.report", "dogsheep_marl.cli", "dogsheep_marl.__main__"),
+    ("dogsheep_marl.report", "dogsheep_marl.cli", "dogsheep_marl.__main__", "dogsheep_marl.play",
+     "dogsheep_marl.play_window"),
 ]
 TOP = "dogsheep_marl"  # the package's __init__: registration and lazy exports, above every layer
 

@@ -94,7 +94,8 @@ def dqn_reference(cfg, learner):
 
 
 def grads_of(stacked, leaf, build) -> list[torch.Tensor]:
-    return [p.detach() for p in plain(stacked, leaf.grad, build).parameters()]
+    """A leaf's gradient, laid out as the plain network's parameters."""
+    return [p.detach() for p in plain(stacked, stacked.grad_of(leaf), build).parameters()]
 
 
 @pytest.mark.parametrize("double", [False, True])

@@ -33,7 +33,7 @@ def test_the_code_hashes_name_the_modules_that_decide_results():
     assert set(hashes) == {"training", "grade"} and hashes["training"] != hashes["grade"]
     for group, names in provenance.CODE_GROUPS.items():
         assert "rules.py" in names and all((provenance.PACKAGE / n).is_file() for n in names), group
-    assert "grading.py" in provenance.CODE_GROUPS["grade"] and "training/learners.py" in provenance.CODE_GROUPS["training"]
+    assert "grading.py" in provenance.CODE_GROUPS["grade"] and "training/learner.py" in provenance.CODE_GROUPS["training"]
     with pytest.raises(ValueError, match="code group"):
         provenance.code_hash("nope")
 

@@ -85,7 +85,7 @@ RUN = ["logger=none", "logger.progress_bar=false", f"budget.train_episodes={EPIS
 
 def hydras(name: str) -> bool:
     """Whether a run directory's file is Hydra's record of a launch (``.hydra/``, ``<job>.log``),
-    which Hydra writes before any of the project's code runs (see the xfail test below)."""
+    which Hydra writes before any of the project's code runs (configs/dqn.yaml, ddpg.yaml and selfplay.yaml set hydra.output_subdir: null and log to the terminal)."""
     return name.startswith(".hydra/") or ("/" not in name and name.endswith(".log"))
 
 
@@ -167,11 +167,6 @@ def test_a_second_run_in_a_run_dir_in_use_is_refused_at_once_and_the_first_keeps
     assert not (run_dir / LOCK_FILE).exists()  # a run that ends removes its lock file
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "Hydra writes <run_dir>/.hydra/{config,hydra,overrides}.yaml (and appends to <job>.log) before the task "
-    "function runs, so before any lock: configs/dqn.yaml, ddpg.yaml and selfplay.yaml set hydra.run.dir to "
-    "${run_dir} without hydra.output_subdir: null (configs/population.yaml has it) nor a job_logging "
-    "without its file (hydra/job_logging: stdout)"))
 def test_a_refused_launch_leaves_the_holders_hydra_record_alone(tmp_path):
     run_dir = tmp_path / "run"
     (run_dir / ".hydra").mkdir(parents=True)
@@ -227,10 +222,6 @@ def hydra_config(primary: str, *overrides):
 def test_every_trainer_refuses_a_run_dir_in_use_before_touching_it(module, extra, overwrite, tmp_path, request):
     import importlib
 
-    if module == "loop" and not extra and overwrite:
-        request.applymarker(pytest.mark.xfail(strict=True, reason=(
-            "Population._prepare (dogsheep_marl/training/population.py) removes population.pt for overwrite=true "
-            "before its members' prepare_run_dir takes the lock")))
     run_dir = tmp_path / "run"
     run_dir.mkdir()
     for name, data in PLANTED.items():

@@ -52,12 +52,12 @@ def config(primary: str, overrides=()):
         return compose(config_name=primary, overrides=list(overrides))
 
 
-def network_weights(learner) -> list[torch.Tensor]:
-    return [p.detach().clone() for p in learner.policy_network.parameters()]
+def network_weights(learner) -> torch.Tensor:
+    return learner.net.flat.clone()
 
 
 def changed(before, learner) -> bool:
-    return any(not torch.equal(a, b) for a, b in zip(before, learner.policy_network.parameters(), strict=True))
+    return not torch.equal(before, learner.net.flat)
 
 
 class RandomDog:
@@ -171,10 +171,9 @@ def test_the_relative_dog_reads_only_rs_and_dtheta(tiny_run):
 
 # -- freezing ---------------------------------------------------------------------------------
 def learner_state(learner) -> dict:
-    """Everything of a learner that learning changes (not the replay buffer's storage object)."""
-    return copy.deepcopy({"loss": learner.loss.state_dict(), "optimisers": [o.state_dict() for o in learner._optimisers()],
-                          "exploration": learner.exploration.state_dict(), "updates": learner.updates,
-                          "stored": len(learner.buffer)})
+    """Everything of a learner that learning changes: networks, targets, Adam's moments and
+    step counts, the replay memory, the update count."""
+    return copy.deepcopy(learner.state_dict())
 
 
 def same(a, b) -> bool:
@@ -243,10 +242,10 @@ def test_the_sheep_checkpoint_starts_the_scripted_dog_training_and_is_evaluated(
     assert evaluate_checkpoint(path, 50)["episodes"] == 50
     trained = TrainingRun(training_config(tmp_path, f"+init={path}"))
     saved = read_checkpoint(path)["policy"]["state_dict"]
-    for name, value in trained.learner.policy_network.state_dict().items():
+    for name, value in trained.learner.export(0).state_dict().items():
         assert torch.equal(value, saved[name])
     with pytest.raises(CheckpointError, match="holds a dog learner"):
-        start_from_checkpoint(trained.learner, str(Path(run.run_dir) / "dog.pt"), trained.params)
+        start_from_checkpoint(trained.learner, "sheep", str(Path(run.run_dir) / "dog.pt"), trained.params)
 
 
 def test_selfplay_starts_either_side_from_a_checkpoint(tiny_run, tmp_path):
@@ -256,7 +255,7 @@ def test_selfplay_starts_either_side_from_a_checkpoint(tiny_run, tmp_path):
                                             f"selfplay.sheep_init={paths['sheep']}"]))
     for side in ("dog", "sheep"):
         saved = read_checkpoint(paths[side])["policy"]["state_dict"]
-        for name, value in again.learners[side].policy_network.state_dict().items():
+        for name, value in again.learners[side].export(0).state_dict().items():
             assert torch.equal(value, saved[name]), (side, name)
     again.collector.shutdown()
     with pytest.raises(CheckpointError, match="architecture"):
@@ -296,7 +295,7 @@ def test_the_default_config_is_a_dqn_dog_against_the_papers_dqn_sheep():
         (["dog_model.observation=pixels"], "dog_model.observation"),
         (["dog_model.lr=-1"], "dog_model.lr"),
         (["env.dog_action=continuous"], "env.dog_action"),  # a DQN dog needs the discrete actions
-        (["collector=multisync"], "collector.kind"),
+        (["collector.kind=multisync"], "collector.kind"),
         (["resume=true"], "resume"),
         (["+init=x.pt"], "init"),
         (["model.gamma=2"], "model.gamma"),

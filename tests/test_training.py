@@ -100,7 +100,8 @@ def test_each_paper_model_has_a_config_with_the_papers_defaults(model):
         (["resume=true", "overwrite=true"], "overwrite"),
         (["model.n_step=0"], "model.n_step"),
         (["budget.select_max_truncation=1.5"], "budget.select_max_truncation"),
-        (["model.n_step=3", "trainer=collector"], "model.n_step"),  # n-step returns are the population trainer's
+        (["model.n_step=3", "trainer=collector", "env.backend=batched", "env.num_envs=2",
+          "collector.frames_per_batch=10"], "model.n_step"),  # the collector's frames of two games interleave
     ],
 )
 def test_a_bad_config_value_is_refused_naming_its_key(overrides, key):
@@ -114,11 +115,13 @@ def test_a_negative_preactivation_penalty_or_threshold_is_refused_naming_its_key
         resolve_config(config("ddpg", [f"{key}=-1"]))
 
 
-def test_n_step_returns_are_the_population_trainers():
-    cfg, _ = resolve_config(config("ddpg", ["model.n_step=3", "trainer=population"]))
-    assert cfg.model.n_step == 3
-    with pytest.raises(ValueError, match=r"model\.n_step.*trainer=population"):
-        resolve_config(config("ddpg", ["model.n_step=3", "trainer=collector"]))
+def test_both_trainers_take_n_step_returns_and_td3_but_the_collector_over_one_game_only():
+    for trainer in ("population", "collector"):
+        cfg, _ = resolve_config(config("ddpg", ["model=td3", "model.n_step=3", f"trainer={trainer}"]))
+        assert cfg.model.n_step == 3 and cfg.model.twin_critics
+    with pytest.raises(ValueError, match=r"model\.n_step.*env\.num_envs=1 with trainer=collector"):
+        resolve_config(config("ddpg", ["model.n_step=3", "trainer=collector", "env.backend=batched", "env.num_envs=2",
+                                       "collector.frames_per_batch=10"]))
 
 
 def test_unknown_and_missing_keys_are_named():
@@ -153,7 +156,7 @@ def test_a_tiny_dqn_run_learns_to_beat_the_random_sheep_and_its_untrained_self(t
                  "model.lr=3e-3", "model.learning_starts=100", "model.hidden=[32,32]", "model.batch_size=32"]
     run = TrainingRun(tiny(tmp_path, "dqn", *overrides))
     params, dog = run.params, run.dog_policy
-    untrained = LearnedSheep(run.learner.policy_network, run.learner.architecture(), params)
+    untrained = LearnedSheep(run.learner.export(0), run.learner.architecture, params)
     before = evaluation.evaluate(untrained, dog, params, 500, 0)["escape_rate"]
     results = run.run()
     continuous = params.replace(sheep_action="continuous")

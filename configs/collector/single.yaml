@@ -1,4 +1,3 @@
 # torchrl.collectors.Collector in this process (resumes exactly).
 kind: single
 frames_per_batch: 10
-workers: 1

@@ -1,17 +1,26 @@
-"""Training sheep with TorchRL against the scripted dog: the paper's DQN and DDPG models.
+"""Training: the learning core and its two drivers.
 
-The building blocks, each in its own module:
+The learning core, one module per idea:
 
-* :mod:`.config`: the run's config, checked before anything is built;
-* :mod:`.envs`: the TorchRL env (``PettingZooWrapper`` or the batched env) and its snapshot;
-* :mod:`.models`: the paper's 3-layer MLPs;
-* :mod:`.learners`: one agent group's DQN or DDPG learner;
-* :mod:`.dog`: any dog policy as the collector's dog module;
-* :mod:`.learned`, :mod:`.checkpoint`: trained policies as plain callables, checkpoints;
-* :mod:`.loop`: the training run (graded by :mod:`dogsheep_marl.grading`); :mod:`.plot`, :mod:`.logs`: its outputs.
+* :mod:`.networks`: stacked MLPs (``M`` members computed as one; autograd's gradients);
+* :mod:`.dqn`, :mod:`.ddpg`: each algorithm once, as a loss (DDPG's with TD3's options);
+* :mod:`.optim`: the per-member clip, ``torch.optim.Adam`` per member, the soft target update;
+* :mod:`.replay`: the members' replay memories and n-step returns;
+* :mod:`.learner`: one side's learner (networks, exploration, replay, the update).
 
-The entry scripts ``train/dqn.py`` and ``train/ddpg.py`` call :func:`main` with
-the config Hydra composes from ``configs/``.
+Its drivers:
+
+* :mod:`.population`: the batched env stepped by the project's loop, for one run or many
+  (what ``train/dqn.py`` and ``train/ddpg.py`` run, ``trainer=population``);
+* :mod:`.loop` over :mod:`.collector`: TorchRL's ``Collector`` over the PettingZoo env
+  (``trainer=collector``);
+* :mod:`.selfplay`: a learning dog against a learning sheep, on either driver.
+
+Around them: :mod:`.config` (the run's config, checked before anything is built),
+:mod:`.envs` (the TorchRL env), :mod:`.models` (the paper's 3-layer MLPs as plain
+networks, the checkpoints' format), :mod:`.dog`, :mod:`.learned`, :mod:`.checkpoint`
+(trained policies as plain callables, checkpoints), :mod:`.run_base` (what every run
+shares), :mod:`.plot` (the learning curve).
 """
 
 from .checkpoint import CheckpointError, evaluate_checkpoint, load_policy, read_checkpoint
@@ -19,12 +28,11 @@ from .config import PAPER_MODELS, resolve_config
 from .dog import dog_module, make_dog_policy
 from .envs import make_env
 from .learned import LearnedDog, LearnedPolicy, LearnedSheep
-from .learners import DDPGLearner, DQNLearner, GroupLearner, make_learner
+from .learner import StackedLearner
 from .loop import TrainingRun, main, summary, train
 
 __all__ = [
-    "CheckpointError", "DDPGLearner", "DQNLearner", "GroupLearner", "LearnedDog", "LearnedPolicy",
-    "LearnedSheep", "PAPER_MODELS", "TrainingRun", "dog_module", "evaluate_checkpoint", "load_policy",
-    "main", "make_dog_policy", "make_env", "make_learner", "read_checkpoint", "resolve_config",
-    "summary", "train",
+    "CheckpointError", "LearnedDog", "LearnedPolicy", "LearnedSheep", "PAPER_MODELS", "StackedLearner",
+    "TrainingRun", "dog_module", "evaluate_checkpoint", "load_policy", "main", "make_dog_policy", "make_env",
+    "read_checkpoint", "resolve_config", "summary", "train",
 ]

@@ -9,7 +9,8 @@ code runs on loading). Its keys:
 * ``model``, ``params``, ``config``: the model's name, every game parameter and
   the full resolved training config;
 * ``policy``: the policy network's architecture and weights (enough to act);
-* ``learner``, ``progress``, ``rng``, ``env``, ``logger``: everything a killed
+* ``learning``, ``explore_generator``, ``progress``, ``rng``, ``env``, ``logger`` (the collector
+  trainer's): everything a killed
   run needs to go on exactly (see :mod:`dogsheep_marl.training.loop`).
 
 A checkpoint's networks can also start another run's learner of the same
@@ -114,25 +115,29 @@ def load_policy(path: str) -> LearnedPolicy:
     return policy_from_checkpoint(read_checkpoint(path), path)
 
 
-def start_from_checkpoint(learner, path: str, params: GameParams) -> None:
-    """Give ``learner`` the networks (and target networks) of the checkpoint at
-    ``path``, which must hold the same group's learner, of the same
-    architecture, trained in the same game ``params``. Only the networks are
+def start_from_checkpoint(learner, group: str, path: str, params: GameParams) -> None:
+    """Give a one-member ``learner`` (:class:`~.learner.StackedLearner`) the networks and
+    target networks of the checkpoint at ``path``, which must hold the same group's
+    learner, of the same architecture, trained in the same game ``params`` by the
+    collector trainer (its checkpoints keep the learner's state). Only the networks are
     taken: optimisers, exploration and replay start afresh."""
     ckpt = read_checkpoint(path)
-    if ckpt["group"] != learner.group:
-        raise CheckpointError(f"checkpoint {path!r} holds a {ckpt['group']} learner, not a {learner.group}'s")
+    if ckpt["group"] != group:
+        raise CheckpointError(f"checkpoint {path!r} holds a {ckpt['group']} learner, not a {group}'s")
     if ckpt["params"] != params.as_dict():
         raise CheckpointError(f"checkpoint {path!r} was trained with other game parameters: "
                               f"{ckpt['params']} instead of {params.as_dict()}")
-    saved, wanted = ckpt["policy"].get("architecture"), learner.architecture()
+    saved, wanted = ckpt["policy"].get("architecture"), learner.architecture
     if saved != wanted:
         raise CheckpointError(f"checkpoint {path!r} holds the architecture {saved}; this learner's model is {wanted}")
-    state = ckpt.get("learner")
-    if not isinstance(state, dict) or "loss" not in state:
-        raise CheckpointError(f"checkpoint {path!r} holds no learner state to start from")
+    state = (ckpt.get("learning") or {}).get("learner")
+    if not isinstance(state, dict) or "nets" not in state:
+        raise CheckpointError(f"checkpoint {path!r} holds no learner state to start from (a collector trainer's "
+                              "checkpoint, trainer=collector, keeps it)")
     try:
-        learner.loss.load_state_dict(state["loss"])
+        for k, net in learner.nets.items():
+            net.load_state_dict(state["nets"][k])
+            learner.targets[k].load_state_dict(state["targets"][k])
     except (RuntimeError, KeyError) as err:
         raise CheckpointError(f"checkpoint {path!r}: its networks do not fit this learner: {err}") from None
 

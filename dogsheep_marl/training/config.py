@@ -24,8 +24,8 @@ Sections:
   :data:`dogsheep_marl.policies.DOG_POLICIES` or ``checkpoint:PATH``).
 * ``model``: ``name`` and ``algorithm`` (``dqn`` or ``ddpg``) and the learner's
   hyper-parameters (:data:`COMMON_KEYS` plus those of its algorithm).
-* ``collector``: ``kind`` (``single`` or ``multisync``), ``frames_per_batch``,
-  ``workers``.
+* ``collector``: ``kind`` (``single``: TorchRL's ``Collector`` in this process) and
+  ``frames_per_batch``.
 * ``budget``: training and evaluation sizes, counted in episodes (the paper's unit).
 * ``logger``: ``backend`` (``csv``, ``tensorboard`` or ``none``), ``progress_bar``.
 * top level: ``seed``, ``eval_seed``, ``num_threads``, ``run_dir``, ``resume``,
@@ -73,12 +73,19 @@ PAPER_MODELS = {
 ALGORITHM_ACTIONS = {"dqn": ("attenuated", "fixed", "discrete"), "ddpg": ("continuous",)}
 ACTIVATIONS = ("relu", "tanh", "elu")
 BACKENDS = ("pettingzoo", "batched")
-COLLECTORS = ("single", "multisync")
+COLLECTORS = ("single",)  # torchrl.collectors.Collector in this process (it drives the learner there)
 LOGGERS = ("csv", "tensorboard", "none")
-# population: the lean stacked trainer (training/population.py, a run is a
-# one-member population); collector: TorchRL's Collector, DQNLoss and DDPGLoss
-# (training/loop.py, the PettingZoo or batched backend). Absent means collector.
+# Two drivers of the same learner (training/learner.py): population, the batched env
+# stepped by the project's loop (training/population.py, a run is a one-member
+# population); collector, TorchRL's Collector over the PettingZoo or batched backend
+# (training/loop.py, training/collector.py). Absent means DEFAULT_TRAINER, here only.
 TRAINERS = ("population", "collector")
+DEFAULT_TRAINER = "population"
+
+
+def trainer_of(cfg) -> str:
+    """The trainer a run config names (``trainer``), or :data:`DEFAULT_TRAINER` where it names none."""
+    return cfg.get("trainer") or DEFAULT_TRAINER
 
 # Each section's keys, as its schema (:mod:`.schema`) declares them.
 ENV_KEYS = keys(EnvSchema)  # backend, num_envs, dog and every GameParams field (tests/test_config.py)
@@ -139,7 +146,7 @@ def _check_env(env) -> GameParams:
     _check_int(env, "env.", "num_envs", 1)
     if env["backend"] == "pettingzoo" and env["num_envs"] != 1:
         _fail("env.num_envs", env["num_envs"],
-              "must be 1 with env.backend=pettingzoo (use env.backend=batched, or collector.kind=multisync)")
+              "must be 1 with env.backend=pettingzoo (use env.backend=batched for several games)")
     dog = env["dog"]
     is_checkpoint = dog.startswith(CHECKPOINT_PREFIX) and len(dog) > len(CHECKPOINT_PREFIX)
     if not (dog in DOG_POLICIES or is_checkpoint):
@@ -209,18 +216,13 @@ def population_learner(model) -> dict:
     return {k: v for k, v in model.items() if k != "name"}
 
 
-TD3_KEYS = {"twin_critics": False, "target_noise": 0.0, "policy_delay": 1}  # and their values that turn them off
-# The population trainer's alone, with the values that turn them off: TD3's fixes and n-step returns.
-POPULATION_KEYS = {**TD3_KEYS, "n_step": 1}
-
-
-def check_collector_learner(model, where: str) -> None:
-    """Refuse TD3's fixes and n-step returns for the collector trainer (``DQNLoss``,
-    ``DDPGLoss`` on TD(0)): they are the population trainer's (``dqn_update``, ``ddpg_update``)."""
-    for key, off in POPULATION_KEYS.items():
-        if model.get(key, off) != off:
-            _fail(f"{where}.{key}", model[key], f"is the population trainer's (trainer=population); "
-                  f"the collector trainer's losses need {off!r}")
+def check_collector_learner(model, env, where: str) -> None:
+    """What the collector driver cannot do: n-step returns over several games at once
+    (``env.num_envs > 1``: its frames of different games interleave, and a learner's
+    n-step window follows one game)."""
+    if model.get("n_step", 1) != 1 and env["num_envs"] != 1:
+        _fail(f"{where}.n_step", model["n_step"], "needs env.num_envs=1 with trainer=collector (one game's "
+              f"steps in order; env.num_envs={env['num_envs']})")
 
 
 def check_learner_config(model, where: str = "model", schemas=MODEL_SCHEMAS) -> None:
@@ -250,12 +252,10 @@ def _check_sections(cfg):
     col = cfg["collector"]
     _check_choice(col, "collector.", "kind", COLLECTORS)
     _check_int(col, "collector.", "frames_per_batch", 1)
-    _check_int(col, "collector.", "workers", 1)
-    games = cfg["env"]["num_envs"] * (col["workers"] if col["kind"] == "multisync" else 1)
+    games = cfg["env"]["num_envs"]
     if col["frames_per_batch"] % games:
         _fail("collector.frames_per_batch", col["frames_per_batch"],
-              f"must be a multiple of the number of games stepped at once ({games}: env.num_envs"
-              + (" times collector.workers)" if col["kind"] == "multisync" else ")"))
+              f"must be a multiple of the number of games stepped at once ({games}: env.num_envs)")
     budget = cfg["budget"]
     for key in ("train_episodes", "eval_episodes", "periodic_eval_episodes", "log_every"):
         _check_int(budget, "budget.", key, 1)
@@ -311,8 +311,8 @@ def resolve_config(cfg) -> tuple[DictConfig, GameParams]:
         if trainer not in TRAINERS:
             _fail("trainer", trainer, f"must be one of {list(TRAINERS)}")
         plain["trainer"] = trainer
-    if (trainer or "collector") == "collector":
-        check_collector_learner(plain["model"], "model")
+    if (trainer or DEFAULT_TRAINER) == "collector":
+        check_collector_learner(plain["model"], plain["env"], "model")
     resolved = OmegaConf.create(plain)
     OmegaConf.set_readonly(resolved, True)
     return resolved, params

@@ -51,6 +51,57 @@ def logged_losses(out: dict) -> dict[str, torch.Tensor]:
     return {k: v.detach() for k, v in out.items() if k.startswith("loss")}
 
 
+class UpdateCredit:
+    """``updates_per_frame`` gradient steps per frame, fractions carried over: both drivers'
+    cadence (the population steps after every frame, the collector after every batch)."""
+
+    def __init__(self, per_frame: float):
+        self.per_frame, self.credit = per_frame, 0.0
+
+    def owed(self, new_frames: int) -> int:
+        """The steps owed after ``new_frames`` more frames."""
+        self.credit += new_frames * self.per_frame
+        n = int(self.credit)
+        self.credit -= n
+        return n
+
+
+class LossMeans:
+    """Each member's mean of each logged loss over its updates since its last log row
+    (a log row reports the steps it covers, not the last one alone)."""
+
+    def __init__(self):
+        self.sums: dict[str, torch.Tensor] = {}
+        self.counts: dict[str, torch.Tensor] = {}
+
+    def add(self, out: dict, rows: torch.Tensor | None = None) -> None:
+        """An update's losses (``rows``: the members that took it; default all)."""
+        for k, v in logged_losses(out).items():
+            on = torch.ones_like(v) if rows is None else rows.to(v.dtype)
+            self.sums[k] = self.sums.get(k, torch.zeros_like(v)) + v * on
+            self.counts[k] = self.counts.get(k, torch.zeros_like(v)) + on
+
+    def take(self, slot: int) -> dict[str, float]:
+        """Member ``slot``'s means since its last call, then zero them (none where it took no step)."""
+        out = {k: float(self.sums[k][slot] / self.counts[k][slot]) for k in self.sums if self.counts[k][slot] > 0}
+        for k in self.sums:
+            self.sums[k][slot] = 0.0
+            self.counts[k][slot] = 0.0
+        return out
+
+    def keep(self, idx: torch.Tensor) -> None:
+        self.sums = {k: v[idx] for k, v in self.sums.items()}
+        self.counts = {k: v[idx] for k, v in self.counts.items()}
+
+    def state_dict(self) -> dict:
+        return {"sums": {k: v.clone() for k, v in self.sums.items()},
+                "counts": {k: v.clone() for k, v in self.counts.items()}}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.sums = {k: v.clone() for k, v in state["sums"].items()}
+        self.counts = {k: v.clone() for k, v in state["counts"].items()}
+
+
 class StackedLearner:
     """One side's DQN (Algorithm 1: a Q-network, ε-greedy) or DDPG (Algorithm 2: an
     actor and a critic, Gaussian action noise; TD3 with its options) learner for ``M``
@@ -109,26 +160,35 @@ class StackedLearner:
             return linear_schedule(c.eps_init, c.eps_end, episodes, c.eps_annealing_episodes).float()
         return linear_schedule(c.sigma_init, c.sigma_end, episodes, c.noise_annealing_episodes).float()
 
+    def _policy_out(self, obs: torch.Tensor, net: StackedMLP | None) -> torch.Tensor:
+        """The policy network's last layer for ``obs`` ``[M, 7]`` (one slot per member) or
+        ``[M, N, 7]`` (``N`` per member): ``[M, n]`` or ``[M, N, n]``."""
+        x = self.policy_input(obs)
+        out = (net or self.net)(x.unsqueeze(1) if x.dim() == 2 else x)
+        return out.squeeze(1) if x.dim() == 2 else out
+
     @torch.no_grad()
     def greedy(self, obs: torch.Tensor, net: StackedMLP | None = None) -> torch.Tensor:
-        """Every slot's greedy action for its observation ``[S, 7]`` (``net``: another policy
-        network of this shape, such as past snapshots): ``[S]`` integers for DQN, ``[S, 1]``
-        in (−1, 1) for DDPG."""
-        out = (net or self.net)(self.policy_input(obs).unsqueeze(1)).squeeze(1)
+        """Every slot's greedy action for its observation ``[M, 7]`` or ``[M, N, 7]`` (``net``:
+        another policy network of this shape, such as past snapshots): integers ``[M(, N)]``
+        for DQN, ``[M(, N), 1]`` in (−1, 1) for DDPG."""
+        out = self._policy_out(obs, net)
         return q_values(out, self.mcfg).argmax(-1) if self.algorithm == "dqn" else out
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, level: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-        """Every slot's exploring action: ε-greedy (DQN) or the actor's plus Gaussian noise of
-        standard deviation σ, clipped to [−1, 1] (DDPG), ``level`` being ε or σ per slot."""
-        out = self.net(self.policy_input(obs).unsqueeze(1)).squeeze(1)  # [S, n_actions]
-        S = out.shape[0]
+        """Every slot's exploring action (shapes as :meth:`greedy`'s): ε-greedy (DQN) or the
+        actor's plus Gaussian noise of standard deviation σ, clipped to [−1, 1] (DDPG),
+        ``level`` ``[M]`` being each member's ε or σ."""
+        out = self._policy_out(obs, None)
+        lead = out.shape[:-1]
+        level = level.reshape(level.shape + (1,) * (len(lead) - level.dim()))
         if self.algorithm == "dqn":
-            u = torch.rand((2, S), generator=generator, device=out.device)
+            u = torch.rand((2, *lead), generator=generator, device=out.device)
             random_action = (u[1] * self.n_actions).long().clamp(max=self.n_actions - 1)
             return torch.where(u[0] < level, random_action, q_values(out, self.mcfg).argmax(-1))
-        noise = torch.randn((S, 1), generator=generator, device=out.device)
-        return (out + level[:, None] * noise).clamp(-1.0, 1.0)
+        noise = torch.randn((*lead, 1), generator=generator, device=out.device)
+        return (out + level[..., None] * noise).clamp(-1.0, 1.0)
 
     # -- storing ----------------------------------------------------------------------------
     def store(self, obs, next_obs, action, reward, terminated, mask=None, ended=None) -> None:
@@ -181,8 +241,9 @@ class StackedLearner:
                 out = ddpg_loss(self.nets, self.targets, weights, batch, c, actor_step)
             sum(v.sum() for k, v in out.items() if k.startswith("loss")).backward()
         for k in stepping:
-            clip_per_member(weights[k].grad, c.max_grad_norm)
-            self.optimisers[k].step(weights[k].grad, rows)
+            grad = self.nets[k].grad_of(weights[k], self.optimisers[k].grad)
+            clip_per_member(grad, c.max_grad_norm)
+            self.optimisers[k].step(grad, rows)
             if actor_step:  # TD3 moves the targets with the actor (every step without a delay)
                 soft_update(self.targets[k], self.nets[k], c.tau, rows)
         self.updates += 1

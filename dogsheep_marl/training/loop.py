@@ -1,32 +1,32 @@
-"""The training run: collect, learn, evaluate, checkpoint, resume, grade.
+"""The training run on TorchRL's collector: collect, learn, evaluate, checkpoint, resume, grade.
 
-One :class:`TrainingRun` trains the sheep group's learner against a fixed dog
-(scripted by default) in the TorchRL env of :mod:`.envs`:
+One :class:`TrainingRun` (``trainer=collector``) trains the sheep against a fixed
+dog (scripted by default) in the TorchRL env of :mod:`.envs`, with the learning
+core's one-member :class:`~.learner.StackedLearner` driven by TorchRL's
+``Collector`` (:mod:`.collector`): the same networks, losses, optimiser and
+replay as the population trainer's, another driver.
 
-1. A TorchRL ``Collector`` (or ``MultiSyncCollector``) acts with the sheep
-   learner's exploring policy followed by the dog's module, ``frames_per_batch``
-   frames at a time.
+1. The ``Collector`` acts with the learner's exploring policy followed by the
+   dog's module, ``frames_per_batch`` frames at a time.
 2. The budget is counted in finished episodes (the paper's unit): the frames up
    to the episode that completes ``budget.train_episodes`` are used, those after
    it are dropped, so every run trains on exactly that many episodes.
-3. Each batch goes into the learner's replay buffer, exploration is annealed by
-   the episodes it finished, and the learner takes ``updates_per_frame``
+3. Each batch goes into the learner's replay, frame by frame; exploration is
+   annealed by the finished episodes, and the learner takes ``updates_per_frame``
    gradient steps per frame.
 4. Every ``eval_every`` episodes the greedy sheep is evaluated by the canonical
-   protocol; every ``log_every`` episodes scalars go to the logger; every
-   ``checkpoint_every`` episodes, and at the end, a checkpoint is written
-   atomically.
+   protocol; every ``log_every`` episodes scalars go to the logger (the losses'
+   means since the last row); every ``checkpoint_every`` episodes, and at the end,
+   a checkpoint is written atomically.
 5. At the end, the final greedy sheep is graded (:func:`dogsheep_marl.grading.grade`:
    paired against the oracle of its action set on the same starts) and the run
    directory gets ``results.json``, ``learning_curve.png`` and ``checkpoint.pt``.
 
 **Resuming** (``resume=true``) restores everything a checkpoint holds: networks,
-target networks, optimisers, exploration, replay buffer, the torch, NumPy and
-Python random states, the game in progress with the env's generator, the
-collector's carried observation, counters, evaluation history and log rows. With
-the single collector a resumed run is identical to an uninterrupted one. A
-``MultiSyncCollector`` keeps its games in worker processes, which cannot be
-snapshot: resuming it restarts the games in progress (from fresh seeds).
+target networks, optimisers, replay, the learner's random streams, the torch,
+NumPy and Python random states, the game in progress with the env's generator,
+the collector's carried observation, counters, evaluation history and log rows,
+so a resumed run is identical to an uninterrupted one.
 
 **Run directory.** A directory holding a checkpoint is never overwritten by
 accident: without ``resume=true`` or ``overwrite=true`` the run refuses to start,
@@ -42,12 +42,12 @@ from __future__ import annotations
 
 import os
 import time
+from types import SimpleNamespace
 
 import torch
 from omegaconf import OmegaConf
-from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
-from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.collectors import Collector
 
 from .. import evaluation, grading
 from ..atomic import write_json
@@ -55,11 +55,12 @@ from ..provenance import code_hash, provenance
 from ..compat import collector_carrier
 from ..errors import ConfigError
 from .checkpoint import read_checkpoint, save_checkpoint, start_from_checkpoint
-from .config import config_differences, resolve_config
+from .collector import CollectorLearning, LearnerActor, frames_within_budget, store_frames, time_major
+from .config import config_differences, resolve_config, trainer_of
 from .dog import dog_module, make_dog_policy
 from .envs import game_state, make_env, restore_game_state
 from .learned import LearnedSheep
-from .learners import make_learner
+from .learner import StackedLearner
 from .plot import learning_curve
 from .run_base import (
     CHECKPOINT, CURVE, RESULTS, Progress, crossed, derive_seed, finished_results, log_scalars, make_logger,
@@ -70,14 +71,13 @@ from .run_base import (
 GROUP = "sheep"
 
 
-def frames_within_budget(data: TensorDictBase, remaining: int) -> TensorDictBase:
-    """The frames of a time-major batch up to the one that finishes the
-    ``remaining``-th episode (all of them if fewer finish)."""
-    ends = data["next", "done"].reshape(-1).cumsum(0)
-    if int(ends[-1]) <= remaining:
-        return data
-    last = int((ends >= remaining).nonzero()[0])
-    return data[: last + 1]
+def one_member_learner(model_cfg, group: str, env, seed: int) -> StackedLearner:
+    """The learning core's learner of ``model_cfg`` for one group of a TorchRL ``env``, one
+    member, initialised from ``seed`` as every run of that seed is."""
+    mcfg = SimpleNamespace(**OmegaConf.to_container(model_cfg))
+    spec = env.full_action_spec_unbatched[group, "action"]
+    n_actions = int(spec.space.n) if mcfg.algorithm == "dqn" else 1
+    return StackedLearner(mcfg, n_actions, [seed])
 
 
 class TrainingRun:
@@ -90,21 +90,33 @@ class TrainingRun:
         self.run_dir = os.path.abspath(self.cfg.run_dir)
         self.checkpoint_path = os.path.join(self.run_dir, CHECKPOINT)
         saved = self._prepare_run_dir()
-        seed_everything(self.cfg.seed)
-        env_cfg = self.cfg.env
-        self.env = make_env(self.params, env_cfg.backend, env_cfg.num_envs, derive_seed(self.cfg.seed, "env"))
-        self.learner = make_learner(self.cfg.model, GROUP, self.env)
+        seed, env_cfg = self.cfg.seed, self.cfg.env
+        seed_everything(seed)
+        self.env = make_env(self.params, env_cfg.backend, env_cfg.num_envs, derive_seed(seed, "env"))
+        self.learner = one_member_learner(self.cfg.model, GROUP, self.env, seed)
+        self.learning = CollectorLearning(self.learner, torch.Generator().manual_seed(derive_seed(seed, "sample")))
+        self.explore_generator = torch.Generator().manual_seed(derive_seed(seed, "explore"))
         if saved is None and self.cfg.get("init") is not None:
-            start_from_checkpoint(self.learner, self.cfg.init, self.params)
+            start_from_checkpoint(self.learner, GROUP, self.cfg.init, self.params)
         self.dog = dog_module(env_cfg.dog, self.params, self.env)
         self.dog_policy = self.dog.module.policy
-        self.policy = TensorDictSequential(self.learner.explore_policy, self.dog)
         self.progress = Progress()
+        actor = LearnerActor(self.learner, GROUP, self._level, self.explore_generator)
+        self.policy = TensorDictSequential(actor, self.dog)
         self.best: dict | None = None  # budget.select_best: the best evaluated policy so far
         self.logger = make_logger(self.cfg.logger.backend, self.run_dir)
-        self.collector = self._make_collector()
+        self.collector = Collector(self.env, self.policy, frames_per_batch=self.cfg.collector.frames_per_batch,
+                                   total_frames=-1, track_traj_ids=False, auto_register_policy_transforms=False)
         if saved is not None:
             self._restore(saved)
+
+    def _level(self) -> torch.Tensor:
+        """The exploration level (ε or σ) after the episodes finished so far, ``[1]``."""
+        return self.learner.level(torch.tensor([self.progress.episodes]))
+
+    def policy_network(self) -> torch.nn.Module:
+        """The current greedy policy as a plain network (the checkpoints' format)."""
+        return self.learner.export(0)
 
     # -- set-up -----------------------------------------------------------------------------
     def _prepare_run_dir(self) -> dict | None:
@@ -118,97 +130,58 @@ class TrainingRun:
             details = ", ".join(f"{key}: {old!r} -> {new!r}" for key, old, new in changed)
             raise ConfigError(f"cannot resume {self.checkpoint_path!r}: it was made with a different config ({details}); "
                              "use another run_dir for a different config")
+        if "learning" not in saved:
+            raise ConfigError(f"cannot resume {self.checkpoint_path!r}: it was written by the training code before "
+                              "the learning core (no learner state); pass overwrite=true to train it again")
         return saved
-
-    def _make_collector(self):
-        col = self.cfg.collector
-        if col.kind == "single":
-            return Collector(self.env, self.policy, frames_per_batch=col.frames_per_batch, total_frames=-1,
-                             track_traj_ids=False, auto_register_policy_transforms=False)
-        # Each worker builds its own env; their seeds follow from the run's.
-        params, env_cfg, base = self.params, self.cfg.env, derive_seed(self.cfg.seed, "env")
-
-        def env_maker(i):
-            return lambda: make_env(params, env_cfg.backend, env_cfg.num_envs, base + i)
-
-        return MultiSyncCollector([env_maker(i) for i in range(col.workers)], self.policy,
-                                  frames_per_batch=col.frames_per_batch, total_frames=-1, cat_results="stack",
-                                  num_threads=self.cfg.num_threads, num_sub_threads=1,
-                                  auto_register_policy_transforms=False)
 
     # -- checkpoints ------------------------------------------------------------------------
     def _checkpoint(self) -> None:
-        env_state = None
-        if isinstance(self.collector, Collector):
-            env_state = {"game": game_state(self.env), "carrier": collector_carrier(self.collector).to_dict()}
         save_checkpoint(self.checkpoint_path, {
             "group": GROUP,
             "model": self.cfg.model.name,
             "params": self.params.as_dict(),
             "config": self.plain_cfg,
-            "policy": self.learner.policy_state(),
-            "learner": self.learner.state_dict(),
+            "policy": {"architecture": self.learner.architecture, "state_dict": self.policy_network().state_dict()},
+            "learning": self.learning.state_dict(),
+            "explore_generator": self.explore_generator.get_state(),
             "progress": self.progress.state_dict(),
             "best": self.best,
             "rng": rng_state(),
-            "env": env_state,
+            "env": {"game": game_state(self.env), "carrier": collector_carrier(self.collector).to_dict()},
             "logger": None if self.logger is None else self.logger.state_dict(),
         })
 
     def _restore(self, saved: dict) -> None:
-        self.learner.load_state_dict(saved["learner"])
+        self.learning.load_state_dict(saved["learning"])
+        self.explore_generator.set_state(saved["explore_generator"])
         self.progress.load_state_dict(saved["progress"])
         self.best = saved.get("best")
         set_rng_state(saved["rng"])
-        if saved["env"] is not None and isinstance(self.collector, Collector):
-            restore_game_state(self.env, saved["env"]["game"])
-            # The collector carries the last observation between batches; TorchRL
-            # does not save it, so it is put back by hand.
-            collector_carrier(self.collector).update_(saved["env"]["carrier"])
-        elif isinstance(self.collector, MultiSyncCollector):
-            self.collector.set_seed(derive_seed(self.cfg.seed, f"env-resumed-{self.progress.episodes}"))
+        restore_game_state(self.env, saved["env"]["game"])
+        # The collector carries the last observation between batches; TorchRL does not
+        # save it, so it is put back by hand.
+        collector_carrier(self.collector).update_(saved["env"]["carrier"])
         restore_logger(self.logger, saved["logger"], self.cfg.logger.backend, self.run_dir)
 
     # -- one batch --------------------------------------------------------------------------
-    @staticmethod
-    def _time_major(data: TensorDictBase) -> TensorDictBase:
-        """A batch as a flat sequence of frames in the order they happened
-        (TorchRL puts a batched env's dimension before time)."""
-        if data.ndim > 1:
-            data = data.transpose(0, data.ndim - 1)
-        return data.reshape(-1)
-
-    def _within_budget(self, data: TensorDictBase) -> TensorDictBase:
-        return frames_within_budget(data, self.cfg.budget.train_episodes - self.progress.episodes)
-
-    def _learn_from(self, data: TensorDictBase) -> dict | None:
-        finished = data["next", "done"].reshape(-1)
-        outcomes = data["next", GROUP, "info", "outcome"].reshape(-1)[finished]
-        self.learner.add(data)
-        self.progress.record(outcomes, data.numel())
-        self.learner.exploration_step(int(finished.sum()))
-        return self.learner.learn(data.numel())
-
     def evaluate_now(self, n_episodes: int) -> dict:
         """The canonical evaluation of the current greedy sheep, on the validation starts."""
-        sheep = LearnedSheep(self.learner.policy_network, self.learner.architecture(), self.params)
+        sheep = LearnedSheep(self.policy_network(), self.learner.architecture, self.params)
         return evaluation.evaluate(sheep, self.dog_policy, self.params, n_episodes, validation_seed(self.cfg.eval_seed))
 
-    def _periodic(self, before: int, losses: dict | None) -> None:
+    def _periodic(self, before: int) -> None:
         """The evaluation and log rows due after a batch that began at ``before`` episodes."""
         p, budget = self.progress, self.cfg.budget
-        for name, value in (losses or {}).items():
-            p.losses.setdefault(name, []).append(value)
         if crossed(before, p.episodes, budget.eval_every):
             row = p.add_evaluation(self.evaluate_now(budget.periodic_eval_episodes), self.logger)
-            self.best = keep_if_best(self.best, budget, p.episodes, row, self.learner.policy_network)
+            self.best = keep_if_best(self.best, budget, p.episodes, row, self.policy_network())
         if crossed(before, p.episodes, budget.log_every):
             p.history["train"].append({"episodes": p.episodes, "escape_rate": p.recent_escape_rate})
             scalars = {"train/escape_rate": p.recent_escape_rate, "train/frames": p.frames,
-                       "train/exploration": self.learner.exploration_level, "train/updates": self.learner.updates}
-            scalars.update({f"train/{k}": sum(v) / len(v) for k, v in p.losses.items() if v})
+                       "train/exploration": float(self._level()[0]), "train/updates": self.learner.updates}
+            scalars.update({f"train/{k}": v for k, v in self.learning.take_losses().items()})
             log_scalars(self.logger, scalars, p.episodes)
-            p.losses = {}
 
     # -- the run ----------------------------------------------------------------------------
     def train(self) -> None:
@@ -218,21 +191,24 @@ class TrainingRun:
         start = time.perf_counter()
         try:
             for data in self.collector:
-                data = self._within_budget(self._time_major(data))
+                data = frames_within_budget(time_major(data), budget.train_episodes - p.episodes)
                 before = p.episodes
-                losses = self._learn_from(data)
-                self.collector.update_policy_weights_()
-                self._periodic(before, losses)
+                finished = data["next", "done"].reshape(-1)
+                store_frames(self.learner, data, GROUP)
+                p.record(data["next", GROUP, "info", "outcome"].reshape(-1)[finished], data.numel())
+                self.learning.learn(data.numel())
+                self._periodic(before)
                 done = p.episodes >= budget.train_episodes
                 p.wall_seconds += time.perf_counter() - start
                 start = time.perf_counter()
                 if done and self.best is not None:  # budget.select_best: the final policy is the best evaluated one
-                    self.learner.policy_network.load_state_dict(self.best["state_dict"])
+                    best = models_policy(self.learner.architecture, self.best["state_dict"])
+                    self.learner.net.load_member(0, best)
                 if done or crossed(before, p.episodes, budget.checkpoint_every):
                     p.finished = done
                     self._checkpoint()
                 bar.update(p.episodes - before)
-                bar.set_postfix(**p.postfix(), explore=f"{self.learner.exploration_level:.3f}", refresh=False)
+                bar.set_postfix(**p.postfix(), explore=f"{float(self._level()[0]):.3f}", refresh=False)
                 if done:
                     break
         finally:
@@ -243,7 +219,7 @@ class TrainingRun:
         """Grade the final greedy sheep and write ``results.json`` and the learning curve."""
         start = time.perf_counter()
         p, cfg = self.progress, self.cfg
-        sheep = LearnedSheep(self.learner.policy_network, self.learner.architecture(), self.params)
+        sheep = LearnedSheep(self.policy_network(), self.learner.architecture, self.params)
         # The grade solves the oracle against the scripted dog, or against a dog reading only (rs, Δθ).
         graded = grading.grade(sheep, self.params, self.dog_policy, cfg.budget.eval_episodes, cfg.eval_seed,
                                resolution_error=cfg.budget.resolution_error)
@@ -260,11 +236,20 @@ class TrainingRun:
         return self.grade()
 
 
+def models_policy(architecture: dict, state_dict: dict) -> torch.nn.Module:
+    """The plain policy network of ``architecture`` holding ``state_dict``."""
+    from . import models
+
+    net = models.policy_network(architecture)
+    net.load_state_dict(state_dict)
+    return net
+
+
 def _run(cfg) -> dict:
     """Train and grade the run of a config: a one-member
     :class:`~.population.Population` (``trainer=population``) or a
     :class:`TrainingRun` (TorchRL's collector)."""
-    if cfg.get("trainer", "collector") == "population":
+    if trainer_of(cfg) == "population":
         from .population import Population
 
         return Population([cfg]).run()[0]

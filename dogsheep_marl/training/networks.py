@@ -7,10 +7,11 @@ one batched matrix product (``torch.baddbmm``) computes every member, and the
 optimiser, the per-member gradient clip, the soft target update, compaction and
 checkpoints each act on one tensor.
 
-Gradients are autograd's. A loss reads the weights through a *leaf* made from
-``flat`` for that update (:meth:`StackedMLP.leaf`); members' parameters are
-disjoint rows of it, so the gradient of the sum of the members' losses is, row by
-row, each member's own gradient (``tests/test_learning_core.py`` checks a population
+Gradients are autograd's. A loss reads the weights through *leaves* copied from
+``flat`` for that update (:meth:`StackedMLP.leaf`, one per layer's weight and bias)
+and :meth:`StackedMLP.grad_of` lays their gradient out as ``flat`` is; members'
+parameters are disjoint rows, so the gradient of the sum of the members' losses is,
+row by row, each member's own gradient (``tests/test_learning_core.py`` checks a population
 of three against three one-member runs). Each member is initialised as
 :func:`dogsheep_marl.training.models.mlp` initialises one (PyTorch's ``nn.Linear``
 default, from the member's own seed); :meth:`StackedMLP.load_member` and
@@ -47,21 +48,20 @@ class StackedMLP:
     def members(self) -> int:
         return self.flat.shape[0]
 
-    def layers(self, flat: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor]]:
-        """The layers' ``(weight [M, a, b], bias [M, 1, b])`` as views of ``flat`` ``[M, P]``
-        (made contiguous where ``flat`` is a leaf for autograd: the backward pass of a
-        product into strided views is several times slower at many members)."""
+    def layers(self, flat: torch.Tensor | list) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """The layers' ``(weight [M, a, b], bias [M, 1, b])``: views of ``flat`` ``[M, P]``, or
+        the tensors of a :meth:`leaf` as they are."""
+        if isinstance(flat, list):
+            return flat
         M, start, out = flat.shape[0], 0, []
-        grad = flat.requires_grad
         for a, b in self.shapes:
             w = flat[:, start : start + a * b].view(M, a, b)
             start += a * b
-            bias = flat[:, start : start + b].view(M, 1, b)
+            out.append((w, flat[:, start : start + b].view(M, 1, b)))
             start += b
-            out.append((w.contiguous(), bias.contiguous()) if grad else (w, bias))
         return out
 
-    def preactivation(self, x: torch.Tensor, flat: torch.Tensor | None = None) -> torch.Tensor:
+    def preactivation(self, x: torch.Tensor, flat: torch.Tensor | list | None = None) -> torch.Tensor:
         """The members' last layer for ``x`` ``[M, B, n_in]``, before the output's tanh
         (the network's output where it has none); ``flat``: the weights to read
         (default :attr:`flat`; a :meth:`leaf` for a gradient)."""
@@ -72,14 +72,28 @@ class StackedMLP:
                 x = act(x)
         return x
 
-    def __call__(self, x: torch.Tensor, flat: torch.Tensor | None = None) -> torch.Tensor:
+    def __call__(self, x: torch.Tensor, flat: torch.Tensor | list | None = None) -> torch.Tensor:
         z = self.preactivation(x, flat)
         return torch.tanh(z) if self.squash else z
 
-    def leaf(self) -> torch.Tensor:
-        """The weights as a fresh autograd leaf sharing :attr:`flat`'s values: a loss
-        computed through it has ``leaf.grad`` ``[M, P]``, member ``m``'s gradient in row ``m``."""
-        return self.flat.detach().requires_grad_(True)
+    def leaf(self) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """The weights as fresh autograd leaves, one contiguous copy per layer's weight and
+        bias (a product's backward pass into strided views of one tensor, and the zeros
+        each slice's backward fills it with, cost several times the arithmetic at many
+        members): a loss computed through them has its gradient in :meth:`grad_of`."""
+        return [(w.clone().requires_grad_(True), b.clone().requires_grad_(True)) for w, b in self.layers(self.flat)]
+
+    def grad_of(self, leaf: list, out: torch.Tensor | None = None) -> torch.Tensor:
+        """The gradient of a :meth:`leaf`'s weights as one ``[M, P]`` tensor, member ``m``'s in
+        row ``m`` (written into ``out`` where given; zeros for a layer that got none)."""
+        out = torch.empty_like(self.flat) if out is None else out
+        for (w, b), (gw, gb) in zip(self.layers(out), leaf, strict=True):
+            for view, param in ((w, gw), (b, gb)):
+                if param.grad is None:
+                    view.zero_()
+                else:
+                    view.copy_(param.grad)
+        return out
 
     def copy(self) -> "StackedMLP":
         """An independent copy (a target network)."""

@@ -37,7 +37,12 @@ def soft_update(target: StackedMLP, online: StackedMLP, tau: float, rows: torch.
 
 class MemberAdam:
     """``torch.optim.Adam(lr, fused=True)`` (β = (0.9, 0.999), ε = 1e-8, PyTorch's
-    defaults) over the members of ``net``, one parameter per member (module docstring)."""
+    defaults) over the members of ``net``, one parameter per member (module docstring).
+
+    Where every member steps and all share their step count (a population whose members
+    all learn: the common case) the same Adam acts on the stacked tensor as one
+    parameter, its step count theirs: the same arithmetic, element-wise, without a
+    per-member parameter's overhead (about 50 µs a member and step at 1,000 members)."""
 
     def __init__(self, net: StackedMLP, lr: float):
         self.net, self.lr = net, lr
@@ -58,12 +63,22 @@ class MemberAdam:
             self.optimiser.state[p] = {"step": self.steps[m], "exp_avg": self.exp_avg[m],
                                        "exp_avg_sq": self.exp_avg_sq[m]}
         self._all_bound = False
+        self.whole = torch.optim.Adam([flat], lr=self.lr, fused=fused)
+        self._whole_step = torch.zeros((), dtype=torch.float32, device=flat.device)
+        self.whole.state[flat] = {"step": self._whole_step, "exp_avg": self.exp_avg, "exp_avg_sq": self.exp_avg_sq}
 
     def step(self, grad: torch.Tensor, rows: torch.Tensor | None = None) -> None:
         """One Adam step of every member with the gradient ``grad`` ``[M, P]``, or, with
         ``rows`` (``[M]`` booleans), of those members only: the others' weights,
         moments and step counts stay exactly as they were."""
-        self.grad.copy_(grad)
+        if grad is not self.grad:
+            self.grad.copy_(grad)
+        if (rows is None or bool(rows.all())) and bool((self.steps == self.steps[0]).all()):
+            self._whole_step.fill_(self.steps[0])
+            self.net.flat.grad = self.grad
+            self.whole.step()
+            self.steps += 1
+            return
         if rows is None:
             if not self._all_bound:
                 for m, p in enumerate(self.params):

@@ -9,19 +9,17 @@ exploration schedule, game parameters and episode budget. It writes its own
 directory, in the format of :mod:`.loop`, so the report reads it unchanged. A
 one-member population is what ``train/dqn.py`` and ``train/ddpg.py`` run.
 
-Only the arithmetic is shared. The members' weights are stacked (a leading
-member dimension, :class:`StackedMLP`), so one batched matrix product acts for
-every member, and the chain rule, written out, computes all their gradients at
-once (no autograd: the loop runs in ``torch.inference_mode``); their games are one
-:class:`~dogsheep_marl.envs.batched.BatchedDogSheepEnv` with per-game
-parameters, one game per member (the paper trains on one game at a time).
-Member ``m``'s gradient is its own loss's (its mean over its own batch) and
-reaches only its own weights, and Adam, gradient clipping (per member) and the
-soft target updates are element-wise, so each member's update is its
-standalone update (``tests/test_population.py`` checks the gradients against
-autograd on the plain networks, and Adam against ``torch.optim.Adam``). The random draws (starts, exploration, replay
-sampling) come from the population's streams: a member's statistics do not
-depend on its population, its exact trajectory does.
+Only the arithmetic is shared. The members' learner is the learning core's
+:class:`~.learner.StackedLearner`: their weights are stacked (a leading member
+dimension, :class:`~.networks.StackedMLP`), so one batched matrix product acts for
+every member, autograd computes all their gradients at once from the sum of their
+losses, and the clip (per member), ``torch.optim.Adam`` (per member) and the soft
+target updates act on each member's row alone, so each member's update is its
+standalone update (``tests/test_learning_core.py``). Their games are one
+:class:`~dogsheep_marl.envs.batched.BatchedDogSheepEnv` with per-game parameters,
+one game per member (the paper trains on one game at a time). The random draws
+(starts, exploration, replay sampling) come from the population's streams: a
+member's statistics do not depend on its population, its exact trajectory does.
 
 The algorithm, one step of every member's game at a time (:meth:`Population.train`):
 
@@ -30,12 +28,12 @@ The algorithm, one step of every member's game at a time (:meth:`Population.trai
    annealed per finished episode (the paper's unit);
 2. **step**: every game advances by the rules; a finished game restarts;
 3. **store**: each member's transition ``(s, a, r, s', terminated)`` goes into
-   its own replay memory (:class:`StackedReplay`); with ``model.n_step > 1``, the
-   n-step transitions its last steps complete (:class:`NStepWindow`);
+   its own replay memory (:class:`~.replay.StackedReplay`); with ``model.n_step > 1``, the
+   n-step transitions its last steps complete (:class:`~.replay.NStepWindow`);
 4. **update**: once ``learning_starts`` frames are stored, ``updates_per_frame``
-   gradient steps: each member samples its own batch, TD(0) targets (n-step ones
-   with ``model.n_step``) from its target networks and their gradients (:func:`dqn_update`,
-   :func:`ddpg_update`), the clip, Adam, soft target updates;
+   gradient steps (:meth:`~.learner.StackedLearner.update`): each member samples its
+   own batch, the algorithm's loss (:mod:`.dqn`, :mod:`.ddpg`), autograd, the clip,
+   Adam, the soft target updates; a member that has finished takes none;
 5. **count**: a member that finishes its ``budget.train_episodes``-th episode is
    done: its final policy is saved to its run directory and it stops learning
    (its slot keeps computing, unread, until the population ends);
@@ -49,18 +47,12 @@ The algorithm, one step of every member's game at a time (:meth:`Population.trai
    it exactly;
 7. at the end, every member is graded (:func:`dogsheep_marl.grading.grade`).
 
-Why not TorchRL's components here (measured on this project's 2-core machine
-with one thread; ``docs/population.md``): TorchRL's ``Collector`` costs about
-1.1 ms per step of the batched env and the env's own ``step`` 0.6 ms, against
-about 0.1 ms for :meth:`~dogsheep_marl.envs.batched.BatchedDogSheepEnv.advance`;
-``DQNLoss`` with Adam and ``SoftUpdate`` takes 1.9 ms per update of one member
-against 0.2 ms for :func:`dqn_update` with the same network, clip, Adam and
-target update (0.75 ms with the same arithmetic through autograd and
-``torch.optim.Adam``); ``MultiAgentMLP`` (members as agents,
-``share_params=False``, through ``vmap``) 1.7 ms per update; and a ``ReplayBuffer`` samples the same rows for every
-member of a stacked storage. The collector path (:mod:`.loop`, TorchRL's
-``Collector``, ``DQNLoss`` and ``DDPGLoss``) stays, for the PettingZoo backend
-and self-play: ``trainer=collector``.
+Why the batched env and not TorchRL's collector here (measured on this project's
+2-core machine with one thread; ``docs/population.md``): TorchRL's ``Collector``
+costs about 1.1 ms per step of the batched env and the env's own ``step`` 0.6 ms,
+against about 0.1 ms for :meth:`~dogsheep_marl.envs.batched.BatchedDogSheepEnv.advance`.
+The collector remains a driver of the same learner (:mod:`.loop`, :mod:`.collector`,
+``trainer=collector``), for the PettingZoo backend and any dog.
 """
 
 from __future__ import annotations
@@ -73,27 +65,28 @@ from types import SimpleNamespace
 import torch
 from omegaconf import OmegaConf
 
-from .. import evaluation, grading
+from .. import evaluation, grading, runlock
 from ..atomic import atomic_write
 from ..envs.batched import STATE_ATTRIBUTES, BatchedDogSheepEnv
 from ..errors import CheckpointError, ConfigError
 from ..policies import ScriptedDog, scripted_dog_discrete, scripted_dog_fraction
 from ..ops import torch_ops
+from ..runfiles import POPULATION_STATE
 from ..rules import N_OBS, Outcome
 from . import models
-from .learner import StackedLearner, logged_losses
+from .learner import LossMeans, StackedLearner, UpdateCredit
 from .checkpoint import save_checkpoint
 from .config import population_learner, resolve_config
 from .learned import LearnedSheep
 from .loop import regrade
 from .run_base import (
-    CHECKPOINT, RESULTS, Progress, crossed, finished_results, log_scalars, make_logger, prepare_run_dir, progress_bar,
+    CHECKPOINT, RESULTS, Progress, crossed, derive_seed, finished_results, log_scalars, make_logger, prepare_run_dir, progress_bar,
     keep_if_best, restore_logger, selection_record, validation_seed, write_sheep_results,
 )
 
 GROUP = "sheep"
-STATE_FILE = "population.pt"
-STATE_FORMAT = "dogsheep-marl/population-state/2"
+STATE_FILE = POPULATION_STATE
+STATE_FORMAT = "dogsheep-marl/population-state/3"  # 3: the learning core (per-member Adam steps, loss means)
 # What every member of a population must share, beside the algorithm: the model
 # keys (but its name) and the env keys that fix the action set and the shapes.
 SHARED_ENV_KEYS = ("sheep_action", "dog_action", "n_deflections", "sheep_spawn", "dog", "num_envs")
@@ -189,8 +182,8 @@ class Population:
     # -- set-up -----------------------------------------------------------------------------
     def _build(self) -> None:
         M, c, dev = self.M, self.mcfg, self.device
-        self.gen = {k: torch.Generator(device=dev).manual_seed(self.seed * 7919 + i)
-                    for i, k in enumerate(("env", "explore", "sample"))}
+        self.gen = {k: torch.Generator(device=dev).manual_seed(derive_seed(self.seed, k))
+                    for k in ("env", "explore", "sample")}
         self.env = BatchedDogSheepEnv(games=self.params, device=dev, seed=self.seed)
         n_actions = int(self.env.full_action_spec_unbatched["sheep", "action"].space.n) if self.algorithm == "dqn" else 1
         self.sheep = StackedLearner(c, n_actions, [cfg.seed for cfg in self.cfgs], dev)
@@ -198,17 +191,30 @@ class Population:
         self.active = [True] * M  # members still training
         self.frames = 0  # steps of the population: each member took this many frames (until it finished)
         self.updates = 0  # gradient steps of the population (each active member took each)
-        self.update_credit = 0.0
+        self.credit = UpdateCredit(c.updates_per_frame)
         self.wall_seconds = 0.0
         self.loggers = [make_logger(cfg.logger.backend, d) for cfg, d in zip(self.cfgs, self.run_dirs)]
         self.obs = None  # the observation each member's next action reads
-        self._losses = None  # the last update's, per member (for the log rows)
+        self.losses = LossMeans()  # each member's losses since its last log row
         self.final: dict[int, dict] = {}  # the finished members' final policy networks
         self.best: dict[int, dict] = {}  # budget.select_best: each member's best evaluated policy so far
         self.slots = list(range(M))  # the member in each slot of the stacked tensors (see _compact)
 
     def _prepare(self) -> dict | None:
-        """The saved state to resume, if any, after refusing to overwrite anything not asked to."""
+        """The saved state to resume, if any, after locking the population's directories (one
+        writer: before anything there is read or removed) and refusing to overwrite anything
+        not asked to; a refused population holds no lock."""
+        held = [self.state_dir, *self.run_dirs]
+        for d in held:
+            runlock.acquire(d)
+        try:
+            return self._saved_state()
+        except BaseException:
+            for d in held:
+                runlock.release(d)
+            raise
+
+    def _saved_state(self) -> dict | None:
         first = self.cfgs[0]
         exists = os.path.isfile(self.state_path)
         if exists and any(c.overwrite for c in self.cfgs):
@@ -249,7 +255,8 @@ class Population:
             "best": {str(m): b for m, b in self.best.items()},
             "frames": self.frames,
             "updates": self.updates,
-            "update_credit": self.update_credit,
+            "update_credit": self.credit.credit,
+            "losses": self.losses.state_dict(),
             "wall_seconds": self.wall_seconds,
             "generators": {k: g.get_state() for k, g in self.gen.items()},
             "env": {name: getattr(env, name).clone() for name in STATE_ATTRIBUTES},
@@ -265,7 +272,8 @@ class Population:
         self.best = {int(m): {**b, "state_dict": {k: v.cpu() for k, v in b["state_dict"].items()}}
                      for m, b in saved.get("best", {}).items()}
         self.updates = saved["updates"]
-        self.frames, self.update_credit, self.wall_seconds = saved["frames"], saved["update_credit"], saved["wall_seconds"]
+        self.frames, self.credit.credit, self.wall_seconds = saved["frames"], saved["update_credit"], saved["wall_seconds"]
+        self.losses.load_state_dict(saved["losses"])
         for k, g in self.gen.items():
             g.set_state(saved["generators"][k].cpu())
         for name, value in saved["env"].items():
@@ -288,6 +296,7 @@ class Population:
             return
         idx = torch.tensor(keep, dtype=torch.long, device=self.device)
         self.sheep.keep(idx)
+        self.losses.keep(idx)
         old = self.env
         self.env = BatchedDogSheepEnv(games=[self.params[self.slots[s]] for s in keep], device=self.device, seed=self.seed)
         for name in STATE_ATTRIBUTES:
@@ -376,16 +385,12 @@ class Population:
             self.obs[ended] = self.env.restart(ended, u)
         else:
             self.obs = next_obs
-        last = None
         ready = self.sheep.ready()
         if ready.all() if torch.is_tensor(ready) else ready:
-            self.update_credit += c.updates_per_frame
-            n = int(self.update_credit)
-            self.update_credit -= n
+            n = self.credit.owed(1)
             for _ in range(n):
-                last = self._update()
+                self.losses.add(self._update(), self._training_rows)
             self.updates += n
-        self._losses = last
         return finished
 
     def _finish_episode(self, m: int, outcome: int) -> bool:
@@ -406,9 +411,7 @@ class Population:
         if crossed(before, p.episodes, budget.log_every):
             p.history["train"].append({"episodes": p.episodes, "escape_rate": p.recent_escape_rate})
             scalars = {"train/escape_rate": p.recent_escape_rate, "train/frames": p.frames, "train/updates": p.updates}
-            if self._losses is not None:
-                slot = self.slots.index(m)
-                scalars.update({f"train/{k}": float(v[slot]) for k, v in logged_losses(self._losses).items()})
+            scalars.update({f"train/{k}": v for k, v in self.losses.take(self.slots.index(m)).items()})
             log_scalars(self.loggers[m], scalars, p.episodes)
         return p.episodes >= budget.train_episodes
 

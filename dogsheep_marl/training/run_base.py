@@ -50,14 +50,11 @@ from ..compat import csv_logger_rows
 from ..errors import ConfigError
 from ..provenance import provenance
 from ..rules import Outcome
+from ..runfiles import CHECKPOINT, CURVE, LOG_DIR, RESULTS  # the run directory's names, in one place
 from ..runlock import acquire as lock_run_dir, release as unlock_run_dir
 from .config import config_differences
 from .plot import learning_curve
 
-CHECKPOINT = "checkpoint.pt"
-RESULTS = "results.json"
-CURVE = "learning_curve.png"
-LOG_DIR = "logs"
 OWNED = (CHECKPOINT, RESULTS, CURVE, LOG_DIR)  # what overwrite=true removes from a training run
 RECENT = 100  # training episodes in the progress bar's escape rate
 

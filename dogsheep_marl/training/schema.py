@@ -102,7 +102,6 @@ class DDPGModelSchema(ModelSchema):
 class CollectorSchema:
     kind: str = MISSING
     frames_per_batch: int = MISSING
-    workers: int = MISSING
 
 
 @dataclass

@@ -1,16 +1,18 @@
 """Self-play: a learning dog against a learning sheep, each with its own learner.
 
-One :class:`SelfPlayRun` trains both groups of the TorchRL env of :mod:`.envs`
-(either backend) with the learners of :mod:`.learners`: the dog with DQN on its
+Both self-play trainers give each side a learner of the learning core
+(:class:`~.learner.StackedLearner`): :class:`SelfPlayPopulation` (the default,
+``trainer=population``) steps the batched env itself, :class:`SelfPlayRun`
+(``trainer=collector``) has TorchRL's ``Collector`` drive one-member learners over
+the TorchRL env of :mod:`.envs` (either backend). The dog learns with DQN on its
 discrete actions or DDPG on its continuous ones, the sheep with DQN or DDPG, both
 on the zero-sum rewards of the rules. Each side sits in a *seat* of the
 collector's policy, and what acts in a seat is one of:
 
 * ``learn``: the side's learner, exploring; it stores the frames it acted in
   and takes its gradient steps;
-* ``frozen``: the side's current greedy policy; its learner is frozen
-  (:meth:`GroupLearner.freeze`: no frames stored, no exploration annealed, no
-  gradient step, so nothing of it changes);
+* ``frozen``: the side's current greedy policy; its learner is frozen (no frames
+  stored, no exploration annealed, no gradient step, so nothing of it changes);
 * ``past``: a greedy snapshot drawn from the side's :class:`OpponentPool`; its
   learner is frozen too.
 
@@ -55,8 +57,11 @@ from ..envs.batched import BatchedDogSheepEnv
 from ..errors import ConfigError
 from ..policies import ScriptedDog
 from ..rules import Outcome
+from ..runfiles import DOG_CHECKPOINT, SELFPLAY_CURVE, SHEEP_CHECKPOINT
 from ..provenance import provenance
 from . import loop as training
+from .collector import CollectorLearning, LearnerActor, frames_within_budget, store_frames, time_major
+from .loop import models_policy, one_member_learner
 from .run_base import (
     RESULTS, Progress, crossed, derive_seed, log_scalars, make_logger, prepare_run_dir, progress_bar, seed_everything,
     validation_seed,
@@ -66,15 +71,15 @@ from .checkpoint import save_checkpoint, start_from_checkpoint
 from .dog import CHECKPOINT_PREFIX, make_dog_policy
 from .envs import make_env
 from .learned import LEARNED_POLICIES, LearnedSheep
-from .learners import make_learner
 from .opponent_pool import OpponentPool, snapshot_module
 from .learner import StackedLearner
 from .population import lean_arithmetic
+from .config import trainer_of
 from .selfplay_config import SIDES, resolve_selfplay_config
 from .selfplay_plot import selfplay_curve
 
-CHECKPOINTS = {"dog": "dog.pt", "sheep": "sheep.pt"}
-CURVE = "selfplay_curve.png"
+CHECKPOINTS = {"dog": DOG_CHECKPOINT, "sheep": SHEEP_CHECKPOINT}
+CURVE = SELFPLAY_CURVE
 BEST_RESPONSE_DIR = "best_response"
 OWNED = (*CHECKPOINTS.values(), RESULTS, CURVE, "logs", BEST_RESPONSE_DIR)  # what overwrite=true removes
 ROLES = ("learn", "frozen", "past")
@@ -168,7 +173,9 @@ class SheepSelection:
 
 
 class SelfPlayRun:
-    """A configured self-play run; :meth:`run` trains and grades it."""
+    """A configured self-play run on TorchRL's collector (``trainer=collector``): each side a
+    one-member :class:`~.learner.StackedLearner` (:mod:`.collector` drives it); :meth:`run`
+    trains and grades it."""
 
     def __init__(self, cfg):
         self.cfg, self.params = resolve_selfplay_config(cfg)
@@ -176,21 +183,26 @@ class SelfPlayRun:
         torch.set_num_threads(self.cfg.num_threads)
         self.run_dir = os.path.abspath(self.cfg.run_dir)
         prepare_run_dir(self.run_dir, self.cfg.overwrite, False, marks=OWNED, owned=OWNED, resumable=False)
-        seed_everything(self.cfg.seed)
-        self.rng = np.random.default_rng(derive_seed(self.cfg.seed, "opponents"))
+        seed = self.cfg.seed
+        seed_everything(seed)
+        self.rng = np.random.default_rng(derive_seed(seed, "opponents"))
         env_cfg, sp = self.cfg.env, self.cfg.selfplay
-        self.env = make_env(self.params, env_cfg.backend, env_cfg.num_envs, derive_seed(self.cfg.seed, "env"))
-        models = {"dog": self.cfg.dog_model, "sheep": self.cfg.model}
-        self.learners = {side: make_learner(models[side], side, self.env) for side in SIDES}
+        self.env = make_env(self.params, env_cfg.backend, env_cfg.num_envs, derive_seed(seed, "env"))
+        models_cfg = {"dog": self.cfg.dog_model, "sheep": self.cfg.model}
+        self.learners = {side: one_member_learner(models_cfg[side], side, self.env, side_seed(seed, side))
+                         for side in SIDES}
+        self.learning = {side: CollectorLearning(self.learners[side], torch.Generator().manual_seed(
+            derive_seed(seed, f"{side}-sample"))) for side in SIDES}
+        self.explore = {side: torch.Generator().manual_seed(derive_seed(seed, f"{side}-explore")) for side in SIDES}
         for side in SIDES:
             init = sp[f"{side}_init"]
             if init is not None:
-                start_from_checkpoint(self.learners[side], init, self.params)
+                start_from_checkpoint(self.learners[side], side, init, self.params)
         self.pools = {side: OpponentPool(side, sp.pool_size) for side in SIDES}
-        self.seats = {side: Seat(side, self.learners[side].explore_policy) for side in SIDES}
+        self.trained_episodes = {side: 0 for side in SIDES}
+        self.seats = {side: Seat(side, self._actor(side, "learn")) for side in SIDES}
         self.roles = {side: "learn" for side in SIDES}
         self.opponents = {side: None for side in SIDES}  # when the snapshot in a "past" seat was taken (episodes)
-        self.trained_episodes = {side: 0 for side in SIDES}
         self.progress = Progress()
         self.logger = make_logger(self.cfg.logger.backend, self.run_dir)
         self._reference_grades: dict[int, dict] = {}
@@ -201,6 +213,14 @@ class SelfPlayRun:
         self._draw_roles()
 
     # -- who plays --------------------------------------------------------------------------
+    def _level(self, side: str) -> torch.Tensor:
+        """The side's exploration level after the episodes it learned in, ``[1]``."""
+        return self.learners[side].level(torch.tensor([self.trained_episodes[side]]))
+
+    def _actor(self, side: str, role: str):
+        learner = self.learners[side]
+        return LearnerActor(learner, side, lambda: self._level(side), self.explore[side], explore=role == "learn")
+
     def _draw_roles(self) -> None:
         """Draw what acts in each seat (:func:`draw_roles`) and seat it."""
         roles = draw_roles(self.cfg.selfplay, self.progress.episodes,
@@ -209,52 +229,41 @@ class SelfPlayRun:
             self._seat(side, role)
 
     def _seat(self, side: str, role: str) -> None:
-        learner = self.learners[side]
-        learner.freeze(role != "learn")
         self.opponents[side] = None
-        if role == "learn":
-            actor = learner.explore_policy
-        elif role == "frozen":
-            actor = learner.policy
-        else:
+        if role == "past":
             taken, state = self.pools[side].draw(self.rng)
             self.opponents[side] = taken
             actor = snapshot_module(side, state, self.params, self.env)
+        else:
+            actor = self._actor(side, role)
         self.seats[side].actor = actor
         self.roles[side] = role
 
     # -- one batch --------------------------------------------------------------------------
-    def _learn_from(self, data) -> dict:
+    def _learn_from(self, data) -> None:
         finished = data["next", "done"].reshape(-1)
         episodes = int(finished.sum())
         self.progress.record(data["next", "sheep", "info", "outcome"].reshape(-1)[finished], data.numel())
-        losses = {}
         for side in SIDES:
-            learner = self.learners[side]
-            if learner.frozen:
-                continue
-            learner.add(data)
-            learner.exploration_step(episodes)
+            if self.roles[side] != "learn":
+                continue  # a frozen side stores nothing, anneals nothing, takes no step
+            store_frames(self.learners[side], data, side)
             self.trained_episodes[side] += episodes
-            for name, value in (learner.learn(data.numel()) or {}).items():
-                losses[f"{side}/{name}"] = value
-        return losses
+            self.learning[side].learn(data.numel())
 
-    def _after_batch(self, before: int, losses: dict) -> None:
+    def _after_batch(self, before: int) -> None:
         """Snapshots, opponent draws, gradings and log rows due after a batch
         that began at ``before`` episodes."""
         p, sp, budget = self.progress, self.cfg.selfplay, self.cfg.budget
         if crossed(before, p.episodes, sp.pool_every):
             for side in SIDES:
-                self.pools[side].add(self.learners[side].policy_state(), p.episodes)
+                self.pools[side].add(self.policy_state(side), p.episodes)
         new_phase = sp.schedule == "alternating" and crossed(before, p.episodes, sp.phase_episodes)
         if new_phase or crossed(before, p.episodes, sp.opponent_every):
             self._draw_roles()
-        for name, value in losses.items():
-            p.losses.setdefault(name, []).append(value)
         if crossed(before, p.episodes, budget.eval_every):
             row = self._grade_row(budget.periodic_eval_episodes)
-            self.selection.offer(row, self.learners["sheep"].policy_state())
+            self.selection.offer(row, self.policy_state("sheep"))
             p.history["eval"].append(row)
             # The curve so far, at every periodic grading (the final one adds the final grades).
             curve_so_far(self.run_dir, self.cfg, self.params, p, self._reference_grades)
@@ -265,21 +274,21 @@ class SelfPlayRun:
                                        "roles": dict(self.roles), "past_opponents": dict(self.opponents)})
             scalars = {"train/escape_rate": p.recent_escape_rate, "train/frames": p.frames}
             for side in SIDES:
-                scalars[f"train/{side}/exploration"] = self.learners[side].exploration_level
+                scalars[f"train/{side}/exploration"] = float(self._level(side)[0])
                 scalars[f"train/{side}/updates"] = self.learners[side].updates
-            scalars.update({f"train/{k}": sum(v) / len(v) for k, v in p.losses.items() if v})
+                scalars.update({f"train/{side}/{k}": v for k, v in self.learning[side].take_losses().items()})
             log_scalars(self.logger, scalars, p.episodes)
-            p.losses = {}
 
     # -- policies, grades, checkpoints ------------------------------------------------------
+    def policy_state(self, side: str) -> dict:
+        """The side's current greedy policy: its architecture and plain network's weights."""
+        learner = self.learners[side]
+        return {"architecture": learner.architecture, "state_dict": learner.export(0).state_dict()}
+
     def greedy(self, side: str):
         """The side's current greedy policy, as a plain policy callable."""
         learner = self.learners[side]
-        return LEARNED_POLICIES[side](learner.policy_network, learner.architecture(), self.params)
-
-    def reference_grade(self, n_episodes: int) -> dict:
-        """The reference dog (``env.dog``) graded like the learned one."""
-        return reference_grade(self.cfg, self.params, n_episodes, self._reference_grades)
+        return LEARNED_POLICIES[side](learner.export(0), learner.architecture, self.params)
 
     def _grade_row(self, n_episodes: int) -> dict:
         return grade_row(self.greedy("dog"), self.greedy("sheep"), self.params, n_episodes, self.cfg.eval_seed,
@@ -288,14 +297,13 @@ class SelfPlayRun:
     def checkpoint(self) -> None:
         """Write ``dog.pt`` and ``sheep.pt``, each a training checkpoint of one side."""
         for side in SIDES:
-            learner = self.learners[side]
             save_checkpoint(os.path.join(self.run_dir, CHECKPOINTS[side]), {
                 "group": side,
                 "model": (self.cfg.dog_model if side == "dog" else self.cfg.model).name,
                 "params": self.params.as_dict(),
                 "config": self.plain_cfg,
-                "policy": learner.policy_state(),
-                "learner": learner.state_dict(),
+                "policy": self.policy_state(side),
+                "learning": self.learning[side].state_dict(),
                 "progress": self.progress.state_dict(),
             })
 
@@ -307,19 +315,19 @@ class SelfPlayRun:
         start = time.perf_counter()
         try:
             for data in self.collector:
-                data = training.frames_within_budget(training.TrainingRun._time_major(data),
-                                                     budget.train_episodes - p.episodes)
+                data = frames_within_budget(time_major(data), budget.train_episodes - p.episodes)
                 before = p.episodes
-                losses = self._learn_from(data)
-                self._after_batch(before, losses)
+                self._learn_from(data)
+                self._after_batch(before)
                 done = p.episodes >= budget.train_episodes
                 p.wall_seconds += time.perf_counter() - start
                 start = time.perf_counter()
                 if done or crossed(before, p.episodes, budget.checkpoint_every):
                     p.finished = done
                     if done:  # the sheep the run ends with (SheepSelection), in its learner and checkpoint
-                        sheep = self.learners["sheep"].policy_network
-                        sheep.load_state_dict(self.selection.final({"state_dict": sheep.state_dict()})["state_dict"])
+                        chosen = self.selection.final(self.policy_state("sheep"))
+                        self.learners["sheep"].net.load_member(0, models_policy(chosen["architecture"],
+                                                                                chosen["state_dict"]))
                     self.checkpoint()
                 bar.update(p.episodes - before)
                 bar.set_postfix(escape=f"{p.recent_escape_rate:.2f}", dog=self.roles["dog"],
@@ -342,6 +350,13 @@ class SelfPlayRun:
     def run(self) -> dict:
         self.train()
         return self.grade()
+
+
+def side_seed(seed: int, side: str) -> int:
+    """The seed of a side's initial networks in a self-play run of ``seed``: the run's seed
+    for the sheep (as its scripted-dog run of that seed), a derived one for the dog.
+    Both self-play trainers seed this way."""
+    return seed if side == "sheep" else derive_seed(seed, "dog")
 
 
 # -- self-play on the population trainer ---------------------------------------------------------
@@ -402,7 +417,7 @@ class SelfPlayPopulation:
         for side in SIDES:
             c = SimpleNamespace(**OmegaConf.to_container(models_cfg[side]))
             n_actions = int(spec[side, "action"].space.n) if c.algorithm == "dqn" else 1
-            seeds = [cfg.seed if side == "sheep" else derive_seed(cfg.seed, "dog") for cfg in self.cfgs]
+            seeds = [side_seed(cfg.seed, side) for cfg in self.cfgs]
             self.mcfg[side] = c
             self.learners[side] = StackedLearner(c, n_actions, seeds, self.device, uneven=True)
         self.progress = [Progress() for _ in range(self.M)]
@@ -773,7 +788,7 @@ def train(cfg) -> dict:
     written to ``results.json`` in the run directory): a one-member
     :class:`SelfPlayPopulation` (``trainer=population``, the default) or a
     :class:`SelfPlayRun` (``trainer=collector``)."""
-    if (cfg.get("trainer") or "collector") == "population":
+    if trainer_of(cfg) == "population":
         return SelfPlayPopulation([cfg]).run()[0]
     return SelfPlayRun(cfg).run()
 

@@ -26,7 +26,7 @@ from omegaconf import DictConfig, OmegaConf
 from ..errors import ConfigError
 from ..params import GameParams
 from .config import (
-    _check_choice, _check_int, _check_real, _fail, check_collector_learner, check_learner_config, plain_config,
+    _check_choice, _check_int, _check_real, _fail, check_learner_config, plain_config,
     resolve_config,
 )
 from .models import OBSERVATION_FEATURES
@@ -97,8 +97,6 @@ def resolve_selfplay_config(cfg) -> tuple[DictConfig, GameParams]:
         if section.get("n_step", 1) != 1:
             _fail(f"{where}.n_step", section["n_step"], "is for a sheep trained against the scripted dog; "
                   "self-play learns from one-step transitions (n_step=1)")
-    if (training.get("trainer") or "collector") == "collector":
-        check_collector_learner(dog_model, "dog_model")
     _check_selfplay(selfplay)
     if selfplay.get("sheep_selection") == "least_exploitable" and training.budget.eval_every == 0:
         _fail("selfplay.sheep_selection", "least_exploitable",
