@@ -99,13 +99,9 @@ def vmap_dqn(members: int, repeats: int) -> float:
         grads = per_member(params, buffers, batch["observation"], batch["action"].long(),
                            batch["reward"].squeeze(-1), batch["next_observation"], batch["terminated"].squeeze(-1),
                            targets)
-        flat = torch.cat([v.reshape(members, -1) for v in grads.values()], 1)
-        clip_per_member(flat, cfg.max_grad_norm)
-        start = 0
+        clip_per_member(list(grads.values()), cfg.max_grad_norm)
         for p, gv in zip(params.values(), grads.values()):
-            n = gv[0].numel()
-            p.grad = flat[:, start : start + n].reshape(p.shape)
-            start += n
+            p.grad = gv
         optimiser.step()
         with torch.no_grad():
             torch._foreach_lerp_(list(targets.values()), list(params.values()), cfg.tau)

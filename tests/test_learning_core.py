@@ -18,7 +18,7 @@ from omegaconf import OmegaConf
 from dogsheep_marl.resources import config_dir
 from dogsheep_marl.rules import N_OBS
 from dogsheep_marl.training.learner import StackedLearner
-from dogsheep_marl.training.networks import StackedMLP
+from dogsheep_marl.training.networks import StackedMLP, unflatten
 from dogsheep_marl.training.optim import MemberAdam, clip_per_member
 
 N_ACTIONS = 9  # the attenuated set's size; any size will do
@@ -120,27 +120,29 @@ def test_a_member_left_out_of_an_update_changes_in_nothing(name):
 
 def test_the_clip_is_per_member_as_clip_grad_norm_is_for_one_network():
     torch.manual_seed(0)
-    grad = torch.randn(3, 50) * torch.tensor([[0.1], [5.0], [30.0]])
-    clipped = grad.clone()
+    grads = [torch.randn(3, 4, 5) * torch.tensor([0.1, 5.0, 30.0]).reshape(3, 1, 1), torch.randn(3, 1, 5)]
+    clipped = [g.clone() for g in grads]
     clip_per_member(clipped, 1.0)
     for m in range(3):
-        p = torch.nn.Parameter(torch.zeros(50))
-        p.grad = grad[m].clone()
-        torch.nn.utils.clip_grad_norm_([p], 1.0)
-        torch.testing.assert_close(clipped[m], p.grad)
+        ps = [torch.nn.Parameter(torch.zeros_like(g[m])) for g in grads]
+        for p, g in zip(ps, grads):
+            p.grad = g[m].clone()
+        torch.nn.utils.clip_grad_norm_(ps, 1.0)
+        for p, c in zip(ps, clipped):
+            torch.testing.assert_close(c[m], p.grad)
 
 
 def test_member_adam_is_torch_adam_for_each_member_with_its_own_step_count():
     net = StackedMLP(3, 4, 2, [5], "relu")
     torch.manual_seed(0)
-    net.flat.normal_()
+    net.flat = torch.randn(net.flat.shape)
     plain = [torch.nn.Parameter(net.flat[m].clone()) for m in range(3)]
     torch_opts = [torch.optim.Adam([p], lr=0.01) for p in plain]
     ours = MemberAdam(net, 0.01)
     for k in range(6):
         grad = torch.randn(3, net.flat.shape[1])
-        rows = torch.tensor([True, k % 2 == 0, k < 2])
-        ours.step(grad, rows)
+        rows = torch.tensor([True, k % 2 == 0, k < 2] if k else [True, True, True])
+        ours.step(unflatten(grad, net.param_shapes()), rows)
         for m in range(3):
             if rows[m]:
                 plain[m].grad = grad[m].clone()

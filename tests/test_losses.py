@@ -32,6 +32,7 @@ from dogsheep_marl.rules import N_OBS
 from dogsheep_marl.training import models
 from dogsheep_marl.training.ddpg import ddpg_loss
 from dogsheep_marl.training.dqn import dqn_loss
+from dogsheep_marl.training.networks import flatten
 from test_learning_core import N_ACTIONS, fill, learners, model_cfg
 
 
@@ -95,7 +96,7 @@ def dqn_reference(cfg, learner):
 
 def grads_of(stacked, leaf, build) -> list[torch.Tensor]:
     """A leaf's gradient, laid out as the plain network's parameters."""
-    return [p.detach() for p in plain(stacked, stacked.grad_of(leaf), build).parameters()]
+    return [p.detach() for p in plain(stacked, flatten([w.grad for w in leaf]), build).parameters()]
 
 
 @pytest.mark.parametrize("double", [False, True])

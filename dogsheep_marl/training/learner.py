@@ -76,10 +76,17 @@ class LossMeans:
 
     def add(self, out: dict, rows: torch.Tensor | None = None) -> None:
         """An update's losses (``rows``: the members that took it; default all)."""
-        for k, v in logged_losses(out).items():
-            on = torch.ones_like(v) if rows is None else rows.to(v.dtype)
-            self.sums[k] = self.sums.get(k, torch.zeros_like(v)) + v * on
-            self.counts[k] = self.counts.get(k, torch.zeros_like(v)) + on
+        for k, v in out.items():
+            if not k.startswith("loss"):
+                continue
+            if k not in self.sums:
+                self.sums[k], self.counts[k] = torch.zeros_like(v.detach()), torch.zeros_like(v.detach())
+            if rows is None:
+                self.sums[k].add_(v.detach())
+                self.counts[k].add_(1.0)
+            else:
+                self.sums[k].add_(v.detach() * rows)
+                self.counts[k].add_(rows.to(v.dtype))
 
     def take(self, slot: int) -> dict[str, float]:
         """Member ``slot``'s means since its last call, then zero them (none where it took no step)."""
@@ -229,25 +236,34 @@ class StackedLearner:
         """One gradient step of every member, or with ``rows`` (``[M]`` booleans) of those
         members only (module docstring), on ``batch`` (default: :meth:`sample`'s); returns
         the loss's dict (per-member ``[M]`` losses, the TD errors)."""
+        with torch.inference_mode(False), torch.enable_grad():  # a loop in inference mode: autograd here only
+            return self._update(generator, rows, batch)
+
+    def _update(self, generator: torch.Generator, rows: torch.Tensor | None, batch: dict | None) -> dict:
         c = self.mcfg
         batch = self.sample(generator) if batch is None else batch
         actor_step = self.algorithm == "dqn" or self.updates % getattr(c, "policy_delay", 1) == 0
         stepping = [k for k in self.nets if k != "actor" or actor_step]
         weights = {k: self.nets[k].leaf() for k in stepping}
-        with torch.enable_grad():
-            if self.algorithm == "dqn":
-                out = dqn_loss(self.net, self.targets["q"], weights["q"], batch, c)
-            else:
-                out = ddpg_loss(self.nets, self.targets, weights, batch, c, actor_step)
-            sum(v.sum() for k, v in out.items() if k.startswith("loss")).backward()
-        for k in stepping:
-            grad = self.nets[k].grad_of(weights[k], self.optimisers[k].grad)
-            clip_per_member(grad, c.max_grad_norm)
-            self.optimisers[k].step(grad, rows)
-            if actor_step:  # TD3 moves the targets with the actor (every step without a delay)
-                soft_update(self.targets[k], self.nets[k], c.tau, rows)
+        if self.algorithm == "dqn":
+            out = dqn_loss(self.net, self.targets["q"], weights["q"], batch, c)
+        else:
+            out = ddpg_loss(self.nets, self.targets, weights, batch, c, actor_step)
+        sum(v.sum() for k, v in out.items() if k.startswith("loss")).backward()
+        with torch.no_grad():
+            self._step(stepping, weights, rows, actor_step)
         self.updates += 1
         return out
+
+    def _step(self, stepping, weights, rows, actor_step) -> None:
+        """The clip, Adam and the soft target update of the networks that got a gradient."""
+        c = self.mcfg
+        for k in stepping:
+            grads = [w.grad if w.grad is not None else torch.zeros_like(w) for w in weights[k]]
+            clip_per_member(grads, c.max_grad_norm)
+            self.optimisers[k].step(grads, rows)
+            if actor_step:  # TD3 moves the targets with the actor (every step without a delay)
+                soft_update(self.targets[k], self.nets[k], c.tau, rows)
 
     # -- members ----------------------------------------------------------------------------
     def keep(self, idx: torch.Tensor) -> None:

@@ -1,17 +1,17 @@
 """Stacked networks: ``M`` independent MLPs of one shape, computed as one.
 
 A population's members (and a one-member run, ``M = 1``) keep their weights
-stacked: member ``m``'s parameters are row ``m`` of one tensor ``flat`` ``[M, P]``
-(the layers' weights ``[M, a, b]`` and biases ``[M, 1, b]`` are views of it), so
-one batched matrix product (``torch.baddbmm``) computes every member, and the
-optimiser, the per-member gradient clip, the soft target update, compaction and
-checkpoints each act on one tensor.
+stacked: each layer's weight ``[M, a, b]`` and bias ``[M, 1, b]`` is one tensor
+whose row ``m`` is member ``m``'s, so one batched matrix product
+(``torch.baddbmm``) computes every member, and the optimiser, the per-member
+gradient clip, the soft target update and compaction each act on a few tensors.
+:attr:`StackedMLP.flat` lays a member's parameters out as one row ``[M, P]``, the
+form of checkpoints and snapshots.
 
-Gradients are autograd's. A loss reads the weights through *leaves* copied from
-``flat`` for that update (:meth:`StackedMLP.leaf`, one per layer's weight and bias)
-and :meth:`StackedMLP.grad_of` lays their gradient out as ``flat`` is; members'
-parameters are disjoint rows, so the gradient of the sum of the members' losses is,
-row by row, each member's own gradient (``tests/test_learning_core.py`` checks a population
+Gradients are autograd's. A loss reads the weights through *leaves* that share
+their storage (:meth:`StackedMLP.leaf`); members' parameters are disjoint rows, so
+the gradient of the sum of the members' losses is, row by row, each member's own
+gradient (``tests/test_learning_core.py`` checks a population
 of three against three one-member runs). Each member is initialised as
 :func:`dogsheep_marl.training.models.mlp` initialises one (PyTorch's ``nn.Linear``
 default, from the member's own seed); :meth:`StackedMLP.load_member` and
@@ -27,13 +27,16 @@ from torch import nn
 
 from ..errors import ConfigError
 
-ACTIVATIONS = {"relu": torch.relu, "tanh": torch.tanh, "elu": F.elu}
+# In place on a product's fresh output (which no backward pass needs): one allocation
+# less per layer.
+ACTIVATIONS = {"relu": torch.relu_, "tanh": torch.tanh_, "elu": lambda x: F.elu(x, inplace=True)}
 
 
 class StackedMLP:
     """``M`` MLPs of one shape: input ``[M, B, n_in]`` → output ``[M, B, n_out]``,
     member ``m`` computed by its own weights only. ``squash``: a tanh on the output
-    (DDPG's actor, actions in (−1, 1))."""
+    (DDPG's actor, actions in (−1, 1)). :attr:`params`: the layers' tensors, weight
+    and bias in turn."""
 
     def __init__(self, members: int, n_in: int, n_out: int, hidden, activation: str, squash: bool = False,
                  device="cpu"):
@@ -42,81 +45,74 @@ class StackedMLP:
         widths = [n_in, *hidden, n_out]
         self.shapes = list(zip(widths, widths[1:]))
         self.activation, self.squash = activation, squash
-        self.flat = torch.zeros(members, sum(a * b + b for a, b in self.shapes), device=device)
+        self.params = [torch.zeros((members, *shape), device=device) for shape in self.param_shapes()]
+
+    def param_shapes(self) -> list[tuple[int, int]]:
+        """Each parameter tensor's shape but its member dimension: ``(a, b)`` and ``(1, b)`` per layer."""
+        return [shape for a, b in self.shapes for shape in ((a, b), (1, b))]
 
     @property
     def members(self) -> int:
-        return self.flat.shape[0]
+        return self.params[0].shape[0]
 
-    def layers(self, flat: torch.Tensor | list) -> list[tuple[torch.Tensor, torch.Tensor]]:
-        """The layers' ``(weight [M, a, b], bias [M, 1, b])``: views of ``flat`` ``[M, P]``, or
-        the tensors of a :meth:`leaf` as they are."""
-        if isinstance(flat, list):
-            return flat
-        M, start, out = flat.shape[0], 0, []
-        for a, b in self.shapes:
-            w = flat[:, start : start + a * b].view(M, a, b)
-            start += a * b
-            out.append((w, flat[:, start : start + b].view(M, 1, b)))
-            start += b
-        return out
+    @property
+    def flat(self) -> torch.Tensor:
+        """Every member's parameters as one row, ``[M, P]`` (a copy)."""
+        return flatten(self.params)
 
-    def preactivation(self, x: torch.Tensor, flat: torch.Tensor | list | None = None) -> torch.Tensor:
-        """The members' last layer for ``x`` ``[M, B, n_in]``, before the output's tanh
-        (the network's output where it has none); ``flat``: the weights to read
-        (default :attr:`flat`; a :meth:`leaf` for a gradient)."""
-        act, layers = ACTIVATIONS[self.activation], self.layers(self.flat if flat is None else flat)
+    @flat.setter
+    def flat(self, value: torch.Tensor) -> None:
+        self.params = unflatten(value, self.param_shapes())
+
+    def layers(self, params: list | None = None) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """The layers' ``(weight [M, a, b], bias [M, 1, b])`` of ``params`` (default :attr:`params`)."""
+        params = self.params if params is None else params
+        return list(zip(params[0::2], params[1::2]))
+
+    def preactivation(self, x: torch.Tensor, params: list | None = None) -> torch.Tensor:
+        """The members' last layer for ``x`` ``[M, B, n_in]``, before the output's tanh (the
+        network's output where it has none); ``params``: the weights to read (default
+        :attr:`params`; a :meth:`leaf` for a gradient)."""
+        act, layers = ACTIVATIONS[self.activation], self.layers(params)
         for i, (w, b) in enumerate(layers):
             x = torch.baddbmm(b, x, w)
             if i < len(layers) - 1:
                 x = act(x)
         return x
 
-    def __call__(self, x: torch.Tensor, flat: torch.Tensor | list | None = None) -> torch.Tensor:
-        z = self.preactivation(x, flat)
+    def __call__(self, x: torch.Tensor, params: list | None = None) -> torch.Tensor:
+        z = self.preactivation(x, params)
         return torch.tanh(z) if self.squash else z
 
-    def leaf(self) -> list[tuple[torch.Tensor, torch.Tensor]]:
-        """The weights as fresh autograd leaves, one contiguous copy per layer's weight and
-        bias (a product's backward pass into strided views of one tensor, and the zeros
-        each slice's backward fills it with, cost several times the arithmetic at many
-        members): a loss computed through them has its gradient in :meth:`grad_of`."""
-        return [(w.clone().requires_grad_(True), b.clone().requires_grad_(True)) for w, b in self.layers(self.flat)]
-
-    def grad_of(self, leaf: list, out: torch.Tensor | None = None) -> torch.Tensor:
-        """The gradient of a :meth:`leaf`'s weights as one ``[M, P]`` tensor, member ``m``'s in
-        row ``m`` (written into ``out`` where given; zeros for a layer that got none)."""
-        out = torch.empty_like(self.flat) if out is None else out
-        for (w, b), (gw, gb) in zip(self.layers(out), leaf, strict=True):
-            for view, param in ((w, gw), (b, gb)):
-                if param.grad is None:
-                    view.zero_()
-                else:
-                    view.copy_(param.grad)
-        return out
+    def leaf(self) -> list[torch.Tensor]:
+        """The weights as fresh autograd leaves sharing :attr:`params`' storage: a loss
+        computed through them leaves each one's gradient in its ``.grad`` (read it before
+        the weights change)."""
+        return [p.detach().requires_grad_(True) for p in self.params]
 
     def copy(self) -> "StackedMLP":
         """An independent copy (a target network)."""
         other = object.__new__(StackedMLP)
         other.shapes, other.activation, other.squash = self.shapes, self.activation, self.squash
-        other.flat = self.flat.clone()
+        other.params = [p.clone() for p in self.params]
         return other
 
     def with_rows(self, flat: torch.Tensor) -> "StackedMLP":
         """A network of this shape holding the rows ``flat`` ``[M', P]`` (past snapshots, one exported row)."""
         other = self.copy()
-        other.flat = flat.reshape(-1, self.flat.shape[1]).clone()
+        other.flat = flat.reshape(-1, sum(a * b for a, b in self.param_shapes()))
         return other
 
     def keep(self, idx: torch.Tensor) -> None:
         """Keep only the members ``idx``."""
-        self.flat = self.flat[idx].contiguous()
+        self.params = [p[idx].contiguous() for p in self.params]
 
     def state_dict(self) -> dict:
-        return {"flat": self.flat.clone()}
+        return {"flat": self.flat}
 
     def load_state_dict(self, state: dict) -> None:
-        self.flat.copy_(state["flat"])
+        for p, saved in zip(self.params, unflatten(state["flat"], self.param_shapes()), strict=True):
+            p.copy_(saved)
 
     @staticmethod
     def _linears(net: nn.Module) -> list[nn.Linear]:
@@ -125,14 +121,29 @@ class StackedMLP:
     @torch.no_grad()
     def load_member(self, m: int, net: nn.Module) -> None:
         """Member ``m`` takes the weights of a plain network of the same shape."""
-        for (w, b), linear in zip(self.layers(self.flat), self._linears(net), strict=True):
+        for (w, b), linear in zip(self.layers(), self._linears(net), strict=True):
             w[m].copy_(linear.weight.T)
             b[m, 0].copy_(linear.bias)
 
     @torch.no_grad()
     def export_member(self, m: int, net: nn.Module) -> nn.Module:
         """``net`` (a plain network of the same shape) with member ``m``'s weights."""
-        for (w, b), linear in zip(self.layers(self.flat), self._linears(net), strict=True):
+        for (w, b), linear in zip(self.layers(), self._linears(net), strict=True):
             linear.weight.copy_(w[m].T)
             linear.bias.copy_(b[m, 0])
         return net
+
+
+def flatten(tensors: list[torch.Tensor]) -> torch.Tensor:
+    """Stacked tensors ``[M, ...]`` as one row per member, ``[M, P]`` (a copy)."""
+    return torch.cat([t.reshape(t.shape[0], -1) for t in tensors], 1)
+
+
+def unflatten(flat: torch.Tensor, shapes) -> list[torch.Tensor]:
+    """:func:`flatten`'s inverse: contiguous tensors ``[M, *shape]`` from rows ``[M, P]``."""
+    out, start = [], 0
+    for shape in shapes:
+        n = shape[0] * shape[1]
+        out.append(flat[:, start : start + n].reshape(flat.shape[0], *shape).clone())
+        start += n
+    return out

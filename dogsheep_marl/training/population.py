@@ -94,15 +94,15 @@ SHARED_ENV_KEYS = ("sheep_action", "dog_action", "n_deflections", "sheep_spawn",
 
 @contextlib.contextmanager
 def lean_arithmetic():
-    """How a population's training loop runs: without autograd's bookkeeping outside the
-    updates (``torch.no_grad``; :meth:`.learner.StackedLearner.update` turns it on for its
-    loss) and with denormal floats flushed to zero (Adam's moments of dead units decay
-    into them, and each operation on one costs several times a normal one on the CPU).
-    The flush is the process's floating-point state, so it is switched off again on
-    the way out."""
+    """How a population's training loop runs: in ``torch.inference_mode`` (no autograd
+    bookkeeping on the acting, stepping and storing, about a quarter of a one-member step;
+    :meth:`.learner.StackedLearner.update` leaves it for its loss) with denormal floats
+    flushed to zero (Adam's moments of dead units decay into them, and each operation on
+    one costs several times a normal one on the CPU). The flush is the process's
+    floating-point state, so it is switched off again on the way out."""
     torch.set_flush_denormal(True)
     try:
-        with torch.no_grad():
+        with torch.inference_mode():
             yield
     finally:
         torch.set_flush_denormal(False)
@@ -294,6 +294,10 @@ class Population:
         keep = list(keep)
         if keep == list(range(len(self.slots))):
             return
+        with torch.inference_mode(False):  # what the learner keeps takes part in its autograd updates
+            self._keep(keep)
+
+    def _keep(self, keep: list) -> None:
         idx = torch.tensor(keep, dtype=torch.long, device=self.device)
         self.sheep.keep(idx)
         self.losses.keep(idx)
