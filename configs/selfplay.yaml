@@ -35,7 +35,7 @@ seed: 0
 eval_seed: 0
 num_threads: 1
 run_dir: runs/selfplay/${model.name}-vs-${dog_model.name}/eta${env.speed_ratio}/seed${seed}
-resume: false     # self-play runs do not resume
+resume: false     # continue a killed run's population.pt (the population trainer's; same config required)
 overwrite: false  # replace the checkpoints and results in run_dir
 
 hydra:

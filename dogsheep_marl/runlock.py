@@ -51,6 +51,7 @@ import threading
 import time
 from datetime import datetime, timezone
 
+from .atomic import process_alive
 from .errors import ConfigError
 
 LOCK_FILE = ".lock"
@@ -111,16 +112,6 @@ def _read_holder(fd: int) -> dict:
         time.sleep(0.02)
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # someone else's live process
-        return True
-    return True
-
-
 def _describe(fields: dict) -> str:
     """The holder as the refusal message names it."""
     if "pid" not in fields:
@@ -128,7 +119,7 @@ def _describe(fields: dict) -> str:
     pid, host = fields["pid"], fields.get("host", "?")
     here = host == socket.gethostname()
     who = f"pid {pid}" + ("" if here else f" on host {host}")
-    if here and pid.isdigit() and not _alive(int(pid)):
+    if here and pid.isdigit() and not process_alive(int(pid)):
         who += " (no longer running: a process it started still holds the lock)"
     since = fields.get("since", "?")
     with contextlib.suppress(KeyError, ValueError):

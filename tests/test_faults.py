@@ -5,6 +5,7 @@ traceback when they are bugs)."""
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import time
 import warnings
@@ -574,3 +575,61 @@ def test_a_run_killed_at_five_random_points_resumes_to_the_unkilled_result(tmp_p
     assert not leftovers, leftovers
     print(f"unkilled run, 5 kills and the resumed run: {time.perf_counter() - start:.0f} s "
           f"(unkilled run: {ref_writes} checkpoint writes); left behind: {sorted(leftovers)}")
+
+
+# -- self-play on the population trainer resumes after a kill ------------------------------------
+SELFPLAY_KILL_RUN = ["logger=none", "logger.progress_bar=false", "env.speed_ratio=5", "env.dog_speed=32",
+                     "model.hidden=[16,16]", "dog_model.hidden=[16,16]", "model.learning_starts=50",
+                     "dog_model.learning_starts=50", "budget.train_episodes=120", "budget.eval_every=40",
+                     "budget.eval_episodes=100", "budget.periodic_eval_episodes=30", "budget.checkpoint_every=8",
+                     "budget.resolution_error=false", "selfplay.pool_every=10", "selfplay.opponent_every=5",
+                     "selfplay.pool_probability=0.5", "selfplay.sheep_selection=least_exploitable",
+                     "model.updates_per_frame=0.2", "dog_model.updates_per_frame=0.5"]
+SELFPLAY_DECIDED = ("train_episodes", "train_frames", "train_escape_rate", "dog", "sheep", "learning_curve")
+
+
+def _selfplay_child(run_dir: Path, log: Path, *extra: str):
+    import subprocess
+    import sys
+
+    from dogsheep_marl.resources import train_script
+
+    cmd = [sys.executable, str(train_script("selfplay")), f"run_dir={run_dir}", *SELFPLAY_KILL_RUN, *extra]
+    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log.open("a"), cwd=run_dir.parent)
+
+
+def test_a_selfplay_population_killed_twice_resumes_to_the_unkilled_result(tmp_path):
+    """SIGKILLed twice, each time some time after a state write, and resumed with
+    ``resume=true``, a self-play run ends with the unkilled run's grades, counts and curve:
+    both learners, their memories and Adam states, the pools, the roles, every random
+    stream and the games in progress are in its ``population.pt``."""
+    import signal
+
+    ref_dir, run_dir = tmp_path / "ref", tmp_path / "run"
+    assert _selfplay_child(ref_dir, tmp_path / "ref.log").wait(timeout=600) == 0, (tmp_path / "ref.log").read_text()[-3000:]
+    state = run_dir / "population.pt"
+    for delay in (0.0, 0.4):
+        proc = _selfplay_child(run_dir, tmp_path / "killed.log", "resume=true")
+        before = state.stat().st_mtime_ns if state.exists() else None
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline and proc.poll() is None:  # the next state write
+            if state.exists() and state.stat().st_mtime_ns != before:
+                break
+            time.sleep(0.02)
+        time.sleep(delay)
+        proc.send_signal(signal.SIGKILL)
+        assert proc.wait(timeout=60) == -signal.SIGKILL, "the run ended before its kill"
+        assert state.exists()
+    final = _selfplay_child(run_dir, tmp_path / "killed.log", "resume=true")
+    assert final.wait(timeout=600) == 0, (tmp_path / "killed.log").read_text()[-3000:]
+    ref = json.loads((ref_dir / "results.json").read_text())
+    got = json.loads((run_dir / "results.json").read_text())
+
+    def decided(results):
+        out = {k: results[k] for k in SELFPLAY_DECIDED}
+        for side in ("dog", "sheep"):  # what it checks is every number of the grades, not the timings
+            out[side] = {k: v for k, v in out[side].items() if "seconds" not in k}
+        return out
+
+    assert decided(got) == decided(ref)
+    assert not state.exists()  # removed once every member is graded

@@ -296,7 +296,7 @@ def test_the_default_config_is_a_dqn_dog_against_the_papers_dqn_sheep():
         (["dog_model.lr=-1"], "dog_model.lr"),
         (["env.dog_action=continuous"], "env.dog_action"),  # a DQN dog needs the discrete actions
         (["collector.kind=multisync"], "collector.kind"),
-        (["resume=true"], "resume"),
+        (["resume=true", "trainer=collector"], "resume"),
         (["+init=x.pt"], "init"),
         (["model.gamma=2"], "model.gamma"),
         (["selfplay.sheep_selection=best"], "selfplay.sheep_selection"),

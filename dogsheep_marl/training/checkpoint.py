@@ -151,3 +151,23 @@ def evaluate_checkpoint(path: str, n_episodes: int = 10_000, seed: int = 0, dog=
     if sheep.agent != "sheep":
         raise CheckpointError(f"checkpoint {path!r} holds a {sheep.agent} policy, not a sheep's")
     return evaluation.evaluate(sheep, make_dog_policy(dog, sheep.params), sheep.params, n_episodes, seed)
+
+
+def read_state(path: str, state_format: str, configs: list, device="cpu") -> dict:
+    """A trainer's saved state (a killed population's ``population.pt``) of ``state_format``,
+    refused with a clear error where it is corrupt, of another kind, or made with other
+    members or configs than ``configs`` (the members' plain run configs)."""
+    from .config import config_differences
+
+    try:
+        saved = torch.load(path, map_location=device, weights_only=True)
+    except Exception as err:
+        raise CheckpointError(f"saved state {path!r} is corrupt ({type(err).__name__}: {err})") from None
+    if not isinstance(saved, dict) or saved.get("format") != state_format:
+        raise CheckpointError(f"{path!r} is not a saved state of the kind {state_format!r}")
+    if len(saved["configs"]) != len(configs) or any(config_differences(a, b) for a, b in zip(saved["configs"], configs)):
+        from ..errors import ConfigError
+
+        raise ConfigError(f"cannot resume {path!r}: it was made with other members or configs; "
+                          "use another run_dir for a different population")
+    return saved

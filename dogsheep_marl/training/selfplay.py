@@ -42,6 +42,7 @@ as ``env.dog=checkpoint:PATH`` of the scripted-dog training and as its ``init``)
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from types import SimpleNamespace
@@ -52,22 +53,24 @@ from omegaconf import OmegaConf
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torchrl.collectors import Collector
 
-from .. import evaluation, grading
-from ..envs.batched import BatchedDogSheepEnv
+from .. import evaluation, grading, runlock
+from ..atomic import atomic_write
+from ..envs.batched import STATE_ATTRIBUTES, BatchedDogSheepEnv
 from ..errors import ConfigError
 from ..policies import ScriptedDog
 from ..rules import Outcome
-from ..runfiles import DOG_CHECKPOINT, SELFPLAY_CURVE, SHEEP_CHECKPOINT
+from ..runfiles import DOG_CHECKPOINT, POPULATION_STATE, SELFPLAY_CURVE, SHEEP_CHECKPOINT
 from ..provenance import provenance
 from . import loop as training
 from .collector import CollectorLearning, LearnerActor, frames_within_budget, store_frames, time_major
 from .loop import models_policy, one_member_learner
 from .run_base import (
-    RESULTS, Progress, crossed, derive_seed, log_scalars, make_logger, prepare_run_dir, progress_bar, seed_everything,
+    RESULTS, Progress, crossed, derive_seed, log_scalars, make_logger, prepare_run_dir, progress_bar, restore_logger,
+    seed_everything,
     validation_seed,
 )
 from ..atomic import write_json
-from .checkpoint import save_checkpoint, start_from_checkpoint
+from .checkpoint import read_state, save_checkpoint, start_from_checkpoint
 from .dog import CHECKPOINT_PREFIX, make_dog_policy
 from .envs import make_env
 from .learned import LEARNED_POLICIES, LearnedSheep
@@ -81,8 +84,9 @@ from .selfplay_plot import selfplay_curve
 CHECKPOINTS = {"dog": DOG_CHECKPOINT, "sheep": SHEEP_CHECKPOINT}
 CURVE = SELFPLAY_CURVE
 BEST_RESPONSE_DIR = "best_response"
-OWNED = (*CHECKPOINTS.values(), RESULTS, CURVE, "logs", BEST_RESPONSE_DIR)  # what overwrite=true removes
+OWNED = (*CHECKPOINTS.values(), RESULTS, CURVE, "logs", BEST_RESPONSE_DIR, POPULATION_STATE)  # what overwrite=true removes
 ROLES = ("learn", "frozen", "past")
+SELFPLAY_STATE_FORMAT = "dogsheep-marl/selfplay-population-state/1"
 
 
 def other(side: str) -> str:
@@ -388,8 +392,11 @@ class SelfPlayPopulation:
     The results, checkpoints and curve are the collector trainer's
     (:class:`SelfPlayRun`, ``trainer=collector``); starting from checkpoints
     (``selfplay.*_init``) is the collector trainer's. Like it, a population of
-    self-play runs does not resume; finished members keep their slots (frozen)
-    until the last one finishes.
+    self-play runs resumes after a kill (``resume=true``): every
+    ``budget.checkpoint_every`` episodes of its leading member its whole state goes
+    atomically to ``population.pt`` in the first member's run directory, and a resumed
+    population ends exactly where an unkilled one ends (``tests/test_faults.py``).
+    Finished members keep their slots (frozen) until the last one finishes.
     """
 
     def __init__(self, cfgs, device="cpu", progress_bar: bool | None = None):
@@ -402,13 +409,13 @@ class SelfPlayPopulation:
         self.device = torch.device(device)
         torch.set_num_threads(first.num_threads)
         self.run_dirs = [os.path.abspath(c.run_dir) for c in self.cfgs]
-        for d, cfg in zip(self.run_dirs, self.cfgs):
-            prepare_run_dir(d, cfg.overwrite, False, marks=OWNED, owned=OWNED, resumable=False)
         self.plain = [OmegaConf.to_container(c) for c in self.cfgs]
+        self.state_path = os.path.join(self.run_dirs[0], POPULATION_STATE)
+        saved = self._prepare()
         self.progress_bar = first.logger.progress_bar if progress_bar is None else progress_bar
         seed = first.seed
-        self.gen = {k: torch.Generator(device=self.device).manual_seed(seed * 7919 + i)
-                    for i, k in enumerate(("env", "explore", "sample"))}
+        self.gen = {k: torch.Generator(device=self.device).manual_seed(derive_seed(seed, k))
+                    for k in ("env", "explore", "sample")}
         self.rngs = [np.random.default_rng(derive_seed(c.seed, "opponents")) for c in self.cfgs]
         self.env = BatchedDogSheepEnv(games=self.params, device=self.device, seed=seed)
         spec = self.env.full_action_spec_unbatched
@@ -435,9 +442,81 @@ class SelfPlayPopulation:
                            for c in self.cfgs]
         self.wall_seconds = 0.0
         self.obs = None
-        for m in range(self.M):
-            self._draw_roles(m)
+        if saved is None:
+            for m in range(self.M):
+                self._draw_roles(m)
+        else:
+            self._restore(saved)
         self._masks()
+
+    # -- resuming ---------------------------------------------------------------------------
+    def _prepare(self) -> dict | None:
+        """The saved state to resume (``population.pt`` in the first member's run directory),
+        if any, after locking the members' directories and refusing to overwrite anything
+        not asked to (:func:`.run_base.prepare_run_dir`); a refused population holds no lock."""
+        for d in self.run_dirs:
+            runlock.acquire(d)
+        try:
+            exists = os.path.isfile(self.state_path)
+            if exists and any(c.overwrite for c in self.cfgs):
+                os.unlink(self.state_path)  # a member trained afresh restarts its population
+                exists = False
+            for d, cfg in zip(self.run_dirs, self.cfgs):
+                prepare_run_dir(d, cfg.overwrite, cfg.resume, marks=OWNED, owned=OWNED, resumable=exists)
+            if not exists:
+                return None
+            if not self.cfgs[0].resume:
+                raise ConfigError(f"invalid config resume=False: {self.state_path!r} holds a self-play population "
+                                  "in training; pass resume=true to continue it or overwrite=true to start again")
+            return read_state(self.state_path, SELFPLAY_STATE_FORMAT, self.plain, self.device)
+        except BaseException:
+            for d in self.run_dirs:
+                runlock.release(d)
+            raise
+
+    def state_dict(self) -> dict:
+        """Everything a killed self-play population needs to go on exactly."""
+        return {
+            "format": SELFPLAY_STATE_FORMAT, "configs": self.plain,
+            "learners": {side: learner.state_dict() for side, learner in self.learners.items()},
+            "progress": [p.state_dict() for p in self.progress],
+            "trained": self.trained, "updates": self.updates, "credit": self.credit,
+            "pools": {side: [[[episodes, row.clone()] for episodes, row in pool] for pool in pools]
+                      for side, pools in self.pools.items()},
+            "roles": self.roles, "opponents": self.opponents, "active": list(self.active),
+            "rngs": [json.dumps(rng.bit_generator.state) for rng in self.rngs],  # 128-bit integers, as text
+            "generators": {k: g.get_state() for k, g in self.gen.items()},
+            "env": {name: getattr(self.env, name).clone() for name in STATE_ATTRIBUTES},
+            "obs": self.obs.clone(),
+            "selections": [sel.best for sel in self.selections],
+            "loggers": [None if lg is None else lg.state_dict() for lg in self.loggers],
+            "wall_seconds": self.wall_seconds,
+        }
+
+    def _restore(self, saved: dict) -> None:
+        for side, learner in self.learners.items():
+            learner.load_state_dict(saved["learners"][side])
+        for p, state in zip(self.progress, saved["progress"]):
+            p.load_state_dict(state)
+        self.trained, self.updates, self.credit = saved["trained"], saved["updates"], saved["credit"]
+        self.pools = {side: [[(int(e), row) for e, row in pool] for pool in pools] for side, pools in saved["pools"].items()}
+        self.roles, self.opponents, self.active = saved["roles"], saved["opponents"], list(saved["active"])
+        for rng, state in zip(self.rngs, saved["rngs"]):
+            rng.bit_generator.state = json.loads(state)
+        for k, g in self.gen.items():
+            g.set_state(saved["generators"][k].cpu())
+        for name, value in saved["env"].items():
+            setattr(self.env, name, value.to(self.device))
+        self.obs = saved["obs"].to(self.device)
+        for sel, best in zip(self.selections, saved["selections"]):
+            sel.best = best
+        for lg, state, cfg, d in zip(self.loggers, saved["loggers"], self.cfgs, self.run_dirs):
+            restore_logger(lg, state, cfg.logger.backend, d)
+        self.wall_seconds = saved["wall_seconds"]
+
+    def _save_state(self) -> None:
+        state = self.state_dict()
+        atomic_write(self.state_path, lambda fh: torch.save(state, fh))
 
     # -- who plays --------------------------------------------------------------------------
     def _draw_roles(self, m: int) -> None:
@@ -583,33 +662,41 @@ class SelfPlayPopulation:
     # -- the run ----------------------------------------------------------------------------
     def train(self) -> None:
         """Step every member's game until each has finished its episodes."""
-        self.env.restart(torch.arange(self.M, device=self.device),
-                         torch.rand((3, self.M), generator=self.gen["env"], dtype=torch.float64, device=self.device))
-        self.obs = self.env.observe()
+        if self.obs is None:  # a resumed population goes on with its games in progress
+            self.env.restart(torch.arange(self.M, device=self.device),
+                             torch.rand((3, self.M), generator=self.gen["env"], dtype=torch.float64, device=self.device))
+            self.obs = self.env.observe()
         total = sum(c.budget.train_episodes for c in self.cfgs)
         name = "selfplay" if self.M == 1 else f"selfplay population of {self.M}"
-        bar = progress_bar(total, 0, name, self.progress_bar)
+        bar = progress_bar(total, sum(p.episodes for p in self.progress), name, self.progress_bar)
+        every = self.cfgs[0].budget.checkpoint_every
         start = time.perf_counter()
         with lean_arithmetic():
             try:
                 while any(self.active):
                     ended = self._step()
                     changed = False
+                    lead_before = max(p.episodes for p in self.progress)
                     for m, outcome in ended:
                         if self.active[m]:
                             bar.update(1)
                             changed |= self._finish_episode(m, outcome)
                     if changed:
                         self._masks()
+                        lead = max(p.episodes for p in self.progress)
+                        if crossed(lead_before, lead, every) or not any(self.active):
+                            self.wall_seconds += time.perf_counter() - start
+                            start = time.perf_counter()
+                            self._save_state()
                         if self.M == 1:
                             bar.set_postfix(escape=f"{self.progress[0].recent_escape_rate:.2f}",
                                             dog=self.roles["dog"][0], sheep=self.roles["sheep"][0], refresh=False)
             finally:
                 bar.close()
-        self.wall_seconds = time.perf_counter() - start
+        self.wall_seconds += time.perf_counter() - start
 
     def run(self) -> list[dict]:
-        """Train, then grade every member (:func:`grade_selfplay`)."""
+        """Train (what is left), then grade every member (:func:`grade_selfplay`), and drop the state."""
         self.train()
         results = []
         for m in range(self.M):
@@ -623,6 +710,8 @@ class SelfPlayPopulation:
                 self.run_dirs[m], self.cfgs[m], self.plain[m], self.params[m], greedy, p, stats,
                 self.reference_grades[m], self.selections[m],
                 trainer="population", population={"members": self.M, "wall_seconds": self.wall_seconds}))
+        if os.path.isfile(self.state_path):
+            os.unlink(self.state_path)  # every member's checkpoints and results are written
         return results
 
 

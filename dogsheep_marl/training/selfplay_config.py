@@ -14,7 +14,7 @@ the same way, plus:
 
 ``env.dog`` names the *reference* dog the learned one is graded beside (the
 scripted dog of eq. 11 by default). Self-play runs in one process
-(``collector.kind=single``, any ``env.backend``) and does not resume.
+(``collector.kind=single``, any ``env.backend``); on the population trainer it resumes (``resume=true``).
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from omegaconf import DictConfig, OmegaConf
 from ..errors import ConfigError
 from ..params import GameParams
 from .config import (
+    trainer_of,
     _check_choice, _check_int, _check_real, _fail, check_learner_config, plain_config,
     resolve_config,
 )
@@ -87,8 +88,9 @@ def resolve_selfplay_config(cfg) -> tuple[DictConfig, GameParams]:
         _fail("budget.select_best", True, "is for a sheep trained against a fixed dog; self-play chooses its sheep by "
               "selfplay.sheep_selection (last or least_exploitable)")
     training, params = resolve_config(plain)
-    if training.resume:
-        _fail("resume", True, "self-play runs do not resume; use overwrite=true or another run_dir")
+    if training.resume and trainer_of(training) == "collector":
+        _fail("resume", True, "self-play on the collector trainer does not resume (the population trainer's does, "
+              "trainer=population); use overwrite=true or another run_dir")
     if training.collector.kind != "single":
         _fail("collector.kind", training.collector.kind,
               "self-play needs 'single' (it swaps opponents in-process); use env.backend=batched for parallel games")
