@@ -322,7 +322,7 @@ def hydra_config(primary: str, *overrides):
     ("loop", [], ("population", "BatchedDogSheepEnv")),        # the default trainer
     ("loop", ["trainer=collector"], ("loop", "make_env")),
     ("selfplay", [], ("selfplay", "BatchedDogSheepEnv")),  # self-play's default trainer
-    ("selfplay", ["trainer=collector"], ("selfplay", "make_env")),
+    ("selfplay", ["trainer=collector"], ("selfplay_collector", "make_env")),
 ])
 def test_main_gives_one_line_for_a_bad_config_and_a_traceback_for_a_bug(module, extra, buggy, tmp_path, monkeypatch):
     import importlib

@@ -14,7 +14,9 @@ Its drivers:
   (what ``train/dqn.py`` and ``train/ddpg.py`` run, ``trainer=population``);
 * :mod:`.loop` over :mod:`.collector`: TorchRL's ``Collector`` over the PettingZoo env
   (``trainer=collector``);
-* :mod:`.selfplay`: a learning dog against a learning sheep, on either driver.
+* :mod:`.selfplay`: a learning dog against a learning sheep, on either driver
+  (:mod:`.selfplay_collector`; the roles and seeds :mod:`.selfplay_roles`, the grading
+  :mod:`.selfplay_grading`).
 
 Around them: :mod:`.config` (the run's config, checked before anything is built),
 :mod:`.envs` (the TorchRL env), :mod:`.models` (the paper's 3-layer MLPs as plain

@@ -19,6 +19,8 @@ scripted dog of eq. 11 by default). Self-play runs in one process
 
 from __future__ import annotations
 
+import os
+
 from collections.abc import Mapping
 
 from omegaconf import DictConfig, OmegaConf
@@ -26,9 +28,7 @@ from omegaconf import DictConfig, OmegaConf
 from ..errors import ConfigError
 from ..params import GameParams
 from .config import (
-    trainer_of,
-    _check_choice, _check_int, _check_real, _fail, check_learner_config, plain_config,
-    resolve_config,
+    _check_choice, _check_int, _check_real, _fail, check_learner_config, plain_config, resolve_config, trainer_of,
 )
 from .models import OBSERVATION_FEATURES
 from .schema import DOG_MODEL_SCHEMAS, SelfPlaySchema, check_schema, keys
@@ -106,3 +106,27 @@ def resolve_selfplay_config(cfg) -> tuple[DictConfig, GameParams]:
     resolved = OmegaConf.create({**OmegaConf.to_container(training), "dog_model": dog_model, "selfplay": selfplay})
     OmegaConf.set_readonly(resolved, True)
     return resolved, params
+
+
+def selfplay_compatible(cfgs) -> None:
+    """Refuse self-play members that cannot share a population, naming the key that differs."""
+    first = cfgs[0]
+    for cfg in cfgs:
+        for side in SIDES:
+            if cfg.selfplay[f"{side}_init"] is not None:
+                raise ConfigError(f"invalid config selfplay.{side}_init={cfg.selfplay[f'{side}_init']!r}: starting "
+                                  "from a checkpoint is the collector trainer's (add trainer=collector)")
+    for cfg in cfgs:
+        for section in ("model", "dog_model", "selfplay"):
+            for key in sorted(set(first[section]) | set(cfg[section])):
+                if key != "name" and first[section].get(key) != cfg[section].get(key):
+                    raise ConfigError(f"invalid population: {section}.{key} differs between members "
+                                      f"({first[section].get(key)!r}, {cfg[section].get(key)!r}); a population "
+                                      "shares its learners and schedule")
+        for key in ("sheep_action", "dog_action", "n_deflections", "sheep_spawn"):
+            if first.env[key] != cfg.env[key]:
+                raise ConfigError(f"invalid population: env.{key} differs between members "
+                                  f"({first.env[key]!r}, {cfg.env[key]!r}); a population shares its action sets")
+    dirs = [os.path.abspath(c.run_dir) for c in cfgs]
+    if len(set(dirs)) != len(dirs):
+        raise ConfigError("invalid population: two members share a run_dir")

@@ -1,0 +1,112 @@
+"""Who plays in self-play: the seats' roles, the seeds of the two sides, and which sheep a run ends with.
+
+Both self-play trainers (:mod:`.selfplay`, :mod:`.selfplay_collector`) follow these rules:
+:func:`draw_roles` decides what acts in each seat, :func:`side_seed` seeds each side's
+networks, and :class:`SheepSelection` (``selfplay.sheep_selection``) names the sheep a run
+ends with.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from tensordict.nn import TensorDictModuleBase
+
+from .. import grading
+from .run_base import derive_seed, validation_seed
+from .selfplay_config import SIDES
+
+ROLES = ("learn", "frozen", "past")
+
+
+def other(side: str) -> str:
+    return "sheep" if side == "dog" else "dog"
+
+
+def draw_roles(sp, episodes: int, has_past: dict, rng: np.random.Generator) -> dict:
+    """What acts in each seat for the next episode (module docstring), both
+    trainers' rule: under ``alternating`` the phase's learner learns and the other
+    side is frozen, under ``simultaneous`` both learn; then, with probability
+    ``sp.pool_probability``, one learning side whose opponent has a past snapshot
+    (``has_past[opponent]``) meets one: that opponent's seat is ``"past"``.
+    Returns ``{side: "learn" | "frozen" | "past"}``."""
+    if sp.schedule == "alternating":
+        learner = sp.first if (episodes // sp.phase_episodes) % 2 == 0 else other(sp.first)
+        roles = {learner: "learn", other(learner): "frozen"}
+    else:
+        roles = {side: "learn" for side in SIDES}
+    could = [side for side in SIDES if roles[side] == "learn" and has_past[other(side)]]
+    if could and rng.random() < sp.pool_probability:
+        side = could[int(rng.integers(len(could)))]
+        roles[other(side)] = "past"
+    return roles
+
+
+class Seat(TensorDictModuleBase):
+    """One side's place in the collector's policy: whatever acts for its group now."""
+
+    def __init__(self, side: str, actor):
+        super().__init__()
+        self.in_keys = [(side, "observation")]
+        self.out_keys = [(side, "action")]
+        self.actor = actor
+
+    def forward(self, tensordict):
+        return self.actor(tensordict)
+
+
+class SheepSelection:
+    """Which of its sheep a self-play run ends with (``selfplay.sheep_selection``).
+
+    * ``last``: the final policy.
+    * ``least_exploitable``: at every periodic grading the greedy sheep also
+      plays ``periodic_eval_episodes`` validation starts
+      (:func:`.run_base.validation_seed`, never the final grade's) against the
+      strongest dog the rules give for it (:func:`dogsheep_marl.grading.worst_case`:
+      the stronger of the dog's DP best response to this sheep and the game's
+      min-max dog); the run ends with the sheep that kept the most, its least
+      exploitable iterate. No sheep can keep more than the game's value, and
+      one that keeps the value plays the game's equilibrium. The choice sees
+      only the sheep and the rules: the learned dog, the pools and the final
+      grade's starts play no part. (Where eq. 11 is the min-max dog, at every
+      η ≤ 4 to the grid's resolution, ``docs/game_value.md``, a sheep's worst
+      case is then never above its play against eq. 11: the game makes the
+      least exploitable sheep one that plays the scripted dog well.)
+    """
+
+    def __init__(self, rule: str, n_episodes: int, eval_seed: int):
+        self.rule, self.n_episodes, self.seed = rule, n_episodes, validation_seed(eval_seed)
+        self.best = None  # {"episodes", "worst_case", "policy"}
+
+    @property
+    def on(self) -> bool:
+        return self.rule == "least_exploitable"
+
+    def worst_case(self, sheep, params) -> float | None:
+        """The sheep's worst case (:func:`grading.worst_case`) on the validation starts (``None`` for ``last``)."""
+        return grading.worst_case(sheep, params, self.n_episodes, self.seed)["escape_rate"] if self.on else None
+
+    def offer(self, row: dict, policy_state: dict) -> None:
+        """A periodic grading's row and the graded sheep's policy state: kept if it is the best so far."""
+        worst = row.get("sheep_worst_case")
+        if worst is not None and (self.best is None or worst > self.best["worst_case"]):
+            self.best = {"episodes": row["episodes"], "worst_case": worst,
+                         "policy": {"architecture": policy_state["architecture"],
+                                    "state_dict": {k: v.detach().clone() for k, v in policy_state["state_dict"].items()}}}
+
+    def final(self, last_policy_state: dict) -> dict:
+        """The policy state the run ends with."""
+        return self.best["policy"] if self.best is not None else last_policy_state
+
+    def selected(self) -> dict | None:
+        """``{"episodes", "validation_worst_case", "validation_episodes"}`` of the chosen sheep, or ``None``."""
+        if self.best is None:
+            return None
+        return {"episodes": self.best["episodes"], "validation_worst_case": self.best["worst_case"],
+                "validation_episodes": self.n_episodes}
+
+
+def side_seed(seed: int, side: str) -> int:
+    """The seed of a side's initial networks in a self-play run of ``seed``: the run's seed
+    for the sheep (as its scripted-dog run of that seed), a derived one for the dog.
+    Both self-play trainers seed this way."""
+    return seed if side == "sheep" else derive_seed(seed, "dog")
