@@ -4,7 +4,10 @@
 #   python train/dqn.py model=dqn_a seed=1   # DQN-A: fixed pi/4 turns, no attenuation
 #   python train/dqn.py env.speed_ratio=3 model.lr=3e-4 budget=smoke
 # A killed run continues with the same command plus resume=true.
+# Every key's default and type: dogsheep_marl/training/schema.py (the ConfigStore's schema/*);
+# this file and those of configs/*/ state what differs.
 defaults:
+  - /schema/run@_here_: default  # seed, eval_seed, num_threads, run_dir, resume, overwrite, trainer
   - env: default
   - model: dqn
   - collector: single
@@ -12,14 +15,6 @@ defaults:
   - logger: csv
   - override hydra/job_logging: stdout  # log to the terminal, not to a file in run_dir
   - _self_
-
-trainer: population  # population: the stacked trainer (one member); collector: TorchRL's Collector (env.backend, collector.*)
-seed: 0           # torch, NumPy, Python and (derived) env seeds
-eval_seed: 0      # the canonical evaluation's start states (dogsheep evaluate --seed)
-num_threads: 1    # torch.set_num_threads
-run_dir: runs/${model.name}/eta${env.speed_ratio}/seed${seed}
-resume: false     # continue the checkpoint in run_dir (same config required)
-overwrite: false  # replace the checkpoint and results in run_dir
 
 hydra:
   run:

@@ -1,10 +1,12 @@
 """Config validation (dogsheep_marl.training.config and .schema): the schemas'
-key and type checks, and their one-line errors that name the key."""
+defaults (the one place: the files under configs/ build on them), their key and
+type checks, and their one-line errors that name the key."""
 
 from __future__ import annotations
 
 import copy
 import re
+import shutil
 from pathlib import Path
 
 import pytest
@@ -13,7 +15,10 @@ from omegaconf import OmegaConf
 
 from dogsheep_marl.errors import ConfigError
 from dogsheep_marl.params import PARAM_NAMES
-from dogsheep_marl.training.config import ENV_KEYS, plain_config, resolve_config
+from dogsheep_marl.training.config import ABSENT_MEANS, ENV_KEYS, config_differences, plain_config, resolve_config
+from dogsheep_marl.training.schema import (
+    DDPGDogModelSchema, DDPGModelSchema, DQNDogModelSchema, DQNModelSchema, RunSchema, defaults,
+)
 from dogsheep_marl.training.selfplay_config import resolve_selfplay_config
 
 CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
@@ -53,7 +58,8 @@ def test_the_resolved_config_keeps_the_given_keys_and_values(dqn):
     cfg, _ = resolve_config(changed(dqn, "model.lr", 1))  # an int where a float is expected
     assert cfg.model.lr == 1 and type(cfg.model.lr) is int
     without = {k: v for k, v in dqn.items() if k != "trainer"}
-    assert "trainer" not in resolve_config(without)[0] and "init" not in resolve_config({**dqn, "init": None})[0]
+    assert resolve_config(without)[0].trainer == "population" == RunSchema.trainer  # the one default
+    assert "init" not in resolve_config({**dqn, "init": None})[0] and "init" not in resolve_config(without)[0]
     assert resolve_config({**dqn, "init": "x.pt"})[0].init == "x.pt"
 
 
@@ -115,6 +121,8 @@ def test_missing_keys_and_the_algorithm_are_named(dqn):
         resolve_config(changed(dqn, "model.tau", delete=True))
     with pytest.raises(ConfigError, match=r"missing config key\(s\) \['logger'\]"):
         resolve_config(changed(dqn, "logger", delete=True))
+    with pytest.raises(ConfigError, match=r"missing config key\(s\) \['env\.radius', 'model\.lr'\]"):
+        resolve_config(changed(changed(dqn, "model.lr", delete=True), "env.radius", delete=True))
     with pytest.raises(ConfigError, match=r"missing config key\(s\) \['model\.algorithm'\]"):
         resolve_config(changed(dqn, "model.algorithm", delete=True))
     with pytest.raises(ConfigError, match=r"model\.algorithm='ppo': must be one of \['dqn', 'ddpg'\]"):
@@ -135,6 +143,9 @@ def test_the_self_play_sections_are_checked_by_their_schemas():
             resolve_selfplay_config(changed(sp, key, value))
     with pytest.raises(ConfigError, match=r"missing config key\(s\) \['dog_model\.observation'\]"):
         resolve_selfplay_config(changed(sp, "dog_model.observation", delete=True))
+    without = changed(changed(sp, "dog_model.n_step", delete=True), "selfplay.sheep_selection", delete=True)
+    cfg = resolve_selfplay_config(without)[0]  # optional keys: their defaults
+    assert cfg.dog_model.n_step == 1 and cfg.selfplay.sheep_selection == "last"
 
 
 def test_select_best_is_the_paper_budgets_default_and_checked():
@@ -146,7 +157,68 @@ def test_select_best_is_the_paper_budgets_default_and_checked():
     with pytest.raises(ConfigError, match=r"invalid config budget\.select_best='yes': must be true or false"):
         resolve_config(changed(ddpg, "budget.select_best", "yes"))
     assert composed("dqn")["budget"]["select_best"] is True  # the paper budget's, for every learner
-    assert "select_best" not in composed("dqn", ["budget=smoke"])["budget"]  # optional: absent is the last policy
+    assert composed("dqn", ["budget=smoke"])["budget"]["select_best"] is False  # the schema's: the last policy
     sp = composed("selfplay")
     with pytest.raises(ConfigError, match=r"budget\.select_best=True: is for a sheep trained against a fixed dog"):
         resolve_selfplay_config(changed(sp, "budget.select_best", True))
+
+
+# -- the schemas hold every default once -----------------------------------------------------------
+@pytest.mark.parametrize(("primary", "group", "name", "schema"), [
+    ("dqn", "model", "dqn", DQNModelSchema), ("ddpg", "model", "ddpg", DDPGModelSchema),
+    ("selfplay", "dog_model", "dqn", DQNDogModelSchema), ("selfplay", "dog_model", "ddpg", DDPGDogModelSchema)])
+def test_a_learner_file_takes_its_values_from_the_schema(tmp_path, primary, group, name, schema):
+    """A variant of the base file that states only its name has every other value the schema's."""
+    configs = tmp_path / "configs"
+    shutil.copytree(CONFIGS, configs)
+    (configs / group / "mine.yaml").write_text(f"# @package _global_\ndefaults:\n  - {name}\n  - _self_\n"
+                                               f"{group}:\n  name: mine\n")
+    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
+        mine = plain_config(compose(config_name=primary, overrides=[f"{group}=mine"]))[group]
+    base = composed(primary, [f"{group}={name}"])[group]
+    assert mine == {**base, "name": "mine"}
+    stated = {k for k in OmegaConf.load(Path(CONFIGS) / group / f"{name}.yaml").get(group, {})}
+    assert {k: v for k, v in base.items() if k not in stated} == \
+        {k: v for k, v in defaults(schema).items() if k not in stated}
+
+
+def test_the_base_files_state_no_default_again():
+    """No file under configs/ restates a value the schema it builds on gives (the defaults' one place)."""
+    sections = {"model": {"dqn": DQNModelSchema, "ddpg": DDPGModelSchema},
+                "dog_model": {"dqn": DQNDogModelSchema, "ddpg": DDPGDogModelSchema}}
+    for group, schemas in sections.items():
+        for name, schema in schemas.items():
+            stated = OmegaConf.to_container(OmegaConf.load(Path(CONFIGS) / group / f"{name}.yaml")).get(group, {})
+            assert not {k for k, v in stated.items() if defaults(schema)[k] == v}, (group, name)
+    for primary in ("dqn", "ddpg", "selfplay"):
+        text = (Path(CONFIGS) / f"{primary}.yaml").read_text()
+        assert not re.search(r"^(trainer|seed|eval_seed|num_threads|resume|overwrite):", text, re.M), primary
+
+
+def test_a_plain_config_lacking_a_later_key_gets_its_default(dqn):
+    """Keys added to the schemas after configs were saved (TD3's, n_step, select_best, ...):
+    a plain config without them resolves to the default, and config_differences reads a
+    saved config without them as made with the default."""
+    ddpg = composed("ddpg")
+    old = changed(changed(ddpg, "model.twin_critics", delete=True), "budget.select_best", delete=True)
+    cfg, _ = resolve_config(changed(old, "model.policy_delay", delete=True))
+    assert cfg.model.twin_critics is False and cfg.model.policy_delay == 1 and cfg.budget.select_best is False
+    assert {k for k, *_ in config_differences(old, ddpg)} == {"budget.select_best"}  # paper's: true, not the default
+    assert not config_differences(changed(old, "budget.select_best", True), ddpg)
+    assert config_differences(changed(ddpg, "model.twin_critics", True), old)  # true is not what its absence meant
+    assert ABSENT_MEANS["model.preactivation_threshold"] == 0.0 and ABSENT_MEANS["selfplay.sheep_selection"] == "last"
+    assert "trainer" not in ABSENT_MEANS and "model.lr" not in ABSENT_MEANS
+
+
+@pytest.mark.parametrize(("key", "value", "allowed"), [
+    ("model.gamma", 1.5, "must be a number in (0.0, 1.0]"),
+    ("model.n_step", 0, "must be an integer >= 1"),
+    ("budget.select_max_truncation", 2.0, "must be a number in [0.0, 1.0]"),
+    ("trainer", "sb3", "must be one of ['population', 'collector']"),
+    ("trainer", None, "must be a string"),
+])
+def test_a_bad_value_names_its_key_and_what_is_allowed(dqn, key, value, allowed):
+    with pytest.raises(ConfigError, match="^" + re.escape(f"invalid config {key}={value!r}: {allowed}") + "$"):
+        resolve_config(changed(dqn, key, value))
+    with pytest.raises(ConfigError, match="^" + re.escape(f"invalid config {key}={value!r}: {allowed}") + "$"):
+        resolve_config(changed(changed(dqn, "model.n_step", delete=True), key, value))  # a key left to its default

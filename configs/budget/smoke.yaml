@@ -1,8 +1,10 @@
 # A quick check that everything runs (not a result).
+defaults:
+  - /schema/budget@_here_: default
+  - _self_
 train_episodes: 100
 eval_episodes: 200
 eval_every: 50
 periodic_eval_episodes: 200
 checkpoint_every: 50
-log_every: 10
-resolution_error: false      # the final grade also solves the oracle at the fine resolution to give the DP's error
+resolution_error: false      # no fine-resolution solve of the DP's error

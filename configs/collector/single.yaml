@@ -1,3 +1,4 @@
-# torchrl.collectors.Collector in this process (resumes exactly).
-kind: single
-frames_per_batch: 10
+# torchrl.collectors.Collector in this process (resumes exactly): the schema's (CollectorSchema).
+defaults:
+  - /schema/collector@_here_: single
+  - _self_

@@ -1,3 +1,4 @@
-# Scalars as CSV under <run_dir>/logs/scalars (torchrl.record.loggers.CSVLogger).
-backend: csv
-progress_bar: true
+# Scalars as CSV under <run_dir>/logs/scalars (torchrl.record.loggers.CSVLogger): the schema's (LoggerSchema).
+defaults:
+  - /schema/logger@_here_: default
+  - _self_

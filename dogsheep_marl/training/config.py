@@ -7,15 +7,18 @@ A bad value raises :class:`~dogsheep_marl.errors.ConfigError` (a
 :class:`ValueError`) naming the key (``model.lr``,
 ``env.speed_ratio``, ...), the value and what is allowed.
 
-Checking has two steps. The schemas (:mod:`.schema`: ``RunSchema``, with
-``DQNModelSchema`` or ``DDPGModelSchema`` chosen by ``model.algorithm``), through
-OmegaConf, refuse unknown and missing keys and wrong types (an int is accepted
-for a float; a bool is not an int; ``null`` only where allowed). The checks
-written here then check values: ranges (``model.lr > 0``, counts >= 1, finite
+Every key's default and type is its schema's (:mod:`.schema`: ``RunSchema``, with
+``DQNModelSchema`` or ``DDPGModelSchema`` chosen by ``model.algorithm``); the files
+under ``configs/`` build on them through Hydra's ConfigStore. Checking has two steps.
+The schemas, through OmegaConf, refuse unknown and missing keys and wrong types (an int
+is accepted for a float; a bool is not an int; ``null`` only where allowed); an optional
+key the config lacks (``trainer``, ``init`` and those added since configs were first
+saved, ``model.n_step``, TD3's, ``budget.select_best``, ...) gets its default. The checks
+written here, the only range checks, then check values: ranges (``model.lr > 0``, counts >= 1, finite
 numbers), choices (``activation``, ``env.backend``, ``trainer``, ...),
 consistency (:data:`PAPER_MODELS`, the algorithm's action sets, ``buffer_size >=
 batch_size``, ``frames_per_batch``, ``resume`` with ``overwrite``) and the game's
-(:class:`GameParams`). The schemas only check: the config keeps its own keys.
+(:class:`GameParams`). The config keeps its own keys and values.
 
 Sections:
 
@@ -29,8 +32,8 @@ Sections:
 * ``budget``: training and evaluation sizes, counted in episodes (the paper's unit).
 * ``logger``: ``backend`` (``csv``, ``tensorboard`` or ``none``), ``progress_bar``.
 * top level: ``seed``, ``eval_seed``, ``num_threads``, ``run_dir``, ``resume``,
-  ``overwrite``, optionally ``trainer`` (``population`` or ``collector``, the
-  default when absent; see :data:`TRAINERS`) and optionally ``init``: a checkpoint whose networks the
+  ``overwrite``, ``trainer`` (``population``, the default, or ``collector``; see
+  :data:`TRAINERS`) and optionally ``init``: a checkpoint whose networks the
   sheep's learner starts from (see
   :func:`~dogsheep_marl.training.checkpoint.start_from_checkpoint`; on the
   command line ``+init=PATH``). ``init: null`` is the same as no ``init``.
@@ -52,12 +55,19 @@ from .schema import (
     MODEL_SCHEMAS,
     BudgetSchema,
     CollectorSchema,
+    DDPGDogModelSchema,
+    DDPGModelSchema,
+    DQNDogModelSchema,
+    DQNModelSchema,
     EnvSchema,
     LoggerSchema,
     ModelSchema,
     RunSchema,
+    SelfPlaySchema,
+    absent_means,
     check_schema,
     keys,
+    with_defaults,
 )
 
 # The paper's five models (§5–6, Table 1): the algorithm and the environment
@@ -78,14 +88,13 @@ LOGGERS = ("csv", "tensorboard", "none")
 # Two drivers of the same learner (training/learner.py): population, the batched env
 # stepped by the project's loop (training/population.py, a run is a one-member
 # population); collector, TorchRL's Collector over the PettingZoo or batched backend
-# (training/loop.py, training/collector.py). Absent means DEFAULT_TRAINER, here only.
+# (training/loop.py, training/collector.py). The default is RunSchema's.
 TRAINERS = ("population", "collector")
-DEFAULT_TRAINER = "population"
 
 
 def trainer_of(cfg) -> str:
-    """The trainer a run config names (``trainer``), or :data:`DEFAULT_TRAINER` where it names none."""
-    return cfg.get("trainer") or DEFAULT_TRAINER
+    """The trainer a resolved run config names."""
+    return cfg["trainer"]
 
 # Each section's keys, as its schema (:mod:`.schema`) declares them.
 ENV_KEYS = keys(EnvSchema)  # backend, num_envs, dog and every GameParams field (tests/test_config.py)
@@ -93,10 +102,15 @@ COMMON_KEYS = keys(ModelSchema)
 ALGORITHM_KEYS = {a: tuple(k for k in keys(s) if k not in COMMON_KEYS) for a, s in MODEL_SCHEMAS.items()}
 SECTION_KEYS = {"env": ENV_KEYS, "collector": keys(CollectorSchema), "budget": keys(BudgetSchema),
                 "logger": keys(LoggerSchema)}
-TOP_KEYS = tuple(k for k in keys(RunSchema) if k not in ("trainer", "init"))
+TOP_KEYS = tuple(k for k in keys(RunSchema) if k != "init")
 # Keys that may change between a run and its resumption: how it is watched and
 # how it was started and where it lives, not what it computes.
 RESUMABLE_CHANGES = ("resume", "overwrite", "run_dir", "logger.progress_bar")
+# What a saved config lacking a key added to the schemas since (schema.later) means: its
+# default, for the sheep's model (either algorithm's keys), self-play's dog and schedule.
+ABSENT_MEANS = {**absent_means(RunSchema(model=DQNModelSchema())), **absent_means(RunSchema(model=DDPGModelSchema())),
+                **absent_means(DQNDogModelSchema(), "dog_model."), **absent_means(DDPGDogModelSchema(), "dog_model."),
+                **absent_means(SelfPlaySchema(), "selfplay.")}
 
 
 def _fail(key: str, value, allowed: str):
@@ -182,8 +196,7 @@ def _check_learner_values(model, where: str) -> None:
     if model["max_grad_norm"] is not None:
         _check_real(model, m, "max_grad_norm", 0.0, low_open=True)
     _check_real(model, m, "reward_scale", 0.0, low_open=True)
-    if "n_step" in model:  # optional (configs written before it are without it)
-        _check_int(model, m, "n_step", 1)
+    _check_int(model, m, "n_step", 1)
     if model["algorithm"] == "dqn":
         _check_real(model, m, "lr", 0.0, low_open=True)
         _check_choice(model, m, "loss", ("l2", "smooth_l1", "l1"))
@@ -196,16 +209,11 @@ def _check_learner_values(model, where: str) -> None:
         _check_hidden(model, m, "actor_hidden")
         _check_real(model, m, "sigma_init", 0.0)
         _check_real(model, m, "sigma_end", 0.0, model["sigma_init"])
-        if "preactivation_penalty" in model:  # optional (configs written before it are without it)
-            _check_real(model, m, "preactivation_penalty", 0.0)
-        if "preactivation_threshold" in model:
-            _check_real(model, m, "preactivation_threshold", 0.0)
-        if "target_noise" in model:  # TD3's, optional as the penalty
-            _check_real(model, m, "target_noise", 0.0)
-        if "target_noise_clip" in model:
-            _check_real(model, m, "target_noise_clip", 0.0)
-        if "policy_delay" in model:
-            _check_int(model, m, "policy_delay", 1)
+        _check_real(model, m, "preactivation_penalty", 0.0)
+        _check_real(model, m, "preactivation_threshold", 0.0)
+        _check_real(model, m, "target_noise", 0.0)
+        _check_real(model, m, "target_noise_clip", 0.0)
+        _check_int(model, m, "policy_delay", 1)
         _check_int(model, m, "noise_annealing_episodes", 1)
 
 
@@ -220,17 +228,20 @@ def check_collector_learner(model, env, where: str) -> None:
     """What the collector driver cannot do: n-step returns over several games at once
     (``env.num_envs > 1``: its frames of different games interleave, and a learner's
     n-step window follows one game)."""
-    if model.get("n_step", 1) != 1 and env["num_envs"] != 1:
+    if model["n_step"] != 1 and env["num_envs"] != 1:
         _fail(f"{where}.n_step", model["n_step"], "needs env.num_envs=1 with trainer=collector (one game's "
               f"steps in order; env.num_envs={env['num_envs']})")
 
 
-def check_learner_config(model, where: str = "model", schemas=MODEL_SCHEMAS) -> None:
-    """Check a learner's section (``where``: its key, e.g. ``model``): its
-    algorithm, its keys and types against ``schemas[algorithm]`` (e.g.
-    :data:`~.schema.MODEL_SCHEMAS`) and its hyper-parameters' values."""
-    check_schema(model, schemas[learner_algorithm(model, where)], where)
+def resolve_learner(model, where: str = "model", schemas=MODEL_SCHEMAS) -> dict:
+    """A learner's section (``where``: its key, e.g. ``model``) checked (its algorithm,
+    its keys and types against ``schemas[algorithm]``, e.g. :data:`~.schema.MODEL_SCHEMAS`,
+    and its hyper-parameters' values), with the default of every optional key it lacks."""
+    schema = schemas[learner_algorithm(model, where)]
+    check_schema(model, schema, where)
+    model = with_defaults(model, schema)
     _check_learner_values(model, where)
+    return model
 
 
 def _check_model(model, params: GameParams):
@@ -261,9 +272,8 @@ def _check_sections(cfg):
         _check_int(budget, "budget.", key, 1)
     for key in ("eval_every", "checkpoint_every"):  # 0 turns them off
         _check_int(budget, "budget.", key, 0)
-    if "select_max_truncation" in budget:
-        _check_real(budget, "budget.", "select_max_truncation", 0.0, 1.0)
-    if budget.get("select_best") and budget["eval_every"] == 0:
+    _check_real(budget, "budget.", "select_max_truncation", 0.0, 1.0)
+    if budget["select_best"] and budget["eval_every"] == 0:
         _fail("budget.select_best", True, "needs periodic evaluations to select from (budget.eval_every >= 1)")
     log = cfg["logger"]
     _check_choice(log, "logger.", "backend", LOGGERS)
@@ -284,15 +294,28 @@ def plain_config(cfg) -> dict:
     return plain
 
 
+def learner_config(name: str, group: str = "model") -> dict:
+    """The learner section that ``configs/<group>/<name>.yaml`` (``group``: ``model`` or
+    ``dog_model``) composes to through Hydra: its schema's defaults and what the file
+    states (a group file alone holds only what differs)."""
+    from hydra import compose, initialize_config_dir
+
+    from ..resources import config_dir
+
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        return plain_config(compose(config_name="selfplay", overrides=[f"{group}={name}"]))[group]
+
+
 def resolve_config(cfg) -> tuple[DictConfig, GameParams]:
-    """Resolve and check a run's config; returns it read-only with its game parameters."""
+    """Resolve and check a run's config (an optional key it lacks gets its schema's
+    default); returns it read-only with its game parameters."""
     plain = plain_config(cfg)
     schema = RunSchema()
     if isinstance(plain.get("model"), Mapping):  # the model's keys are its algorithm's
         schema.model = MODEL_SCHEMAS[learner_algorithm(plain["model"])]()
     check_schema(plain, schema)
-    init = plain.pop("init", None)
-    trainer = plain.pop("trainer", None)
+    plain = with_defaults(plain, schema)
+    init = plain.pop("init")
     for key in ("seed", "eval_seed"):
         _check_int(plain, "", key, 0)
     _check_int(plain, "", "num_threads", 1)
@@ -303,15 +326,12 @@ def resolve_config(cfg) -> tuple[DictConfig, GameParams]:
     params = _check_env(plain["env"])
     _check_model(plain["model"], params)
     _check_sections(plain)
-    if init is not None:
+    if init is not None:  # null is no init: the resolved config has none
         if not init:
             _fail("init", init, "must be a checkpoint's path (or null)")
         plain["init"] = init
-    if trainer is not None:
-        if trainer not in TRAINERS:
-            _fail("trainer", trainer, f"must be one of {list(TRAINERS)}")
-        plain["trainer"] = trainer
-    if (trainer or DEFAULT_TRAINER) == "collector":
+    _check_choice(plain, "", "trainer", TRAINERS)
+    if plain["trainer"] == "collector":
         check_collector_learner(plain["model"], plain["env"], "model")
     resolved = OmegaConf.create(plain)
     OmegaConf.set_readonly(resolved, True)
@@ -320,7 +340,9 @@ def resolve_config(cfg) -> tuple[DictConfig, GameParams]:
 
 def config_differences(saved: Mapping, current: Mapping) -> list[tuple[str, object, object]]:
     """``(dotted key, saved value, current value)`` for every key whose value
-    differs between two resolved configs, ignoring :data:`RESUMABLE_CHANGES`."""
+    differs between two resolved configs, ignoring :data:`RESUMABLE_CHANGES`. A key
+    added to the schemas after configs were first saved (:data:`ABSENT_MEANS`) and
+    absent from one of them stands for its default: the config was made without it."""
 
     def flat(m, prefix=""):
         out = {}
@@ -334,4 +356,8 @@ def config_differences(saved: Mapping, current: Mapping) -> list[tuple[str, obje
     a, b = flat(saved), flat(current)
     keys = sorted((set(a) | set(b)) - set(RESUMABLE_CHANGES))
     absent = "<absent>"
-    return [(k, a.get(k, absent), b.get(k, absent)) for k in keys if a.get(k, absent) != b.get(k, absent)]
+
+    def value(m, k):
+        return m[k] if k in m else ABSENT_MEANS.get(k, absent)
+
+    return [(k, a.get(k, absent), b.get(k, absent)) for k in keys if value(a, k) != value(b, k)]

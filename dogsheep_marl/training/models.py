@@ -60,8 +60,9 @@ def reading(features, build, n_obs: int, *args) -> nn.Module:
 
 
 def features_of(model_cfg):
-    """The observation columns a model config's policy network reads (``None``: all)."""
-    return OBSERVATION_FEATURES[model_cfg.get("observation", "full")]
+    """The observation columns a model config's policy network reads (``None``: all): a
+    self-play dog's ``observation``; a sheep's model has none (it reads all)."""
+    return OBSERVATION_FEATURES[model_cfg["observation"]] if "observation" in model_cfg else None
 
 
 def dueling_q(x: torch.Tensor) -> torch.Tensor:
@@ -140,7 +141,7 @@ def architecture(model_cfg, n_obs: int, n_actions: int) -> dict:
     features = features_of(model_cfg)
     if features is not None:
         arch["features"] = list(features)
-    if algorithm == "dqn" and model_cfg.get("dueling", False):
+    if algorithm == "dqn" and model_cfg["dueling"]:
         arch["dueling"] = True
     return arch
 

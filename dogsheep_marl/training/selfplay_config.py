@@ -28,10 +28,10 @@ from omegaconf import DictConfig, OmegaConf
 from ..errors import ConfigError
 from ..params import GameParams
 from .config import (
-    _check_choice, _check_int, _check_real, _fail, check_learner_config, plain_config, resolve_config, trainer_of,
+    _check_choice, _check_int, _check_real, _fail, plain_config, resolve_config, resolve_learner, trainer_of,
 )
 from .models import OBSERVATION_FEATURES
-from .schema import DOG_MODEL_SCHEMAS, SelfPlaySchema, check_schema, keys
+from .schema import DOG_MODEL_SCHEMAS, SelfPlaySchema, check_schema, keys, with_defaults
 
 SIDES = ("dog", "sheep")
 SCHEDULES = ("simultaneous", "alternating")
@@ -48,9 +48,9 @@ def _check_init(section: Mapping, key: str):
         _fail(f"selfplay.{key}", section[key], "must be a checkpoint's path or null")
 
 
-def _check_selfplay(section: Mapping):
+def _resolve_selfplay(section: Mapping) -> dict:
     check_schema(section, SelfPlaySchema, "selfplay")
-    s = "selfplay."
+    section, s = with_defaults(section, SelfPlaySchema), "selfplay."
     _check_choice(section, s, "schedule", SCHEDULES)
     _check_int(section, s, "phase_episodes", 1)
     _check_choice(section, s, "first", SIDES)
@@ -62,26 +62,29 @@ def _check_selfplay(section: Mapping):
     _check_init(section, "sheep_init")
     _check_int(section, s, "best_response_episodes", 1)
     _check_choice(section, s, "sheep_selection", SHEEP_SELECTIONS)
+    return section
 
 
-def _check_dog_model(model: Mapping, params: GameParams):
-    check_learner_config(model, "dog_model", DOG_MODEL_SCHEMAS)
+def _resolve_dog_model(model: Mapping, params: GameParams) -> dict:
+    model = resolve_learner(model, "dog_model", DOG_MODEL_SCHEMAS)
     _check_choice(model, "dog_model.", "observation", OBSERVATION_FEATURES)
     want = DOG_ACTIONS[model["algorithm"]]
     if params.dog_action != want:
         _fail("env.dog_action", params.dog_action, f"dog_model.algorithm={model['algorithm']!r} needs {want!r}")
+    return model
 
 
 def resolve_selfplay_config(cfg) -> tuple[DictConfig, GameParams]:
-    """Resolve and check a self-play config; returns it read-only with its game
-    parameters. A bad value raises ``ConfigError`` naming its key."""
+    """Resolve and check a self-play config (an optional key it lacks gets its schema's
+    default); returns it read-only with its game parameters. A bad value raises
+    ``ConfigError`` naming its key."""
     plain = plain_config(cfg)
     for key in ("dog_model", "selfplay"):
         if key not in plain:
             raise ConfigError(f"missing config key(s) [{key!r}]")
         if not isinstance(plain[key], Mapping):
             _fail(key, plain[key], "must be a mapping")
-    dog_model, selfplay = plain.pop("dog_model"), {"sheep_selection": "last", **plain.pop("selfplay")}
+    dog_model, selfplay = plain.pop("dog_model"), plain.pop("selfplay")
     if "init" in plain:
         _fail("init", plain["init"], "is not a self-play key: use selfplay.sheep_init (and selfplay.dog_init)")
     if isinstance(plain.get("budget"), Mapping) and plain["budget"].get("select_best"):
@@ -94,13 +97,13 @@ def resolve_selfplay_config(cfg) -> tuple[DictConfig, GameParams]:
     if training.collector.kind != "single":
         _fail("collector.kind", training.collector.kind,
               "self-play needs 'single' (it swaps opponents in-process); use env.backend=batched for parallel games")
-    _check_dog_model(dog_model, params)
+    dog_model = _resolve_dog_model(dog_model, params)
     for where, section in (("model", training.model), ("dog_model", dog_model)):
-        if section.get("n_step", 1) != 1:
+        if section["n_step"] != 1:
             _fail(f"{where}.n_step", section["n_step"], "is for a sheep trained against the scripted dog; "
                   "self-play learns from one-step transitions (n_step=1)")
-    _check_selfplay(selfplay)
-    if selfplay.get("sheep_selection") == "least_exploitable" and training.budget.eval_every == 0:
+    selfplay = _resolve_selfplay(selfplay)
+    if selfplay["sheep_selection"] == "least_exploitable" and training.budget.eval_every == 0:
         _fail("selfplay.sheep_selection", "least_exploitable",
               "chooses among the periodic gradings; budget.eval_every=0 has none (use 'last', or eval_every >= 1)")
     resolved = OmegaConf.create({**OmegaConf.to_container(training), "dog_model": dog_model, "selfplay": selfplay})
