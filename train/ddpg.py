@@ -3,7 +3,8 @@
     python train/ddpg.py [model=ddpg|ddpg_t] [seed=N] [env.speed_ratio=X] [key=value ...]
     dogsheep train ddpg ...    # the same, installed (pip install .), from any folder
 
-The config is ``configs/ddpg.yaml``; the run directory gets ``results.json``,
+The config is ``configs/ddpg.yaml`` on the schemas' defaults (``dogsheep_marl/training/schema.py``,
+in Hydra's ConfigStore once ``dogsheep_marl.training`` is imported); the run directory gets ``results.json``,
 ``checkpoint.pt``, ``learning_curve.png`` and CSV logs.
 """
 

@@ -3,7 +3,8 @@
     python train/selfplay.py [model=dqn|ddpg|...] [dog_model=dqn|ddpg] [selfplay.schedule=alternating] [key=value ...]
     dogsheep train selfplay ...    # the same, installed (pip install .), from any folder
 
-The config is ``configs/selfplay.yaml``; the run directory gets ``dog.pt``,
+The config is ``configs/selfplay.yaml`` on the schemas' defaults (``dogsheep_marl/training/schema.py``,
+in Hydra's ConfigStore once ``dogsheep_marl.training`` is imported); the run directory gets ``dog.pt``,
 ``sheep.pt``, ``results.json``, ``selfplay_curve.png`` and CSV logs.
 """
 

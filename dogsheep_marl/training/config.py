@@ -14,7 +14,8 @@ The schemas, through OmegaConf, refuse unknown and missing keys and wrong types 
 is accepted for a float; a bool is not an int; ``null`` only where allowed); an optional
 key the config lacks (``trainer``, ``init`` and those added since configs were first
 saved, ``model.n_step``, TD3's, ``budget.select_best``, ...) gets its default. The checks
-written here, the only range checks, then check values: ranges (``model.lr > 0``, counts >= 1, finite
+written here (and :mod:`.selfplay_config`'s for self-play's sections: the only range
+checks) then check values: ranges (``model.lr > 0``, counts >= 1, finite
 numbers), choices (``activation``, ``env.backend``, ``trainer``, ...),
 consistency (:data:`PAPER_MODELS`, the algorithm's action sets, ``buffer_size >=
 batch_size``, ``frames_per_batch``, ``resume`` with ``overwrite``) and the game's
