@@ -429,10 +429,11 @@ class BatchedDogSheepEnv(EnvBase):
         dtheta = rules.relative_angle(self.theta_s, self.theta_d, xp)
         delta = rules.sheep_deflection(sheep_action.to(self.state_dtype), self.rs, dtheta, p, xp)
         frac = rules.dog_arc_fraction(dog_action.to(self.state_dtype), p, xp)
-        self.rs, self.theta_s, self.theta_d, self.t, self.last_outcome, reward = rules.step(
+        state = self.__dict__  # plain tensors: written past nn.Module's __setattr__ (a tenth of a step)
+        state["rs"], state["theta_s"], state["theta_d"], state["t"], state["last_outcome"], reward = rules.step(
             self.rs, self.theta_s, self.theta_d, self.t, self.r_birth, delta, frac, p, xp
         )
-        return reward, self.last_outcome
+        return reward, state["last_outcome"]
 
     def observe(self) -> torch.Tensor:
         """Every game's observation, ``[N, 7]`` float32 (the same for both agents)."""

@@ -45,7 +45,7 @@ def ddpg_loss(nets: dict[str, StackedMLP], targets: dict[str, StackedMLP], weigh
     obs = batch["observation"]
     with torch.no_grad():
         next_action = targets["actor"](batch["next_features"])
-        noise = getattr(cfg, "target_noise", 0.0)
+        noise = cfg.target_noise if "target_noise" in batch else 0.0  # drawn with the batch only for TD3's
         if noise:
             clip = cfg.target_noise_clip
             next_action = (next_action + (noise * batch["target_noise"]).clamp(-clip, clip)).clamp(-1.0, 1.0)
@@ -66,8 +66,8 @@ def ddpg_loss(nets: dict[str, StackedMLP], targets: dict[str, StackedMLP], weigh
         z = nets["actor"].preactivation(batch["features"], weights["actor"])
         q = nets["critic"](torch.cat([obs, torch.tanh(z)], -1))  # the critic's weights as constants
         out["loss_actor"] = -q.squeeze(-1).mean(-1)
-        penalty = getattr(cfg, "preactivation_penalty", 0.0)
+        penalty = cfg.preactivation_penalty
         if penalty:
-            excess = models.preactivation_excess(z, getattr(cfg, "preactivation_threshold", 0.0))
+            excess = models.preactivation_excess(z, cfg.preactivation_threshold)
             out["loss_penalty"] = penalty * excess.square().squeeze(-1).mean(-1)
     return out

@@ -36,7 +36,7 @@ def discount(batch: dict, cfg):
 def q_values(out: torch.Tensor, cfg) -> torch.Tensor:
     """A Q-network's Q-values from its last layer: ``out`` itself, or with ``model.dueling``
     the aggregation of its value and advantages."""
-    return models.dueling_q(out) if getattr(cfg, "dueling", False) else out
+    return models.dueling_q(out) if cfg.dueling else out
 
 
 def dqn_loss(q: StackedMLP, q_target: StackedMLP, weights: torch.Tensor, batch: dict, cfg) -> dict:
@@ -55,3 +55,78 @@ def dqn_loss(q: StackedMLP, q_target: StackedMLP, weights: torch.Tensor, batch: 
     taken = q_values(q(batch["features"], weights), cfg).gather(-1, batch["action"].long()).squeeze(-1)
     loss = DISTANCES[cfg.loss](taken, y, reduction="none").mean(-1)
     return {"loss": loss, "td_error": (taken - y).detach()}
+
+
+# -- the same gradient without autograd's engine -------------------------------------------------
+# For the Q-network of the paper (ReLU layers, no dueling head) and the smooth-L1 or L2
+# distance, :func:`dqn_loss_and_grads` computes the loss and its gradient by the very
+# kernels autograd runs for ``dqn_loss(...)["loss"].sum().backward()``, in its order
+# (derivatives.yaml's formulas: ``baddbmm``'s, ``threshold_backward`` for the ReLU,
+# ``scatter_add_`` for the gather, ``sum_to`` for a broadcast bias): the same numbers to
+# the bit, without the graph's bookkeeping, and with the large intermediates written
+# into buffers kept from one update to the next (a population's are megabytes).
+LOSS_BACKWARDS = {
+    "smooth_l1": lambda grad, x, y: torch.ops.aten.smooth_l1_loss_backward(grad, x, y, 0, 1.0),
+    "l2": lambda grad, x, y: torch.ops.aten.mse_loss_backward(grad, x, y, 0),
+}
+
+
+def direct_gradient(net: StackedMLP, cfg) -> bool:
+    """Whether :func:`dqn_loss_and_grads` computes this Q-network's loss and gradient."""
+    return net.activation == "relu" and not cfg.dueling and cfg.loss in LOSS_BACKWARDS
+
+
+def _buffer(buffers: dict, key, shape, like: torch.Tensor) -> torch.Tensor:
+    buf = buffers.get(key)
+    if buf is None or buf.shape != shape or buf.device != like.device:
+        buf = buffers[key] = torch.empty(shape, dtype=like.dtype, device=like.device)
+    return buf
+
+
+def _forward(net: StackedMLP, x: torch.Tensor, buffers: dict, tag: str) -> list[torch.Tensor]:
+    """``net``'s layers' outputs for ``x`` (each hidden one after its in-place ReLU), as
+    :meth:`~.networks.StackedMLP.preactivation` computes them; the hidden ones in buffers."""
+    layers, outs = net.layers(), []
+    for i, (w, b) in enumerate(layers):
+        if i < len(layers) - 1:
+            x = torch.relu_(torch.baddbmm(b, x, w, out=_buffer(buffers, (tag, i), (*x.shape[:-1], w.shape[-1]), x)))
+        else:
+            x = torch.baddbmm(b, x, w)
+        outs.append(x)
+    return outs
+
+
+def dqn_loss_and_grads(q: StackedMLP, q_target: StackedMLP, batch: dict, cfg, buffers: dict):
+    """:func:`dqn_loss`'s dict and the gradient of the sum of the members' losses, one
+    tensor per tensor of ``q.params`` (where :func:`direct_gradient`); ``buffers``: a dict
+    the caller keeps for the intermediates."""
+    with torch.no_grad():
+        next_q = _forward(q_target, batch["next_features"], buffers, "target")[-1]
+        if cfg.double_dqn:
+            chosen = _forward(q, batch["next_features"], buffers, "double")[-1].argmax(-1, keepdim=True)
+            next_value = next_q.gather(-1, chosen).squeeze(-1)
+        else:
+            next_value = next_q.max(-1).values
+        y = batch["reward"].squeeze(-1) + discount(batch, cfg) * (1.0 - batch["terminated"].squeeze(-1)) * next_value
+        x = batch["features"]
+        outs = _forward(q, x, buffers, "online")
+        index = batch["action"].long()
+        taken = outs[-1].gather(-1, index).squeeze(-1)
+        loss = DISTANCES[cfg.loss](taken, y, reduction="none").mean(-1)
+        # backward: sum → mean(-1) → the distance → squeeze → gather → the layers
+        M, B = taken.shape
+        grad = torch.ones((), dtype=loss.dtype, device=loss.device).expand(M).unsqueeze(-1).expand(M, B) / B
+        grad = LOSS_BACKWARDS[cfg.loss](grad, taken, y).unsqueeze(-1)
+        grad = outs[-1].new_zeros(outs[-1].shape).scatter_add_(-1, index, grad)
+        layers = q.layers()
+        grads = [None] * (2 * len(layers))
+        for i in range(len(layers) - 1, -1, -1):
+            w = layers[i][0]
+            inp = outs[i - 1] if i else x
+            grads[2 * i + 1] = grad.sum([1], keepdim=True) if grad.shape[1] != 1 else grad
+            grads[2 * i] = inp.transpose(1, 2).bmm(grad)
+            if i:
+                back = grad.bmm(w.transpose(1, 2))
+                grad = torch.ops.aten.threshold_backward.grad_input(
+                    back, inp, 0, grad_input=_buffer(buffers, ("grad", i), back.shape, back))
+    return {"loss": loss, "td_error": taken - y}, grads

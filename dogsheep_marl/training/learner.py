@@ -34,21 +34,30 @@ from torch import nn
 from ..rules import N_OBS
 from . import models
 from .ddpg import ddpg_loss
-from .dqn import dqn_loss, q_values
+from .dqn import direct_gradient, dqn_loss, dqn_loss_and_grads, q_values
 from .networks import StackedMLP
 from .optim import MemberAdam, clip_per_member, soft_update
 from .replay import NStepWindow, StackedReplay
+
+
+# The model keys an older config may lack, per algorithm, and what their absence means
+# (the one place for these defaults: the learner reads every other key as it is).
+MODEL_DEFAULTS = {
+    "dqn": {"dueling": False, "n_step": 1},
+    "ddpg": {"n_step": 1, "twin_critics": False, "target_noise": 0.0, "policy_delay": 1,
+             "preactivation_penalty": 0.0, "preactivation_threshold": 0.0},
+}
+
+
+def with_defaults(mcfg: SimpleNamespace) -> SimpleNamespace:
+    """``mcfg`` with :data:`MODEL_DEFAULTS`' value for each key of its algorithm it lacks."""
+    return SimpleNamespace(**{**MODEL_DEFAULTS.get(mcfg.algorithm, {}), **vars(mcfg)})
 
 
 def linear_schedule(start: float, end: float, episodes: torch.Tensor, over: int) -> torch.Tensor:
     """The exploration level after ``episodes`` finished episodes: linear from ``start``
     to ``end`` over ``over`` episodes, then ``end``."""
     return start + (end - start) * (episodes.double() / over).clamp(max=1.0)
-
-
-def logged_losses(out: dict) -> dict[str, torch.Tensor]:
-    """The losses of an update, per member ``[M]``, as TorchRL's losses name them (the log rows')."""
-    return {k: v.detach() for k, v in out.items() if k.startswith("loss")}
 
 
 class UpdateCredit:
@@ -122,21 +131,25 @@ class StackedLearner:
     memories may store for some members only (:class:`~.replay.StackedReplay`)."""
 
     def __init__(self, mcfg: SimpleNamespace, n_actions: int, seeds, device="cpu", uneven: bool = False):
-        c, M, dev = mcfg, len(seeds), device
+        M, dev = len(seeds), device
+        self.features = models.features_of(vars(mcfg))
+        self.architecture = models.architecture(vars(mcfg), N_OBS, n_actions)
+        c = with_defaults(mcfg)
         self.mcfg, self.algorithm, self.n_actions = c, c.algorithm, n_actions
-        self.features = models.features_of(vars(c))
         self._columns = None if self.features is None else list(self.features)
         n_features = N_OBS if self.features is None else len(self.features)
-        self.architecture = models.architecture(vars(c), N_OBS, n_actions)
+        self._policy_delay, self._smoothing = 1, False  # TD3's delayed actor and target policy smoothing
         if self.algorithm == "dqn":  # a dueling Q-network's last layer gives V and the n advantages
-            self.net = StackedMLP(M, n_features, n_actions + int(getattr(c, "dueling", False)), c.hidden,
-                                  c.activation, device=dev)
+            self.net = StackedMLP(M, n_features, n_actions + int(c.dueling), c.hidden, c.activation, device=dev)
             self.nets = {"q": self.net}
+            lrs = {"q": c.lr}
         else:
             self.net = StackedMLP(M, n_features, 1, c.actor_hidden, c.activation, squash=True, device=dev)
             self.nets = {"actor": self.net, "critic": StackedMLP(M, N_OBS + 1, 1, c.hidden, c.activation, device=dev)}
-            if getattr(c, "twin_critics", False):  # TD3's second critic
+            if c.twin_critics:  # TD3's second critic
                 self.nets["critic2"] = StackedMLP(M, N_OBS + 1, 1, c.hidden, c.activation, device=dev)
+            lrs = {"actor": c.actor_lr, "critic": c.critic_lr, "critic2": c.critic_lr}
+            self._policy_delay, self._smoothing = c.policy_delay, bool(c.target_noise)
         for m, seed in enumerate(seeds):
             torch.manual_seed(seed)
             self.net.load_member(m, models.policy_network(self.architecture))
@@ -144,12 +157,15 @@ class StackedLearner:
                 if k in self.nets:
                     self.nets[k].load_member(m, models.critic_network(N_OBS, 1, c.hidden, c.activation))
         self.targets = {k: net.copy() for k, net in self.nets.items()}
-        lrs = {"q": getattr(c, "lr", None), "actor": getattr(c, "actor_lr", None)}
-        self.optimisers = {k: MemberAdam(net, lrs.get(k) or c.critic_lr) for k, net in self.nets.items()}
+        # DQN's gradient by the kernels autograd would run, without its engine (dqn.py), and
+        # the buffers of its intermediates
+        self._direct = self.algorithm == "dqn" and direct_gradient(self.net, c)
+        self._buffers: dict = {}
+        self.optimisers = {k: MemberAdam(net, lrs[k]) for k, net in self.nets.items()}
         self.updates = 0  # gradient steps taken (TD3's delayed actor steps every model.policy_delay-th)
         fields = {"observation": N_OBS, "next_observation": N_OBS, "action": 1, "reward": 1, "terminated": 1}
         self.window = None
-        if getattr(c, "n_step", 1) > 1:  # n-step returns: a slot stores 0 to n transitions a step
+        if c.n_step > 1:  # n-step returns: a slot stores 0 to n transitions a step
             self.window = NStepWindow(M, c.n_step, c.gamma, N_OBS, 1, dev)
             fields["discount"] = 1
             uneven = True
@@ -203,7 +219,8 @@ class StackedLearner:
         only the slots where it is true store theirs. With ``model.n_step > 1`` the step
         goes through the :class:`~.replay.NStepWindow` (``ended``: ``[M]`` booleans, the
         games that ended with this step, the time-out included)."""
-        reward = reward * self.mcfg.reward_scale
+        if self.mcfg.reward_scale != 1.0:  # (times 1 is the identity: no copy)
+            reward = reward * self.mcfg.reward_scale
         if self.window is None:
             self.replay.add(mask=mask, observation=obs, next_observation=next_obs, action=action.reshape(-1, 1),
                             reward=reward.unsqueeze(-1), terminated=terminated.unsqueeze(-1))
@@ -224,11 +241,10 @@ class StackedLearner:
         """Every member's batch from its own memory (``[M, B, ·]`` per field), with the
         policy network's input columns and, for TD3's target policy smoothing, the
         standard normal draws of its noise."""
-        c = self.mcfg
-        batch = self.replay.sample(c.batch_size, generator)
+        batch = self.replay.sample(self.mcfg.batch_size, generator)
         batch["features"] = self.policy_input(batch["observation"])
         batch["next_features"] = self.policy_input(batch["next_observation"])
-        if getattr(c, "target_noise", 0.0):
+        if self._smoothing:
             batch["target_noise"] = torch.randn(batch["action"].shape, generator=generator, device=batch["action"].device)
         return batch
 
@@ -242,24 +258,38 @@ class StackedLearner:
     def _update(self, generator: torch.Generator, rows: torch.Tensor | None, batch: dict | None) -> dict:
         c = self.mcfg
         batch = self.sample(generator) if batch is None else batch
-        actor_step = self.algorithm == "dqn" or self.updates % getattr(c, "policy_delay", 1) == 0
-        stepping = [k for k in self.nets if k != "actor" or actor_step]
-        weights = {k: self.nets[k].leaf() for k in stepping}
+        if self._direct:
+            out, grads = dqn_loss_and_grads(self.net, self.targets["q"], batch, c, self._buffers)
+            with torch.no_grad():
+                self._step({"q": grads}, rows, True)
+            self.updates += 1
+            return out
         if self.algorithm == "dqn":
+            actor_step, stepping = True, ["q"]
+            weights = {"q": self.net.leaf()}
             out = dqn_loss(self.net, self.targets["q"], weights["q"], batch, c)
+            total = out["loss"].sum()
         else:
+            actor_step = self.updates % self._policy_delay == 0
+            stepping = [k for k in self.nets if k != "actor" or actor_step]
+            weights = {k: self.nets[k].leaf() for k in stepping}
             out = ddpg_loss(self.nets, self.targets, weights, batch, c, actor_step)
-        sum(v.sum() for k, v in out.items() if k.startswith("loss")).backward()
+            total = None  # the sum of the members' losses (its gradient: 1 for each)
+            for k, v in out.items():
+                if k.startswith("loss"):
+                    total = v.sum() if total is None else total + v.sum()
+        total.backward()
         with torch.no_grad():
-            self._step(stepping, weights, rows, actor_step)
+            self._step({k: [w.grad if w.grad is not None else torch.zeros_like(w) for w in weights[k]]
+                        for k in stepping}, rows, actor_step)
         self.updates += 1
         return out
 
-    def _step(self, stepping, weights, rows, actor_step) -> None:
-        """The clip, Adam and the soft target update of the networks that got a gradient."""
+    def _step(self, gradients: dict, rows, actor_step) -> None:
+        """The clip, Adam and the soft target update of the networks that got a gradient
+        (``gradients``: each one's, by name)."""
         c = self.mcfg
-        for k in stepping:
-            grads = [w.grad if w.grad is not None else torch.zeros_like(w) for w in weights[k]]
+        for k, grads in gradients.items():
             clip_per_member(grads, c.max_grad_norm)
             self.optimisers[k].step(grads, rows)
             if actor_step:  # TD3 moves the targets with the actor (every step without a delay)

@@ -62,6 +62,7 @@ class MemberAdam:
         # one count per member and tensor (the kernel counts each tensor's steps); all columns alike
         self._steps = torch.zeros(net.members, len(net.params), dtype=torch.float32, device=net.params[0].device)
         self._uniform = True  # whether every member's step count is the same
+        self._first = None  # views of the first member's counts (step's uniform case), made once
 
     @property
     def steps(self) -> torch.Tensor:
@@ -79,7 +80,17 @@ class MemberAdam:
         return flatten(self._exp_avg_sq)
 
     def _adam(self, params, grads, exp_avgs, exp_avg_sqs, steps) -> None:
-        adam(params, grads, exp_avgs, exp_avg_sqs, [], steps, fused=params[0].device.type in ("cpu", "cuda"),
+        if not params:
+            return
+        if params[0].device.type == "cpu":
+            # What ``adam(..., fused=True)`` does for tensors of one device and dtype (ours),
+            # without its dispatch and grouping: count the steps, then the fused kernel.
+            torch._foreach_add_(steps, 1)
+            torch._fused_adam_(params, grads, exp_avgs, exp_avg_sqs, [], steps, amsgrad=False, lr=self.lr,
+                               beta1=0.9, beta2=0.999, weight_decay=0.0, eps=1e-8, maximize=False,
+                               grad_scale=None, found_inf=None)
+            return
+        adam(params, grads, exp_avgs, exp_avg_sqs, [], steps, fused=params[0].device.type == "cuda",
              amsgrad=False, beta1=0.9, beta2=0.999, lr=self.lr, weight_decay=0.0, eps=1e-8, maximize=False)
 
     def step(self, grads: list[torch.Tensor], rows: torch.Tensor | None = None) -> None:
@@ -88,8 +99,9 @@ class MemberAdam:
         weights, moments and step counts stay exactly as they were."""
         params = self.net.params
         if (rows is None or bool(rows.all())) and self._uniform:
-            first = list(self._steps[0].unbind())  # the counts every member shares, one per tensor
-            self._adam(params, grads, self._exp_avg, self._exp_avg_sq, first)
+            if self._first is None:  # the counts every member shares, one per tensor (views of row 0)
+                self._first = list(self._steps[0].unbind())
+            self._adam(params, grads, self._exp_avg, self._exp_avg_sq, self._first)
             if self._steps.shape[0] > 1:
                 self._steps[1:] = self._steps[0]
             return
@@ -104,6 +116,7 @@ class MemberAdam:
         self._exp_avg = [t[idx].contiguous() for t in self._exp_avg]
         self._exp_avg_sq = [t[idx].contiguous() for t in self._exp_avg_sq]
         self._steps = self._steps[idx].contiguous()
+        self._first = None
         self._uniform = bool((self.steps == self.steps[0]).all())
 
     def state_dict(self) -> dict:

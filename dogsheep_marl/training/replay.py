@@ -36,6 +36,7 @@ class StackedReplay:
             start += width
         self.data = torch.zeros((members, capacity, start), dtype=torch.float32, device=device)
         self._rows = torch.arange(members, device=device)[:, None]
+        self._offsets = self._rows * capacity  # where each member's memory starts in the flat view
 
     def add(self, mask: torch.Tensor | None = None, **transition) -> None:
         """Store one transition per member (each value ``[M, width]``), or, with
@@ -69,7 +70,10 @@ class StackedReplay:
             idx = (u * self.size[:, None]).long().clamp(max=self.capacity - 1)
         else:
             idx = torch.randint(self.size, (members, batch), generator=generator, device=self.data.device)
-        rows = self.data[self._rows, idx]
+        # member m's row i is row m·capacity + i of the memories laid end to end: one gather
+        flat = self.data.view(members * self.capacity, self.data.shape[-1])
+        rows = flat.index_select(0, (idx if members == 1 else idx + self._offsets).view(-1))
+        rows = rows.view(members, batch, -1)
         return {name: rows[..., sl] for name, sl in self.slices.items()}
 
     def keep(self, idx: torch.Tensor) -> None:
@@ -78,6 +82,7 @@ class StackedReplay:
         if self.uneven:
             self.size, self.cursor = self.size[idx], self.cursor[idx]
         self._rows = torch.arange(idx.numel(), device=self.data.device)[:, None]
+        self._offsets = self._rows * self.capacity
 
     def state_dict(self) -> dict:
         if self.uneven:
