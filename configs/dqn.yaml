@@ -7,12 +7,12 @@
 # Every key's default and type: dogsheep_marl/training/schema.py (the ConfigStore's schema/*);
 # this file and those of configs/*/ state what differs.
 defaults:
-  - /schema/run@_here_: default  # seed, eval_seed, num_threads, run_dir, resume, overwrite, trainer
   - env: default
   - model: dqn
   - collector: single
   - budget: paper
   - logger: csv
+  - /schema/run@_here_: default  # seed, eval_seed, num_threads, run_dir, resume, overwrite, trainer
   - override hydra/job_logging: stdout  # log to the terminal, not to a file in run_dir
   - _self_
 

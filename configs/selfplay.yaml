@@ -9,7 +9,6 @@
 # Every key's default and type: dogsheep_marl/training/schema.py (selfplay: SelfPlaySchema:
 # the schedule, the opponent pool); this file and those of configs/*/ state what differs.
 defaults:
-  - /schema/run@_here_: default  # seed, eval_seed, num_threads, resume, overwrite, trainer
   - /schema/selfplay@selfplay: default
   - env: default
   - model: dqn
@@ -17,6 +16,7 @@ defaults:
   - collector: single
   - budget: selfplay
   - logger: csv
+  - /schema/run@_here_: default  # seed, eval_seed, num_threads, resume, overwrite, trainer
   - override hydra/job_logging: stdout  # log to the terminal, not to a file in run_dir
   - _self_
 

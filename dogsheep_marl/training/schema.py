@@ -174,6 +174,7 @@ class RunSchema:
     """A whole run. ``model`` is a :class:`ModelSchema`: the caller sets the
     algorithm's own (``RunSchema(model=DQNModelSchema())``). ``init: null`` is no ``init``."""
 
+    trainer: str = optional("population")  # population: the stacked trainer; collector: TorchRL's Collector (config.TRAINERS)
     seed: int = 0                   # torch, NumPy, Python and (derived) env seeds
     eval_seed: int = 0              # the canonical evaluation's start states
     num_threads: int = 1            # torch.set_num_threads
@@ -185,7 +186,6 @@ class RunSchema:
     collector: CollectorSchema = field(default_factory=CollectorSchema)
     budget: BudgetSchema = field(default_factory=BudgetSchema)
     logger: LoggerSchema = field(default_factory=LoggerSchema)
-    trainer: str = optional("population")  # population: the stacked trainer; collector: TorchRL's Collector (config.TRAINERS)
     init: Optional[str] = optional(None)  # a checkpoint the sheep's learner starts from (``+init=PATH``)
 
 
