@@ -32,7 +32,7 @@ CODE_GROUPS = {
     "training": _RULES + ("envs/dogsheep.py", "envs/batched.py", "training/envs.py", "training/models.py",
                           "training/networks.py", "training/optim.py", "training/replay.py", "training/dqn.py",
                           "training/ddpg.py", "training/learner.py", "training/collector.py", "training/loop.py",
-                          "training/population.py", "training/run_base.py", "training/dog.py",
+                          "training/run_loop.py", "training/population.py", "training/run_base.py", "training/dog.py",
                           "training/learned.py",
                           "training/config.py"),
     "grade": _RULES + ("evaluation.py", "grading.py", "analysis/oracle.py", "analysis/oracle_grid.py"),

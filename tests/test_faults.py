@@ -319,9 +319,9 @@ def hydra_config(primary: str, *overrides):
 
 
 @pytest.mark.parametrize(("module", "extra", "buggy"), [
-    ("loop", [], ("population", "BatchedDogSheepEnv")),        # the default trainer
+    ("loop", [], ("run_loop", "BatchedDogSheepEnv")),        # the default trainer (the run loop)
     ("loop", ["trainer=collector"], ("loop", "make_env")),
-    ("selfplay", [], ("selfplay", "BatchedDogSheepEnv")),  # self-play's default trainer
+    ("selfplay", [], ("run_loop", "BatchedDogSheepEnv")),  # self-play's default trainer (the run loop)
     ("selfplay", ["trainer=collector"], ("selfplay_collector", "make_env")),
 ])
 def test_main_gives_one_line_for_a_bad_config_and_a_traceback_for_a_bug(module, extra, buggy, tmp_path, monkeypatch):
@@ -352,7 +352,7 @@ def test_main_gives_one_line_for_a_bad_config_and_a_traceback_for_a_bug(module, 
 # land inside the write), and when it is done. The wrapper changes no number the run computes.
 FAULT_WRAPPER = r'''
 import runpy, sys, time
-from dogsheep_marl.training import checkpoint, loop, population
+from dogsheep_marl.training import checkpoint, loop, population, run_loop
 
 def say(*words):
     print("fault-probe:", *words, flush=True)
@@ -386,7 +386,7 @@ def announced_write(path, write, mode="wb"):
     atomic_write(path, lambda fh: write(Pausing(fh)), mode)
     say("done", n)
 
-checkpoint.atomic_write = population.atomic_write = announced_write
+checkpoint.atomic_write = run_loop.atomic_write = announced_write
 
 def announcing(cls):
     train = cls.train

@@ -43,6 +43,16 @@ def population(tmp_path_factory):
     root = tmp_path_factory.mktemp("selfplay_population")
     pop = SelfPlayPopulation([config(f"run_dir={root / f's{s}'}", f"seed={s}", *TINY) for s in (0, 1)])
     untrained = {side: pop.learners[side].net.flat.clone() for side in ("dog", "sheep")}
+    # Each member's last weights when it finishes: the loop then drops its slot from the stacks.
+    pop.last, done = {}, pop._done
+
+    def recording(m):
+        s = pop.slot(m)
+        pop.last[m] = {side: (pop.learners[side].net.flat[s].clone(), pop.learners[side].export(s).state_dict())
+                       for side in ("dog", "sheep")}
+        done(m)
+
+    pop._done = recording
     return root, pop, untrained, pop.run()
 
 
@@ -53,7 +63,7 @@ def test_every_member_ends_with_its_least_exploitable_graded_sheep(population):
     for m, r in enumerate(results):
         check_least_exploitable_choice(r, pop.run_dirs[m], pop.params[m], pop.cfgs[m].eval_seed)
         saved = load_policy(str(Path(pop.run_dirs[m]) / "sheep.pt")).network.state_dict()
-        last = pop.learners["sheep"].export(m).state_dict()
+        last = pop.last[m]["sheep"][1]
         same = all(torch.equal(saved[k], last[k]) for k in last)
         assert same == (r["sheep"]["selected"]["episodes"] == r["learning_curve"]["eval"][-1]["episodes"])
 
@@ -61,7 +71,7 @@ def test_every_member_ends_with_its_least_exploitable_graded_sheep(population):
 def test_both_sides_of_every_member_learn_and_each_dog_catches_more_than_a_random_dog(population):
     root, pop, untrained, results = population
     for side in ("dog", "sheep"):
-        moved = (pop.learners[side].net.flat - untrained[side]).abs().amax(1)
+        moved = (torch.stack([pop.last[m][side][0] for m in range(2)]) - untrained[side]).abs().amax(1)
         assert (moved > 0).all(), side
         assert all(n > 0 for n in pop.updates[side])
     params = pop.params[0].replace(sheep_action="continuous")
