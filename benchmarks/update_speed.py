@@ -25,12 +25,11 @@ import time
 from pathlib import Path
 
 import torch
-from omegaconf import OmegaConf
 from torch import nn
 
-from dogsheep_marl.resources import config_dir
 from dogsheep_marl.rules import N_OBS
 from dogsheep_marl.training import models
+from dogsheep_marl.training.config import learner_config
 from dogsheep_marl.training.learner import StackedLearner
 from dogsheep_marl.training.optim import clip_per_member
 
@@ -38,9 +37,10 @@ N_ACTIONS = 9  # the attenuated action set
 
 
 def model_cfg(name: str):
+    """``configs/model/NAME.yaml`` as Hydra composes it (its schema's defaults and what it states)."""
     from types import SimpleNamespace
 
-    return SimpleNamespace(**OmegaConf.to_container(OmegaConf.load(config_dir() / "model" / f"{name}.yaml").model))
+    return SimpleNamespace(**learner_config(name))
 
 
 def filled(name: str, members: int) -> StackedLearner:

@@ -65,9 +65,15 @@ def dqn_loss(q: StackedMLP, q_target: StackedMLP, weights: torch.Tensor, batch: 
 # ``scatter_add_`` for the gather, ``sum_to`` for a broadcast bias): the same numbers to
 # the bit, without the graph's bookkeeping, and with the large intermediates written
 # into buffers kept from one update to the next (a population's are megabytes).
+# model.loss → (the distance's kernel, its backward), as F.smooth_l1_loss (β = 1) and
+# F.mse_loss call them for two tensors of one shape with reduction="none" (0)
+_smooth_l1_backward = torch.ops.aten.smooth_l1_loss_backward.default
+_mse_backward = torch.ops.aten.mse_loss_backward.default
+_threshold_backward = torch.ops.aten.threshold_backward.grad_input
 LOSS_BACKWARDS = {
-    "smooth_l1": lambda grad, x, y: torch.ops.aten.smooth_l1_loss_backward(grad, x, y, 0, 1.0),
-    "l2": lambda grad, x, y: torch.ops.aten.mse_loss_backward(grad, x, y, 0),
+    "smooth_l1": (lambda x, y: torch._C._nn.smooth_l1_loss(x, y, 0, 1.0),
+                  lambda grad, x, y: _smooth_l1_backward(grad, x, y, 0, 1.0)),
+    "l2": (lambda x, y: torch._C._nn.mse_loss(x, y, 0), lambda grad, x, y: _mse_backward(grad, x, y, 0)),
 }
 
 
@@ -88,10 +94,9 @@ def _forward(net: StackedMLP, x: torch.Tensor, buffers: dict, tag: str) -> list[
     :meth:`~.networks.StackedMLP.preactivation` computes them; the hidden ones in buffers."""
     layers, outs = net.layers(), []
     for i, (w, b) in enumerate(layers):
+        x = torch.baddbmm(b, x, w, out=_buffer(buffers, (tag, i), (*x.shape[:-1], w.shape[-1]), x))
         if i < len(layers) - 1:
-            x = torch.relu_(torch.baddbmm(b, x, w, out=_buffer(buffers, (tag, i), (*x.shape[:-1], w.shape[-1]), x)))
-        else:
-            x = torch.baddbmm(b, x, w)
+            x = torch.relu_(x)
         outs.append(x)
     return outs
 
@@ -112,21 +117,26 @@ def dqn_loss_and_grads(q: StackedMLP, q_target: StackedMLP, batch: dict, cfg, bu
         outs = _forward(q, x, buffers, "online")
         index = batch["action"].long()
         taken = outs[-1].gather(-1, index).squeeze(-1)
-        loss = DISTANCES[cfg.loss](taken, y, reduction="none").mean(-1)
+        distance, distance_backward = LOSS_BACKWARDS[cfg.loss]
+        loss = distance(taken, y).mean(-1)
         # backward: sum → mean(-1) → the distance → squeeze → gather → the layers
         M, B = taken.shape
-        grad = torch.ones((), dtype=loss.dtype, device=loss.device).expand(M).unsqueeze(-1).expand(M, B) / B
-        grad = LOSS_BACKWARDS[cfg.loss](grad, taken, y).unsqueeze(-1)
-        grad = outs[-1].new_zeros(outs[-1].shape).scatter_add_(-1, index, grad)
+        grad = buffers.get(("mean", M, B, loss.device))  # the mean's gradient: a constant, made once
+        if grad is None:
+            grad = torch.ones((), dtype=loss.dtype, device=loss.device).expand(M).unsqueeze(-1).expand(M, B) / B
+            buffers[("mean", M, B, loss.device)] = grad
+        grad = distance_backward(grad, taken, y).unsqueeze(-1)
+        grad = _buffer(buffers, "gather", outs[-1].shape, outs[-1]).zero_().scatter_add_(-1, index, grad)
         layers = q.layers()
-        grads = [None] * (2 * len(layers))
+        grads = [None] * (2 * len(layers))  # the gradient's tensors live in buffers too: the step consumes them
         for i in range(len(layers) - 1, -1, -1):
-            w = layers[i][0]
+            w, b = layers[i]
             inp = outs[i - 1] if i else x
-            grads[2 * i + 1] = grad.sum([1], keepdim=True) if grad.shape[1] != 1 else grad
-            grads[2 * i] = inp.transpose(1, 2).bmm(grad)
+            grads[2 * i + 1] = (torch.sum(grad, [1], keepdim=True, out=_buffer(buffers, ("d_b", i), b.shape, b))
+                                if grad.shape[1] != 1 else grad)
+            grads[2 * i] = torch.bmm(inp.transpose(1, 2), grad, out=_buffer(buffers, ("d_w", i), w.shape, w))
             if i:
-                back = grad.bmm(w.transpose(1, 2))
-                grad = torch.ops.aten.threshold_backward.grad_input(
+                back = torch.bmm(grad, w.transpose(1, 2), out=_buffer(buffers, ("back", i), inp.shape, inp))
+                grad = _threshold_backward(
                     back, inp, 0, grad_input=_buffer(buffers, ("grad", i), back.shape, back))
     return {"loss": loss, "td_error": taken - y}, grads

@@ -26,6 +26,7 @@ for DDPG (TorchRL's ``AdditiveGaussianModule``).
 
 from __future__ import annotations
 
+import dataclasses
 from types import SimpleNamespace
 
 import torch
@@ -38,20 +39,23 @@ from .dqn import direct_gradient, dqn_loss, dqn_loss_and_grads, q_values
 from .networks import StackedMLP
 from .optim import MemberAdam, clip_per_member, soft_update
 from .replay import NStepWindow, StackedReplay
+from .schema import MODEL_SCHEMAS
 
 
-# The model keys an older config may lack, per algorithm, and what their absence means
-# (the one place for these defaults: the learner reads every other key as it is).
-MODEL_DEFAULTS = {
-    "dqn": {"dueling": False, "n_step": 1},
-    "ddpg": {"n_step": 1, "twin_critics": False, "target_noise": 0.0, "policy_delay": 1,
-             "preactivation_penalty": 0.0, "preactivation_threshold": 0.0},
-}
+def absent_defaults(algorithm: str) -> dict:
+    """What each model key a config of ``algorithm`` may leave out means: the optional
+    fields of its schema (:data:`~.schema.MODEL_SCHEMAS`, the one place of these defaults;
+    a DDPG config without ``policy_delay`` is a delay of 1)."""
+    schema = MODEL_SCHEMAS.get(algorithm)
+    if schema is None:
+        return {}
+    instance = schema()
+    return {f.name: getattr(instance, f.name) for f in dataclasses.fields(schema) if f.metadata.get("optional")}
 
 
 def with_defaults(mcfg: SimpleNamespace) -> SimpleNamespace:
-    """``mcfg`` with :data:`MODEL_DEFAULTS`' value for each key of its algorithm it lacks."""
-    return SimpleNamespace(**{**MODEL_DEFAULTS.get(mcfg.algorithm, {}), **vars(mcfg)})
+    """``mcfg`` with :func:`absent_defaults`' value for each key it lacks."""
+    return SimpleNamespace(**{**absent_defaults(mcfg.algorithm), **vars(mcfg)})
 
 
 def linear_schedule(start: float, end: float, episodes: torch.Tensor, over: int) -> torch.Tensor:
