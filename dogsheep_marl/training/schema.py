@@ -40,8 +40,8 @@ from ..errors import ConfigError
 
 # -- the sections -------------------------------------------------------------------------------
 def optional(default):
-    """A field a config may leave out: it then has ``default`` (every other field must be given,
-    the files under ``configs/`` give it the schema's default)."""
+    """A field a config may leave out, which then has ``default``. Every other field a config
+    must give (the files under ``configs/`` give them all, from the ConfigStore)."""
     return field(default=default, metadata={"optional": True})
 
 
