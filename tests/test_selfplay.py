@@ -302,7 +302,7 @@ def test_the_default_config_is_a_dqn_dog_against_the_papers_dqn_sheep():
         (["selfplay.sheep_selection=best"], "selfplay.sheep_selection"),
         (["budget.eval_every=0"], "selfplay.sheep_selection"),  # least_exploitable chooses among gradings: none
         (["model.n_step=3"], "model.n_step"),  # n-step returns are for a sheep against the fixed dog
-        (["+dog_model.n_step=3"], "dog_model.n_step"),
+        (["dog_model.n_step=3"], "dog_model.n_step"),
     ],
 )
 def test_a_bad_config_value_is_refused_naming_its_key(overrides, key):

@@ -10,13 +10,14 @@ The learning core, one module per idea:
 
 Its drivers:
 
-* :mod:`.population`: the batched env stepped by the project's loop, for one run or many
-  (what ``train/dqn.py`` and ``train/ddpg.py`` run, ``trainer=population``);
+* :mod:`.run_loop`: the one run loop over the batched env, for one run or many, with one
+  learning side (:mod:`.population`, the sheep against eq. 11: what ``train/dqn.py`` and
+  ``train/ddpg.py`` run) or two (:mod:`.selfplay`, a learning dog against a learning
+  sheep); ``trainer=population``, the default;
 * :mod:`.loop` over :mod:`.collector`: TorchRL's ``Collector`` over the PettingZoo env
-  (``trainer=collector``);
-* :mod:`.selfplay`: a learning dog against a learning sheep, on either driver
-  (:mod:`.selfplay_collector`; the roles and seeds :mod:`.selfplay_roles`, the grading
-  :mod:`.selfplay_grading`).
+  (``trainer=collector``; self-play's :mod:`.selfplay_collector`), feeding the same learner.
+
+Self-play's roles and seeds are :mod:`.selfplay_roles`', its grading :mod:`.selfplay_grading`'.
 
 Around them: :mod:`.config` (the run's config, checked before anything is built),
 :mod:`.envs` (the TorchRL env), :mod:`.models` (the paper's 3-layer MLPs as plain

@@ -49,7 +49,7 @@ from omegaconf import OmegaConf
 from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector
 
-from .. import evaluation, grading
+from .. import grading
 from ..atomic import write_json
 from ..provenance import code_hash, provenance
 from ..compat import collector_carrier
@@ -63,9 +63,9 @@ from .learned import LearnedSheep
 from .learner import StackedLearner
 from .plot import learning_curve
 from .run_base import (
-    CHECKPOINT, CURVE, RESULTS, Progress, crossed, derive_seed, finished_results, log_scalars, make_logger,
-    prepare_run_dir, progress_bar, restore_logger, rng_state, seed_everything, set_rng_state, validation_seed,
-    keep_if_best, selection_record, write_sheep_results,
+    CHECKPOINT, CURVE, RESULTS, Progress, crossed, derive_seed, finished_results, make_logger, prepare_run_dir,
+    progress_bar, restore_logger, rng_state, seed_everything, set_rng_state, selection_record, sheep_schedule,
+    write_sheep_results,
 )
 
 GROUP = "sheep"
@@ -165,23 +165,16 @@ class TrainingRun:
         restore_logger(self.logger, saved["logger"], self.cfg.logger.backend, self.run_dir)
 
     # -- one batch --------------------------------------------------------------------------
-    def evaluate_now(self, n_episodes: int) -> dict:
-        """The canonical evaluation of the current greedy sheep, on the validation starts."""
-        sheep = LearnedSheep(self.policy_network(), self.learner.architecture, self.params)
-        return evaluation.evaluate(sheep, self.dog_policy, self.params, n_episodes, validation_seed(self.cfg.eval_seed))
-
     def _periodic(self, before: int) -> None:
-        """The evaluation and log rows due after a batch that began at ``before`` episodes."""
-        p, budget = self.progress, self.cfg.budget
-        if crossed(before, p.episodes, budget.eval_every):
-            row = p.add_evaluation(self.evaluate_now(budget.periodic_eval_episodes), self.logger)
-            self.best = keep_if_best(self.best, budget, p.episodes, row, self.policy_network())
-        if crossed(before, p.episodes, budget.log_every):
-            p.history["train"].append({"episodes": p.episodes, "escape_rate": p.recent_escape_rate})
-            scalars = {"train/escape_rate": p.recent_escape_rate, "train/frames": p.frames,
-                       "train/exploration": float(self._level()[0]), "train/updates": self.learner.updates}
-            scalars.update({f"train/{k}": v for k, v in self.learning.take_losses().items()})
-            log_scalars(self.logger, scalars, p.episodes)
+        """The evaluation and log rows due after a batch that began at ``before`` episodes
+        (:func:`.run_base.sheep_schedule`)."""
+        p = self.progress
+        scalars = lambda: {"train/frames": p.frames, "train/updates": self.learner.updates,  # noqa: E731
+                           "train/exploration": float(self._level()[0]),
+                           **{f"train/{k}": v for k, v in self.learning.take_losses().items()}}
+        sheep = lambda: LearnedSheep(self.policy_network(), self.learner.architecture, self.params)  # noqa: E731
+        self.best = sheep_schedule(p, self.cfg.budget, before, sheep, self.dog_policy, self.params, self.cfg.eval_seed,
+                                   self.logger, self.best, scalars)
 
     # -- the run ----------------------------------------------------------------------------
     def train(self) -> None:

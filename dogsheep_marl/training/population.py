@@ -48,7 +48,7 @@ from types import SimpleNamespace
 import torch
 from omegaconf import OmegaConf
 
-from .. import evaluation, grading
+from .. import grading
 from ..errors import ConfigError
 from ..policies import ScriptedDog
 from ..runfiles import POPULATION_STATE
@@ -57,10 +57,7 @@ from .config import population_learner, resolve_config
 from .learned import LearnedSheep
 from .learner import StackedLearner
 from .loop import regrade
-from .run_base import (
-    CHECKPOINT, OWNED, RESULTS, crossed, finished_results, keep_if_best, log_scalars, selection_record, validation_seed,
-    write_sheep_results,
-)
+from .run_base import CHECKPOINT, OWNED, RESULTS, finished_results, selection_record, sheep_schedule, write_sheep_results
 from .run_loop import RunLoop
 
 GROUP = "sheep"
@@ -177,24 +174,16 @@ class Population(RunLoop):
         })
 
     def _episode_ended(self, m: int, before: int) -> None:
-        """Member ``m``'s schedule after an episode: the periodic evaluation (and
-        ``budget.select_best``'s choice), the log row."""
-        p, cfg = self.progress[m], self.cfgs[m]
+        """Member ``m``'s schedule after an episode (:func:`.run_base.sheep_schedule`)."""
+        p, cfg, s = self.progress[m], self.cfgs[m], self.slot(m)
         p.updates = self.updates["sheep"][m]
-        budget = cfg.budget
-        if crossed(before, p.episodes, budget.eval_every):
-            policy = self.member_policy(m)
-            row = p.add_evaluation(evaluation.evaluate(policy, ScriptedDog(self.params[m]), self.params[m],
-                                                       budget.periodic_eval_episodes, validation_seed(cfg.eval_seed)),
-                                   self.loggers[m])
-            best = keep_if_best(self.best.get(m), budget, p.episodes, row, policy.network)
-            if best is not None:
-                self.best[m] = best
-        if crossed(before, p.episodes, budget.log_every):
-            p.history["train"].append({"episodes": p.episodes, "escape_rate": p.recent_escape_rate})
-            scalars = {"train/escape_rate": p.recent_escape_rate, "train/frames": p.frames, "train/updates": p.updates}
-            scalars.update({f"train/{k}": v for k, v in self.losses["sheep"].take(self.slot(m)).items()})
-            log_scalars(self.loggers[m], scalars, p.episodes)
+        scalars = lambda: {"train/frames": p.frames, "train/updates": p.updates,  # noqa: E731
+                           "train/exploration": float(self.level["sheep"][s]),
+                           **{f"train/{k}": v for k, v in self.losses["sheep"].take(s).items()}}
+        best = sheep_schedule(p, cfg.budget, before, lambda: self.member_policy(m), ScriptedDog(self.params[m]),
+                              self.params[m], cfg.eval_seed, self.loggers[m], self.best.get(m), scalars)
+        if best is not None:
+            self.best[m] = best
 
     def grade_member(self, m: int) -> dict:
         """Grade member ``m``'s final policy and write its results, as :meth:`.loop.TrainingRun.grade` does."""

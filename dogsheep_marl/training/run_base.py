@@ -192,6 +192,28 @@ class Progress:
             setattr(self, key, deque(value, maxlen=RECENT) if key == "recent" else value)
 
 
+def sheep_schedule(p: Progress, budget, before: int, sheep, dog, params, eval_seed: int, logger: Logger | None,
+                   best: dict | None, scalars) -> dict | None:
+    """What a sheep run does when its episodes go from ``before`` to ``p.episodes``, whichever
+    driver steps it (:mod:`.population`, :mod:`.loop`): every ``eval_every`` episodes the
+    canonical evaluation of its greedy policy (``sheep()``, a plain policy) against ``dog``
+    on the validation starts, and ``budget.select_best``'s choice (:func:`keep_if_best`);
+    every ``log_every`` episodes a log row: the recent training escape rate and
+    ``scalars()`` (frames, updates, exploration, the losses' means). Returns the best
+    evaluated policy so far."""
+    from .. import evaluation
+
+    if crossed(before, p.episodes, budget.eval_every):
+        policy = sheep()
+        row = p.add_evaluation(evaluation.evaluate(policy, dog, params, budget.periodic_eval_episodes,
+                                                   validation_seed(eval_seed)), logger)
+        best = keep_if_best(best, budget, p.episodes, row, policy.network)
+    if crossed(before, p.episodes, budget.log_every):
+        p.history["train"].append({"episodes": p.episodes, "escape_rate": p.recent_escape_rate})
+        log_scalars(logger, {"train/escape_rate": p.recent_escape_rate, **scalars()}, p.episodes)
+    return best
+
+
 def progress_bar(total: int, initial: int, desc: str, enabled: bool) -> tqdm:
     """The progress bar of a run, counted in finished episodes."""
     return tqdm(total=total, initial=initial, unit="ep", dynamic_ncols=True, disable=not enabled, desc=desc)

@@ -13,26 +13,24 @@ when an episode of its game ends.
 One step of every member's game (:meth:`RunLoop.train`):
 
 1. **act**: each side acts for its observation: a learning side by its learner,
-   exploring at its member's level (:meth:`_act`; a schedule may put a greedy or
-   past policy in a seat), the scripted dog by eq. 11;
-2. **step**: every game advances by the rules; the sheep's reward is the rules',
-   the dog's its negative (zero-sum); a finished game restarts from a fresh start;
-3. **store**: each learning side stores its transition in its member's own replay
-   memory (:class:`~.replay.StackedReplay`; with ``model.n_step > 1`` through the
+   exploring at its member's level (a schedule may seat a greedy or past policy), the
+   scripted dog by eq. 11;
+2. **step**: every game advances by the rules (the dog's reward is the sheep's, negated:
+   zero-sum); a finished game restarts from a fresh start;
+3. **store**: each learning side stores its transition in its member's own replay memory
+   (:class:`~.replay.StackedReplay`; with ``model.n_step > 1`` through the
    :class:`~.replay.NStepWindow`);
-4. **update**: each side's members that learn and hold ``learning_starts`` frames
-   take ``updates_per_frame`` gradient steps (:meth:`~.learner.StackedLearner.update`);
-   the others change in nothing;
-5. **episode ends**: the member's episode is counted and its schedule runs
-   (:meth:`_episode_ended`: evaluation, selection, log rows, checkpoints); a member
-   that reaches ``budget.train_episodes`` is done: its final policies are kept apart
-   and written to its run directory, and its slot goes on unread (exploring, storing,
-   never updated) until a quarter of the slots are done, when the stacked tensors
-   keep only the members still training (:meth:`_compact`);
-6. every ``budget.checkpoint_every`` episodes of the leading member the whole loop
-   goes atomically to ``population.pt`` (``dogsheep_marl.runfiles.POPULATION_STATE``),
-   and a killed run resumes from it exactly (``resume=true``; ``tests/test_faults.py``);
-7. at the end every member is graded (:meth:`grade_member`) and the state file goes.
+4. **update**: each side's members that learn and hold ``learning_starts`` frames take
+   ``updates_per_frame`` gradient steps; the others change in nothing;
+5. **episode ends**: the member's episode is counted and its schedule runs (evaluation,
+   selection, log rows, checkpoints); a member at ``budget.train_episodes`` is done: its
+   final policies are kept apart and written, and its slot goes on unread (exploring,
+   storing, never updated) until a quarter of the slots are done, when the stacked
+   tensors keep only the members still training (:meth:`RunLoop._compact`);
+6. every ``budget.checkpoint_every`` episodes of the leading member the whole loop goes
+   atomically to ``population.pt``, and a killed run resumes from it exactly
+   (``resume=true``; ``tests/test_faults.py``);
+7. at the end every member is graded and the state file goes.
 
 The random draws come from three streams of the loop's seed (:func:`.run_base.derive_seed`):
 ``env`` (the starts), ``explore`` (the exploring actions) and ``sample`` (the replay's

@@ -51,16 +51,15 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
-from ..errors import ConfigError
 from .checkpoint import save_checkpoint
 from .config import trainer_of
 from .learned import LEARNED_POLICIES
 from .learner import StackedLearner
-from .run_base import crossed, derive_seed, log_scalars
+from .run_base import crossed, derive_seed
 from .run_loop import RunLoop
 from .selfplay_collector import SelfPlayRun
 from .selfplay_config import SIDES, resolve_selfplay_config, selfplay_compatible
-from .selfplay_grading import CHECKPOINTS, EVAL_SCALARS, OWNED, curve_so_far, grade_row, grade_selfplay, summary
+from .selfplay_grading import CHECKPOINTS, OWNED, grade_selfplay, selfplay_schedule, summary
 from .selfplay_roles import SheepSelection, draw_roles, side_seed
 
 __all__ = ["SelfPlayPopulation", "SelfPlayRun", "SheepSelection", "main", "summary", "train"]
@@ -216,23 +215,19 @@ class SelfPlayPopulation(RunLoop):
         new_phase = sp.schedule == "alternating" and crossed(before, p.episodes, sp.phase_episodes)
         if new_phase or crossed(before, p.episodes, sp.opponent_every):
             self._draw_roles(m)
-        if crossed(before, p.episodes, budget.eval_every):
-            row = grade_row(self.greedy("dog", m), self.greedy("sheep", m), self.params[m],
-                            budget.periodic_eval_episodes, cfg.eval_seed, p.episodes, self.selections[m])
-            self.selections[m].offer(row, self.policy_state("sheep", m))
-            p.history["eval"].append(row)
-            curve_so_far(self.run_dirs[m], cfg, self.params[m], p, self.reference_grades[m])
-            log_scalars(self.loggers[m], {f"eval/{k}": row[k] for k in EVAL_SCALARS if row[k] is not None}, p.episodes)
-        if crossed(before, p.episodes, budget.log_every):
-            p.history["train"].append({"episodes": p.episodes, "escape_rate": p.recent_escape_rate,
-                                       "roles": {s: self.roles[s][m] for s in SIDES},
-                                       "past_opponents": {s: self.opponents[s][m] for s in SIDES}})
-            scalars = {"train/escape_rate": p.recent_escape_rate, "train/frames": p.frames}
+        seats = {"roles": {s: self.roles[s][m] for s in SIDES}, "past_opponents": {s: self.opponents[s][m] for s in SIDES}}
+        slot = self.slot(m)
+
+        def scalars():
+            out = {}
             for side in SIDES:
-                scalars[f"train/{side}/exploration"] = float(self.level[side][self.slot(m)])
-                scalars[f"train/{side}/updates"] = self.updates[side][m]
-                scalars.update({f"train/{side}/{k}": v for k, v in self.losses[side].take(self.slot(m)).items()})
-            log_scalars(self.loggers[m], scalars, p.episodes)
+                out[f"train/{side}/exploration"] = float(self.level[side][slot])
+                out[f"train/{side}/updates"] = self.updates[side][m]
+                out.update({f"train/{side}/{k}": v for k, v in self.losses[side].take(slot).items()})
+            return out
+
+        selfplay_schedule(p, cfg, before, self.run_dirs[m], self.params[m], lambda side: self.greedy(side, m),
+                          self.selections[m], self.reference_grades[m], self.loggers[m], seats, scalars)
         if p.episodes < budget.train_episodes and crossed(before, p.episodes, budget.checkpoint_every):
             self._save_member(m)
 

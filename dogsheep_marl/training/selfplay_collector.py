@@ -26,9 +26,9 @@ from .envs import make_env
 from .learned import LEARNED_POLICIES
 from .loop import models_policy, one_member_learner
 from .opponent_pool import OpponentPool, snapshot_module
-from .run_base import Progress, crossed, derive_seed, log_scalars, make_logger, prepare_run_dir, progress_bar, seed_everything
+from .run_base import Progress, crossed, derive_seed, make_logger, prepare_run_dir, progress_bar, seed_everything
 from .selfplay_config import SIDES, resolve_selfplay_config
-from .selfplay_grading import CHECKPOINTS, EVAL_SCALARS, OWNED, curve_so_far, grade_row, grade_selfplay
+from .selfplay_grading import CHECKPOINTS, OWNED, grade_selfplay, selfplay_schedule
 from .selfplay_roles import Seat, SheepSelection, draw_roles, side_seed
 
 
@@ -114,30 +114,24 @@ class SelfPlayRun:
     def _after_batch(self, before: int) -> None:
         """Snapshots, opponent draws, gradings and log rows due after a batch
         that began at ``before`` episodes."""
-        p, sp, budget = self.progress, self.cfg.selfplay, self.cfg.budget
+        p, sp = self.progress, self.cfg.selfplay
         if crossed(before, p.episodes, sp.pool_every):
             for side in SIDES:
                 self.pools[side].add(self.policy_state(side), p.episodes)
         new_phase = sp.schedule == "alternating" and crossed(before, p.episodes, sp.phase_episodes)
         if new_phase or crossed(before, p.episodes, sp.opponent_every):
             self._draw_roles()
-        if crossed(before, p.episodes, budget.eval_every):
-            row = self._grade_row(budget.periodic_eval_episodes)
-            self.selection.offer(row, self.policy_state("sheep"))
-            p.history["eval"].append(row)
-            # The curve so far, at every periodic grading (the final one adds the final grades).
-            curve_so_far(self.run_dir, self.cfg, self.params, p, self._reference_grades)
-            log_scalars(self.logger, {f"eval/{name}": row[name] for name in EVAL_SCALARS if row[name] is not None},
-                        p.episodes)
-        if crossed(before, p.episodes, budget.log_every):
-            p.history["train"].append({"episodes": p.episodes, "escape_rate": p.recent_escape_rate,
-                                       "roles": dict(self.roles), "past_opponents": dict(self.opponents)})
-            scalars = {"train/escape_rate": p.recent_escape_rate, "train/frames": p.frames}
+        def scalars():
+            out = {}
             for side in SIDES:
-                scalars[f"train/{side}/exploration"] = float(self._level(side)[0])
-                scalars[f"train/{side}/updates"] = self.learners[side].updates
-                scalars.update({f"train/{side}/{k}": v for k, v in self.learning[side].take_losses().items()})
-            log_scalars(self.logger, scalars, p.episodes)
+                out[f"train/{side}/exploration"] = float(self._level(side)[0])
+                out[f"train/{side}/updates"] = self.learners[side].updates
+                out.update({f"train/{side}/{k}": v for k, v in self.learning[side].take_losses().items()})
+            return out
+
+        selfplay_schedule(p, self.cfg, before, self.run_dir, self.params, self.greedy, self.selection,
+                          self._reference_grades, self.logger,
+                          {"roles": dict(self.roles), "past_opponents": dict(self.opponents)}, scalars)
 
     # -- policies, grades, checkpoints ------------------------------------------------------
     def policy_state(self, side: str) -> dict:
@@ -149,10 +143,6 @@ class SelfPlayRun:
         """The side's current greedy policy, as a plain policy callable."""
         learner = self.learners[side]
         return LEARNED_POLICIES[side](learner.export(0), learner.architecture, self.params)
-
-    def _grade_row(self, n_episodes: int) -> dict:
-        return grade_row(self.greedy("dog"), self.greedy("sheep"), self.params, n_episodes, self.cfg.eval_seed,
-                         self.progress.episodes, self.selection)
 
     def checkpoint(self) -> None:
         """Write ``dog.pt`` and ``sheep.pt``, each a training checkpoint of one side."""

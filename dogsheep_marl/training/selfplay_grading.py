@@ -18,7 +18,7 @@ from ..provenance import provenance
 from ..runfiles import DOG_CHECKPOINT, POPULATION_STATE, SELFPLAY_CURVE, SHEEP_CHECKPOINT
 from . import loop as training
 from .dog import CHECKPOINT_PREFIX, make_dog_policy
-from .run_base import RESULTS
+from .run_base import RESULTS, crossed, log_scalars
 from .selfplay_plot import selfplay_curve
 from .selfplay_roles import SheepSelection
 
@@ -78,6 +78,28 @@ def curve_so_far(run_dir: str, cfg, params, progress, reference_cache: dict) -> 
                    {"reference_dog": {"dog": cfg.env.dog, **reference_grade(cfg, params, n, reference_cache)},
                     "game_value": game_value(params), "oracle_escape_rate": scripted_oracle(params)},
                    f"self-play at speed ratio {params.speed_ratio:g}, seed {cfg.seed} ({progress.episodes} episodes so far)")
+
+
+def selfplay_schedule(p, cfg, before: int, run_dir: str, params, greedy, selection: SheepSelection,
+                      reference_cache: dict, logger, seats: dict, scalars) -> None:
+    """The gradings and log rows of a self-play run when its episodes go from ``before`` to
+    ``p.episodes``, whichever driver steps it (:mod:`.selfplay`, :mod:`.selfplay_collector`):
+    every ``eval_every`` episodes both greedy policies (``greedy(side)``) are graded
+    (:func:`grade_row`), the sheep offered to ``selection``, and the curve rewritten; every
+    ``log_every`` episodes a log row: the recent escape rate, the seats' roles and past
+    opponents (``seats``: ``{"roles": ..., "past_opponents": ...}``) and ``scalars()``."""
+    budget = cfg.budget
+    if crossed(before, p.episodes, budget.eval_every):
+        dog, sheep = greedy("dog"), greedy("sheep")
+        row = grade_row(dog, sheep, params, budget.periodic_eval_episodes, cfg.eval_seed, p.episodes, selection)
+        selection.offer(row, {"architecture": sheep.architecture, "state_dict": sheep.network.state_dict()})
+        p.history["eval"].append(row)
+        curve_so_far(run_dir, cfg, params, p, reference_cache)
+        log_scalars(logger, {f"eval/{k}": row[k] for k in EVAL_SCALARS if row[k] is not None}, p.episodes)
+    if crossed(before, p.episodes, budget.log_every):
+        p.history["train"].append({"episodes": p.episodes, "escape_rate": p.recent_escape_rate, **seats})
+        log_scalars(logger, {"train/escape_rate": p.recent_escape_rate, "train/frames": p.frames, **scalars()},
+                    p.episodes)
 
 
 def trained_best_response(run_dir: str, plain_cfg: dict) -> dict:
