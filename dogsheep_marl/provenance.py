@@ -34,7 +34,7 @@ CODE_GROUPS = {
                           "training/ddpg.py", "training/learner.py", "training/collector.py", "training/loop.py",
                           "training/run_loop.py", "training/population.py", "training/run_base.py", "training/dog.py",
                           "training/learned.py",
-                          "training/config.py"),
+                          "training/config.py", "training/schema.py"),
     "grade": _RULES + ("evaluation.py", "grading.py", "analysis/oracle.py", "analysis/oracle_grid.py"),
 }
 

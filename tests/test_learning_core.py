@@ -13,10 +13,9 @@ from types import SimpleNamespace
 
 import pytest
 import torch
-from omegaconf import OmegaConf
 
-from dogsheep_marl.resources import config_dir
 from dogsheep_marl.rules import N_OBS
+from dogsheep_marl.training.config import learner_config
 from dogsheep_marl.training.learner import StackedLearner
 from dogsheep_marl.training.networks import StackedMLP, unflatten
 from dogsheep_marl.training.optim import MemberAdam, clip_per_member
@@ -26,9 +25,7 @@ N_ACTIONS = 9  # the attenuated set's size; any size will do
 
 def model_cfg(name: str, **over) -> SimpleNamespace:
     """A model config of ``configs/model/NAME.yaml`` (TD3's on DDPG's), with overrides, as plain attributes."""
-    raw = OmegaConf.load(config_dir() / "model" / f"{name}.yaml")
-    base = OmegaConf.load(config_dir() / "model" / "ddpg.yaml").model if name == "td3" else {}
-    merged = OmegaConf.to_container(OmegaConf.merge(base, raw.model))
+    merged = learner_config(name)
     merged.update(over, learning_starts=8, batch_size=16, buffer_size=64)
     return SimpleNamespace(**merged)
 

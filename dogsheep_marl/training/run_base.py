@@ -78,8 +78,7 @@ def _selection_key(entry: dict, budget) -> tuple[bool, float]:
     """What :func:`keep_if_best` ranks a validated policy by: first whether at most
     ``budget.select_max_truncation`` of its validation episodes timed out (a policy
     that waits is not kept while one that does not is at hand), then its escape rate."""
-    limit = budget.get("select_max_truncation", 1.0)
-    return entry.get("truncation_rate", 0.0) <= limit, entry["escape_rate"]
+    return entry.get("truncation_rate", 0.0) <= budget.select_max_truncation, entry["escape_rate"]
 
 
 def keep_if_best(best: dict | None, budget, episodes: int, row: dict, network: torch.nn.Module) -> dict | None:
@@ -91,7 +90,7 @@ def keep_if_best(best: dict | None, budget, episodes: int, row: dict, network: t
     more often ranks higher (with the limit's default, 1, the escape rate alone).
     Returns the best so far: ``{"episodes", "escape_rate", "truncation_rate",
     "state_dict"}`` (a copy of the weights), or ``None`` without ``select_best``."""
-    if not budget.get("select_best") or (best is not None and
+    if not budget.select_best or (best is not None and
                                          _selection_key(row, budget) <= _selection_key(best, budget)):
         return best
     return {"episodes": episodes, "escape_rate": row["escape_rate"], "truncation_rate": row.get("truncation_rate", 0.0),
