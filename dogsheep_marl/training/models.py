@@ -75,12 +75,6 @@ def dueling_q(x: torch.Tensor) -> torch.Tensor:
     return x[..., :1] + advantage - advantage.mean(-1, keepdim=True)
 
 
-def dueling_q_backward(d_q: torch.Tensor) -> torch.Tensor:
-    """The chain rule through :func:`dueling_q`: ∂loss/∂Q ``[..., n]`` → ∂loss/∂x
-    ``[..., 1 + n]`` (``∂/∂V = Σ_i ∂/∂Q_i``, ``∂/∂A_i = ∂/∂Q_i − mean_j ∂/∂Q_j``)."""
-    return torch.cat([d_q.sum(-1, keepdim=True), d_q - d_q.mean(-1, keepdim=True)], -1)
-
-
 class DuelingHead(nn.Module):
     """:func:`dueling_q` as a module without parameters: an MLP of ``1 + n`` outputs
     followed by it is the dueling Q-network (one stream whose last layer gives the value
