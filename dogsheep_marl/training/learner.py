@@ -207,13 +207,18 @@ class StackedLearner:
         """Every slot's exploring action (shapes as :meth:`greedy`'s): ε-greedy (DQN) or the
         actor's plus Gaussian noise of standard deviation σ, clipped to [−1, 1] (DDPG),
         ``level`` ``[M]`` being each member's ε or σ."""
+        if self.algorithm == "dqn":  # the Q-network is read only where some slot acts greedily
+            lead = obs.shape[:-1]
+            level = level.reshape(level.shape + (1,) * (len(lead) - level.dim()))
+            u = torch.rand((2, *lead), generator=generator, device=obs.device)
+            random_action = (u[1] * self.n_actions).long().clamp(max=self.n_actions - 1)
+            explore = u[0] < level
+            if explore.all():
+                return random_action
+            return torch.where(explore, random_action, q_values(self._policy_out(obs, None), self.mcfg).argmax(-1))
         out = self._policy_out(obs, None)
         lead = out.shape[:-1]
         level = level.reshape(level.shape + (1,) * (len(lead) - level.dim()))
-        if self.algorithm == "dqn":
-            u = torch.rand((2, *lead), generator=generator, device=out.device)
-            random_action = (u[1] * self.n_actions).long().clamp(max=self.n_actions - 1)
-            return torch.where(u[0] < level, random_action, q_values(out, self.mcfg).argmax(-1))
         noise = torch.randn((*lead, 1), generator=generator, device=out.device)
         return (out + level[..., None] * noise).clamp(-1.0, 1.0)
 
