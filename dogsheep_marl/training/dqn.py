@@ -89,12 +89,12 @@ def _buffer(buffers: dict, key, shape, like: torch.Tensor) -> torch.Tensor:
     return buf
 
 
-def _forward(net: StackedMLP, x: torch.Tensor, buffers: dict, tag: str) -> list[torch.Tensor]:
+def _forward(net: StackedMLP, x: torch.Tensor) -> list[torch.Tensor]:
     """``net``'s layers' outputs for ``x`` (each hidden one after its in-place ReLU), as
-    :meth:`~.networks.StackedMLP.preactivation` computes them; the hidden ones in buffers."""
+    :meth:`~.networks.StackedMLP.preactivation` computes them."""
     layers, outs = net.layers(), []
     for i, (w, b) in enumerate(layers):
-        x = torch.baddbmm(b, x, w, out=_buffer(buffers, (tag, i), (*x.shape[:-1], w.shape[-1]), x))
+        x = torch.baddbmm(b, x, w)  # (into a buffer, out=, it is no faster: 5-10% slower at 1,000 members)
         if i < len(layers) - 1:
             x = torch.relu_(x)
         outs.append(x)
@@ -106,15 +106,15 @@ def dqn_loss_and_grads(q: StackedMLP, q_target: StackedMLP, batch: dict, cfg, bu
     tensor per tensor of ``q.params`` (where :func:`direct_gradient`); ``buffers``: a dict
     the caller keeps for the intermediates."""
     with torch.no_grad():
-        next_q = _forward(q_target, batch["next_features"], buffers, "target")[-1]
+        next_q = _forward(q_target, batch["next_features"])[-1]
         if cfg.double_dqn:
-            chosen = _forward(q, batch["next_features"], buffers, "double")[-1].argmax(-1, keepdim=True)
+            chosen = _forward(q, batch["next_features"])[-1].argmax(-1, keepdim=True)
             next_value = next_q.gather(-1, chosen).squeeze(-1)
         else:
             next_value = next_q.max(-1).values
         y = batch["reward"].squeeze(-1) + discount(batch, cfg) * (1.0 - batch["terminated"].squeeze(-1)) * next_value
         x = batch["features"]
-        outs = _forward(q, x, buffers, "online")
+        outs = _forward(q, x)
         index = batch["action"].long()
         taken = outs[-1].gather(-1, index).squeeze(-1)
         distance, distance_backward = LOSS_BACKWARDS[cfg.loss]
