@@ -8,7 +8,9 @@ memories (:mod:`.replay`), and one gradient step (:meth:`StackedLearner.update`)
 1. each member samples its own batch from its own memory;
 2. the algorithm's loss (:func:`.dqn.dqn_loss` or :func:`.ddpg.ddpg_loss`), per member;
 3. autograd: the sum of the members' losses, backward, so each member's row of the
-   gradient is its own loss's;
+   gradient is its own loss's (the paper's DQN, ReLU and no dueling head, computes the
+   same gradient by the kernels autograd runs, in its order, without its engine:
+   :func:`.dqn.dqn_loss_and_grads`, equal to the bit);
 4. per member: the gradient clip (:func:`.optim.clip_per_member`), then Adam
    (:class:`.optim.MemberAdam`), then the soft target update (:func:`.optim.soft_update`).
 
