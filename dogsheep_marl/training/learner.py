@@ -8,9 +8,7 @@ memories (:mod:`.replay`), and one gradient step (:meth:`StackedLearner.update`)
 1. each member samples its own batch from its own memory;
 2. the algorithm's loss (:func:`.dqn.dqn_loss` or :func:`.ddpg.ddpg_loss`), per member;
 3. autograd: the sum of the members' losses, backward, so each member's row of the
-   gradient is its own loss's (the paper's DQN, ReLU and no dueling head, computes the
-   same gradient by the kernels autograd runs, in its order, without its engine:
-   :func:`.dqn.dqn_loss_and_grads`, equal to the bit);
+   gradient is its own loss's;
 4. per member: the gradient clip (:func:`.optim.clip_per_member`), then Adam
    (:class:`.optim.MemberAdam`), then the soft target update (:func:`.optim.soft_update`).
 
@@ -37,7 +35,7 @@ from torch import nn
 from ..rules import N_OBS
 from . import models
 from .ddpg import ddpg_loss
-from .dqn import direct_gradient, dqn_loss, dqn_loss_and_grads, q_values
+from .dqn import dqn_loss, q_values
 from .networks import StackedMLP
 from .optim import MemberAdam, clip_per_member, soft_update
 from .replay import NStepWindow, StackedReplay
@@ -163,10 +161,6 @@ class StackedLearner:
                 if k in self.nets:
                     self.nets[k].load_member(m, models.critic_network(N_OBS, 1, c.hidden, c.activation))
         self.targets = {k: net.copy() for k, net in self.nets.items()}
-        # DQN's gradient by the kernels autograd would run, without its engine (dqn.py), and
-        # the buffers of its intermediates
-        self._direct = self.algorithm == "dqn" and direct_gradient(self.net, c)
-        self._buffers: dict = {}
         self.optimisers = {k: MemberAdam(net, lrs[k]) for k, net in self.nets.items()}
         self.updates = 0  # gradient steps taken (TD3's delayed actor steps every model.policy_delay-th)
         fields = {"observation": N_OBS, "next_observation": N_OBS, "action": 1, "reward": 1, "terminated": 1}
@@ -269,12 +263,6 @@ class StackedLearner:
     def _update(self, generator: torch.Generator, rows: torch.Tensor | None, batch: dict | None) -> dict:
         c = self.mcfg
         batch = self.sample(generator) if batch is None else batch
-        if self._direct:
-            out, grads = dqn_loss_and_grads(self.net, self.targets["q"], batch, c, self._buffers)
-            with torch.no_grad():
-                self._step({"q": grads}, rows, True)
-            self.updates += 1
-            return out
         if self.algorithm == "dqn":
             actor_step, stepping = True, ["q"]
             weights = {"q": self.net.leaf()}

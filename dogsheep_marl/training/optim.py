@@ -82,15 +82,7 @@ class MemberAdam:
     def _adam(self, params, grads, exp_avgs, exp_avg_sqs, steps) -> None:
         if not params:
             return
-        if params[0].device.type == "cpu":
-            # What ``adam(..., fused=True)`` does for tensors of one device and dtype (ours),
-            # without its dispatch and grouping: count the steps, then the fused kernel.
-            torch._foreach_add_(steps, 1)
-            torch._fused_adam_(params, grads, exp_avgs, exp_avg_sqs, [], steps, amsgrad=False, lr=self.lr,
-                               beta1=0.9, beta2=0.999, weight_decay=0.0, eps=1e-8, maximize=False,
-                               grad_scale=None, found_inf=None)
-            return
-        adam(params, grads, exp_avgs, exp_avg_sqs, [], steps, fused=params[0].device.type == "cuda",
+        adam(params, grads, exp_avgs, exp_avg_sqs, [], steps, fused=params[0].device.type in ("cpu", "cuda"),
              amsgrad=False, beta1=0.9, beta2=0.999, lr=self.lr, weight_decay=0.0, eps=1e-8, maximize=False)
 
     def step(self, grads: list[torch.Tensor], rows: torch.Tensor | None = None) -> None:
