@@ -341,9 +341,8 @@ class RunLoop:
             self.losses[side].add(learner.update(self.gen["sample"], rows), rows)
         if n:
             counts = self.updates[side]
-            for s, m in enumerate(self.slots):
-                if rows is None or rows[s]:
-                    counts[m] += n
+            for s in range(len(self.slots)) if rows is None else rows.nonzero().squeeze(-1).tolist():
+                counts[self.slots[s]] += n
 
     # -- the run ------------------------------------------------------------------------------
     def _count(self, m: int, outcome: int) -> int:
