@@ -136,6 +136,48 @@ def test_an_uneven_memory_stores_only_where_asked_and_samples_each_members_own_r
     assert set(rows[1].tolist()) == {200.0, 202.0, 204.0}
 
 
+def test_a_population_stopped_after_a_member_left_the_stacks_resumes_exactly(tmp_path, monkeypatch):
+    """Member b (the smaller budget) finishes, is compacted out of every stacked tensor (the
+    run loop's rule, the sheep's as self-play's), the state is saved, the run stops; resumed,
+    every member ends with the unstopped population's counters, curves, roles and final
+    policies of both sides."""
+    extra = ["budget.eval_every=0", "selfplay.sheep_selection=last", "budget.checkpoint_every=10", "resume=true",
+             "selfplay.pool_every=10", "selfplay.pool_probability=0.5", "selfplay.opponent_every=5"]
+
+    def population_in(root):
+        return SelfPlayPopulation([config(f"run_dir={root / 'a'}", "seed=0", *TINY, *extra, "budget.train_episodes=80"),
+                                   config(f"run_dir={root / 'b'}", "seed=1", *TINY, *extra, "budget.train_episodes=40")])
+
+    reference = population_in(tmp_path / "ref")
+    reference.train()
+
+    class Stopped(Exception):
+        pass
+
+    original = SelfPlayPopulation._save_state
+
+    def save_then_stop(self):
+        original(self)
+        if self.slots == [0]:  # b has finished and left the stacks
+            raise Stopped
+
+    monkeypatch.setattr(SelfPlayPopulation, "_save_state", save_then_stop)
+    with pytest.raises(Stopped):
+        population_in(tmp_path / "run").train()
+    monkeypatch.setattr(SelfPlayPopulation, "_save_state", original)
+    resumed = population_in(tmp_path / "run")
+    assert resumed.slots == [0] and 1 in resumed.final
+    resumed.train()
+    for m in range(2):
+        for key in ("episodes", "frames", "escapes", "history"):
+            assert getattr(resumed.progress[m], key) == getattr(reference.progress[m], key), (m, key)
+        for side in ("dog", "sheep"):
+            assert resumed.updates[side][m] == reference.updates[side][m] > 0
+            assert resumed.trained[side][m] == reference.trained[side][m]
+            got, want = resumed.final[m][side]["state_dict"], reference.final[m][side]["state_dict"]
+            assert all(torch.equal(got[k], want[k]) for k in want), (m, side)
+
+
 @pytest.mark.parametrize(("second", "message"), [
     (["dog_model.lr=0.01"], r"dog_model\.lr differs between members"),
     (["selfplay.schedule=alternating"], r"selfplay\.schedule differs"),
