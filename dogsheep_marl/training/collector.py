@@ -14,12 +14,15 @@ same transitions give the same weights through either driver
 
 from __future__ import annotations
 
+import time
+
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from ..rules import N_OBS
 from .learner import LossMeans, StackedLearner, UpdateCredit
+from .run_base import crossed
 
 
 def time_major(data: TensorDictBase) -> TensorDictBase:
@@ -38,6 +41,37 @@ def frames_within_budget(data: TensorDictBase, remaining: int) -> TensorDictBase
         return data
     last = int((ends >= remaining).nonzero()[0])
     return data[: last + 1]
+
+
+def drive(collector, progress, budget, bar, learn, after_batch, finish, checkpoint, postfix) -> None:
+    """Both collector trainers' loop: collect and learn until ``budget.train_episodes``
+    episodes have finished. Per batch (time-major, cut at the budget's last episode):
+    ``learn(data)`` (store, count, update), ``after_batch(before)`` (the schedule due since
+    ``before`` episodes); at every ``budget.checkpoint_every`` episodes ``checkpoint()``,
+    and at the end ``finish()`` (the selected policy into the learner) and
+    ``checkpoint()``. ``bar``: the progress bar, its postfix ``postfix()``."""
+    start = time.perf_counter()
+    try:
+        for data in collector:
+            data = frames_within_budget(time_major(data), budget.train_episodes - progress.episodes)
+            before = progress.episodes
+            learn(data)
+            after_batch(before)
+            done = progress.episodes >= budget.train_episodes
+            progress.wall_seconds += time.perf_counter() - start
+            start = time.perf_counter()
+            if done or crossed(before, progress.episodes, budget.checkpoint_every):
+                progress.finished = done
+                if done:
+                    finish()
+                checkpoint()
+            bar.update(progress.episodes - before)
+            bar.set_postfix(**postfix(), refresh=False)
+            if done:
+                break
+    finally:
+        bar.close()
+        collector.shutdown()
 
 
 class LearnerActor(TensorDictModuleBase):

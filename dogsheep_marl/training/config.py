@@ -66,10 +66,10 @@ from .schema import (
     RunSchema,
     SelfPlaySchema,
     absent_means,
-    check_schema,
     keys,
     with_defaults,
 )
+from .schema_check import check_schema
 
 # The paper's five models (§5–6, Table 1): the algorithm and the environment
 # settings that define each. A run named after one of them must use them.

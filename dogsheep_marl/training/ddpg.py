@@ -29,8 +29,10 @@ from __future__ import annotations
 
 import torch
 
+from ..rules import N_OBS
 from . import models
 from .dqn import discount
+from .exploration import gaussian_noise, linear_schedule
 from .networks import StackedMLP
 
 
@@ -71,3 +73,56 @@ def ddpg_loss(nets: dict[str, StackedMLP], targets: dict[str, StackedMLP], weigh
             excess = models.preactivation_excess(z, cfg.preactivation_threshold)
             out["loss_penalty"] = penalty * excess.square().squeeze(-1).mean(-1)
     return out
+
+
+class DDPG:
+    """DDPG's part of a :class:`~.learner.StackedLearner` (Algorithm 2; TD3 with its options):
+    an actor and a critic (and TD3's second critic), Gaussian action noise,
+    :func:`ddpg_loss`. ``c``: the model config; ``n_features``: the actor's inputs (the
+    critic reads every observation column and the action)."""
+
+    discrete = False  # acts by a number in [-1, 1]
+
+    def __init__(self, c, n_features: int, n_actions: int, members: int, device):
+        self.c = c
+        critic = lambda: StackedMLP(members, N_OBS + 1, 1, c.hidden, c.activation, device=device)  # noqa: E731
+        self.nets = {"actor": StackedMLP(members, n_features, 1, c.actor_hidden, c.activation, squash=True,
+                                         device=device), "critic": critic()}
+        if c.twin_critics:  # TD3's second critic
+            self.nets["critic2"] = critic()
+        self.lrs = {"actor": c.actor_lr, "critic": c.critic_lr, "critic2": c.critic_lr}
+        self.policy = "actor"
+
+    def init_member(self, m: int, architecture: dict) -> None:
+        """Member ``m``'s initial weights: the plain actor's, then the plain critics' the seed
+        gives (``critic2`` drawn after the others, which stay a plain DDPG's)."""
+        c = self.c
+        self.nets["actor"].load_member(m, models.policy_network(architecture))
+        for k in ("critic", "critic2"):
+            if k in self.nets:
+                self.nets[k].load_member(m, models.critic_network(N_OBS, 1, c.hidden, c.activation))
+
+    def level(self, episodes: torch.Tensor) -> torch.Tensor:
+        c = self.c
+        return linear_schedule(c.sigma_init, c.sigma_end, episodes, c.noise_annealing_episodes).float()
+
+    def greedy(self, out: torch.Tensor) -> torch.Tensor:
+        """The actor's action (its last layer, squashed)."""
+        return out
+
+    def explore(self, policy_out, obs: torch.Tensor, level: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+        return gaussian_noise(policy_out(), level, generator)
+
+    def add_draws(self, batch: dict, generator: torch.Generator) -> None:
+        """TD3's target policy smoothing: standard normal draws of its noise, with the batch."""
+        if self.c.target_noise:
+            batch["target_noise"] = torch.randn(batch["action"].shape, generator=generator, device=batch["action"].device)
+
+    def stepping(self, updates: int) -> tuple[list[str], bool]:
+        """The networks that step at update ``updates``: the critics, and the actor on an actor
+        step (every ``model.policy_delay``-th; TD3 moves the targets with it)."""
+        actor_step = updates % self.c.policy_delay == 0
+        return [k for k in self.nets if k != "actor" or actor_step], actor_step
+
+    def loss(self, nets: dict, targets: dict, weights: dict, batch: dict, step: bool) -> dict:
+        return ddpg_loss(nets, targets, weights, batch, self.c, step)

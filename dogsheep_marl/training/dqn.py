@@ -20,6 +20,7 @@ import torch
 import torch.nn.functional as F
 
 from . import models
+from .exploration import epsilon_greedy, linear_schedule
 from .networks import StackedMLP
 
 # model.loss → PyTorch's element-wise distance (TorchRL's ``distance_loss``: l2 is
@@ -55,3 +56,45 @@ def dqn_loss(q: StackedMLP, q_target: StackedMLP, weights: torch.Tensor, batch: 
     taken = q_values(q(batch["features"], weights), cfg).gather(-1, batch["action"].long()).squeeze(-1)
     loss = DISTANCES[cfg.loss](taken, y, reduction="none").mean(-1)
     return {"loss": loss, "td_error": (taken - y).detach()}
+
+
+class DQN:
+    """DQN's part of a :class:`~.learner.StackedLearner` (Algorithm 1): one Q-network (with
+    ``model.dueling``, its last layer gives V and the advantages), ε-greedy exploration,
+    :func:`dqn_loss`. ``c``: the model config; ``n_features``: the policy network's
+    inputs; ``n_actions``: the discrete action set's size."""
+
+    discrete = True  # acts by the index of an action of a discrete set
+
+    def __init__(self, c, n_features: int, n_actions: int, members: int, device):
+        self.c, self.n_actions = c, n_actions
+        self.nets = {"q": StackedMLP(members, n_features, n_actions + int(c.dueling), c.hidden, c.activation,
+                                     device=device)}
+        self.lrs = {"q": c.lr}
+        self.policy = "q"
+
+    def init_member(self, m: int, architecture: dict) -> None:
+        """Member ``m``'s initial weights: those of the plain network the seed gives."""
+        self.nets["q"].load_member(m, models.policy_network(architecture))
+
+    def level(self, episodes: torch.Tensor) -> torch.Tensor:
+        c = self.c
+        return linear_schedule(c.eps_init, c.eps_end, episodes, c.eps_annealing_episodes).float()
+
+    def greedy(self, out: torch.Tensor) -> torch.Tensor:
+        """The greedy action indices from the Q-network's last layer."""
+        return q_values(out, self.c).argmax(-1)
+
+    def explore(self, policy_out, obs: torch.Tensor, level: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+        return epsilon_greedy(lambda: self.greedy(policy_out()), obs.shape[:-1], self.n_actions, level, generator,
+                              obs.device)
+
+    def add_draws(self, batch: dict, generator: torch.Generator) -> None:
+        """Nothing: DQN's loss draws nothing."""
+
+    def stepping(self, updates: int) -> tuple[list[str], bool]:
+        """The networks that step at update ``updates`` and whether the targets move: every time."""
+        return ["q"], True
+
+    def loss(self, nets: dict, targets: dict, weights: dict, batch: dict, step: bool) -> dict:
+        return dqn_loss(nets["q"], targets["q"], weights["q"], batch, self.c)

@@ -18,10 +18,9 @@ moments, no step count, no target move. So member ``m``'s update is its
 standalone update, and only the random draws (starts, exploration, sampling)
 depend on its population.
 
-Exploration is annealed per finished *episode* (the paper's unit): ε linearly from
-``eps_init`` to ``eps_end`` for DQN (ε-greedy, TorchRL's ``EGreedyModule``), the
-standard deviation σ of Gaussian action noise from ``sigma_init`` to ``sigma_end``
-for DDPG (TorchRL's ``AdditiveGaussianModule``).
+The algorithm's own part (:data:`ALGORITHMS`; :class:`.dqn.DQN`, :class:`.ddpg.DDPG`) gives
+the networks, the exploration (:mod:`.exploration`), the loss and which networks step at
+an update; everything else here is every algorithm's.
 """
 
 from __future__ import annotations
@@ -34,8 +33,8 @@ from torch import nn
 
 from ..rules import N_OBS
 from . import models
-from .ddpg import ddpg_loss
-from .dqn import dqn_loss, q_values
+from .ddpg import DDPG
+from .dqn import DQN
 from .networks import StackedMLP
 from .optim import MemberAdam, clip_per_member, soft_update
 from .replay import NStepWindow, StackedReplay
@@ -58,10 +57,9 @@ def with_defaults(mcfg: SimpleNamespace) -> SimpleNamespace:
     return SimpleNamespace(**{**absent_defaults(mcfg.algorithm), **vars(mcfg)})
 
 
-def linear_schedule(start: float, end: float, episodes: torch.Tensor, over: int) -> torch.Tensor:
-    """The exploration level after ``episodes`` finished episodes: linear from ``start``
-    to ``end`` over ``over`` episodes, then ``end``."""
-    return start + (end - start) * (episodes.double() / over).clamp(max=1.0)
+# model.algorithm → its part of the learner: networks, exploration, loss (dqn.py, ddpg.py).
+# An algorithm added to the core is a class of that shape, its schema (schema.MODEL_SCHEMAS) and its config.
+ALGORITHMS = {"dqn": DQN, "ddpg": DDPG}
 
 
 class UpdateCredit:
@@ -123,9 +121,10 @@ class LossMeans:
 
 
 class StackedLearner:
-    """One side's DQN (Algorithm 1: a Q-network, ε-greedy) or DDPG (Algorithm 2: an
-    actor and a critic, Gaussian action noise; TD3 with its options) learner for ``M``
-    members (module docstring).
+    """One side's learner for ``M`` members (module docstring): the algorithm's part
+    (:data:`ALGORITHMS`: DQN, Algorithm 1, a Q-network and ε-greedy; DDPG, Algorithm 2, an
+    actor and a critic and Gaussian action noise, TD3 with its options), the targets,
+    Adam, the replay.
 
     ``mcfg``: the model config (plain attributes); ``n_actions``: the action set's
     size for DQN (1 for DDPG); ``seeds``: member ``m`` starts from the weights that
@@ -142,26 +141,14 @@ class StackedLearner:
         self.mcfg, self.algorithm, self.n_actions = c, c.algorithm, n_actions
         self._columns = None if self.features is None else list(self.features)
         n_features = N_OBS if self.features is None else len(self.features)
-        self._policy_delay, self._smoothing = 1, False  # TD3's delayed actor and target policy smoothing
-        if self.algorithm == "dqn":  # a dueling Q-network's last layer gives V and the n advantages
-            self.net = StackedMLP(M, n_features, n_actions + int(c.dueling), c.hidden, c.activation, device=dev)
-            self.nets = {"q": self.net}
-            lrs = {"q": c.lr}
-        else:
-            self.net = StackedMLP(M, n_features, 1, c.actor_hidden, c.activation, squash=True, device=dev)
-            self.nets = {"actor": self.net, "critic": StackedMLP(M, N_OBS + 1, 1, c.hidden, c.activation, device=dev)}
-            if c.twin_critics:  # TD3's second critic
-                self.nets["critic2"] = StackedMLP(M, N_OBS + 1, 1, c.hidden, c.activation, device=dev)
-            lrs = {"actor": c.actor_lr, "critic": c.critic_lr, "critic2": c.critic_lr}
-            self._policy_delay, self._smoothing = c.policy_delay, bool(c.target_noise)
+        self.algo = ALGORITHMS[self.algorithm](c, n_features, n_actions, M, dev)
+        self.nets = self.algo.nets
+        self.net = self.nets[self.algo.policy]  # the policy network: what acts and what a checkpoint holds
         for m, seed in enumerate(seeds):
             torch.manual_seed(seed)
-            self.net.load_member(m, models.policy_network(self.architecture))
-            for k in ("critic", "critic2"):  # critic2 drawn after the others, which stay a plain DDPG's
-                if k in self.nets:
-                    self.nets[k].load_member(m, models.critic_network(N_OBS, 1, c.hidden, c.activation))
+            self.algo.init_member(m, self.architecture)
         self.targets = {k: net.copy() for k, net in self.nets.items()}
-        self.optimisers = {k: MemberAdam(net, lrs[k]) for k, net in self.nets.items()}
+        self.optimisers = {k: MemberAdam(net, self.algo.lrs[k]) for k, net in self.nets.items()}
         self.updates = 0  # gradient steps taken (TD3's delayed actor steps every model.policy_delay-th)
         fields = {"observation": N_OBS, "next_observation": N_OBS, "action": 1, "reward": 1, "terminated": 1}
         self.window = None
@@ -178,10 +165,7 @@ class StackedLearner:
 
     def level(self, episodes: torch.Tensor) -> torch.Tensor:
         """Every slot's exploration level (ε or σ) after ``episodes`` finished training episodes."""
-        c = self.mcfg
-        if self.algorithm == "dqn":
-            return linear_schedule(c.eps_init, c.eps_end, episodes, c.eps_annealing_episodes).float()
-        return linear_schedule(c.sigma_init, c.sigma_end, episodes, c.noise_annealing_episodes).float()
+        return self.algo.level(episodes)
 
     def _policy_out(self, obs: torch.Tensor, net: StackedMLP | None) -> torch.Tensor:
         """The policy network's last layer for ``obs`` ``[M, 7]`` (one slot per member) or
@@ -195,28 +179,13 @@ class StackedLearner:
         """Every slot's greedy action for its observation ``[M, 7]`` or ``[M, N, 7]`` (``net``:
         another policy network of this shape, such as past snapshots): integers ``[M(, N)]``
         for DQN, ``[M(, N), 1]`` in (−1, 1) for DDPG."""
-        out = self._policy_out(obs, net)
-        return q_values(out, self.mcfg).argmax(-1) if self.algorithm == "dqn" else out
+        return self.algo.greedy(self._policy_out(obs, net))
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, level: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-        """Every slot's exploring action (shapes as :meth:`greedy`'s): ε-greedy (DQN) or the
-        actor's plus Gaussian noise of standard deviation σ, clipped to [−1, 1] (DDPG),
-        ``level`` ``[M]`` being each member's ε or σ."""
-        if self.algorithm == "dqn":  # the Q-network is read only where some slot acts greedily
-            lead = obs.shape[:-1]
-            level = level.reshape(level.shape + (1,) * (len(lead) - level.dim()))
-            u = torch.rand((2, *lead), generator=generator, device=obs.device)
-            random_action = (u[1] * self.n_actions).long().clamp(max=self.n_actions - 1)
-            explore = u[0] < level
-            if explore.all():
-                return random_action
-            return torch.where(explore, random_action, q_values(self._policy_out(obs, None), self.mcfg).argmax(-1))
-        out = self._policy_out(obs, None)
-        lead = out.shape[:-1]
-        level = level.reshape(level.shape + (1,) * (len(lead) - level.dim()))
-        noise = torch.randn((*lead, 1), generator=generator, device=out.device)
-        return (out + level[..., None] * noise).clamp(-1.0, 1.0)
+        """Every slot's exploring action (shapes as :meth:`greedy`'s), ``level`` ``[M]`` being
+        each member's ε or σ (:mod:`.exploration`)."""
+        return self.algo.explore(lambda: self._policy_out(obs, None), obs, level, generator)
 
     # -- storing ----------------------------------------------------------------------------
     def store(self, obs, next_obs, action, reward, terminated, mask=None, ended=None) -> None:
@@ -244,13 +213,12 @@ class StackedLearner:
     # -- learning ---------------------------------------------------------------------------
     def sample(self, generator: torch.Generator) -> dict:
         """Every member's batch from its own memory (``[M, B, ·]`` per field), with the
-        policy network's input columns and, for TD3's target policy smoothing, the
-        standard normal draws of its noise."""
+        policy network's input columns and the draws the algorithm's loss reads (TD3's
+        target policy smoothing noise)."""
         batch = self.replay.sample(self.mcfg.batch_size, generator)
         batch["features"] = self.policy_input(batch["observation"])
         batch["next_features"] = self.policy_input(batch["next_observation"])
-        if self._smoothing:
-            batch["target_noise"] = torch.randn(batch["action"].shape, generator=generator, device=batch["action"].device)
+        self.algo.add_draws(batch, generator)
         return batch
 
     def update(self, generator: torch.Generator, rows: torch.Tensor | None = None, batch: dict | None = None) -> dict:
@@ -261,37 +229,29 @@ class StackedLearner:
             return self._update(generator, rows, batch)
 
     def _update(self, generator: torch.Generator, rows: torch.Tensor | None, batch: dict | None) -> dict:
-        c = self.mcfg
         batch = self.sample(generator) if batch is None else batch
-        if self.algorithm == "dqn":
-            actor_step, stepping = True, ["q"]
-            weights = {"q": self.net.leaf()}
-            out = dqn_loss(self.net, self.targets["q"], weights["q"], batch, c)
-            total = out["loss"].sum()
-        else:
-            actor_step = self.updates % self._policy_delay == 0
-            stepping = [k for k in self.nets if k != "actor" or actor_step]
-            weights = {k: self.nets[k].leaf() for k in stepping}
-            out = ddpg_loss(self.nets, self.targets, weights, batch, c, actor_step)
-            total = None  # the sum of the members' losses (its gradient: 1 for each)
-            for k, v in out.items():
-                if k.startswith("loss"):
-                    total = v.sum() if total is None else total + v.sum()
+        stepping, move_targets = self.algo.stepping(self.updates)
+        weights = {k: self.nets[k].leaf() for k in stepping}
+        out = self.algo.loss(self.nets, self.targets, weights, batch, move_targets)
+        total = None  # the sum of the members' losses (its gradient: 1 for each)
+        for k, v in out.items():
+            if k.startswith("loss"):
+                total = v.sum() if total is None else total + v.sum()
         total.backward()
         with torch.no_grad():
             self._step({k: [w.grad if w.grad is not None else torch.zeros_like(w) for w in weights[k]]
-                        for k in stepping}, rows, actor_step)
+                        for k in stepping}, rows, move_targets)
         self.updates += 1
         return out
 
-    def _step(self, gradients: dict, rows, actor_step) -> None:
-        """The clip, Adam and the soft target update of the networks that got a gradient
-        (``gradients``: each one's, by name)."""
+    def _step(self, gradients: dict, rows, move_targets: bool) -> None:
+        """The clip, Adam and (with ``move_targets``) the soft target update of the networks
+        that got a gradient (``gradients``: each one's, by name)."""
         c = self.mcfg
         for k, grads in gradients.items():
             clip_per_member(grads, c.max_grad_norm)
             self.optimisers[k].step(grads, rows)
-            if actor_step:  # TD3 moves the targets with the actor (every step without a delay)
+            if move_targets:  # TD3 moves the targets with the actor (every step without a delay)
                 soft_update(self.targets[k], self.nets[k], c.tau, rows)
 
     # -- members ----------------------------------------------------------------------------

@@ -55,7 +55,7 @@ from ..provenance import code_hash, provenance
 from ..compat import collector_carrier
 from ..errors import ConfigError
 from .checkpoint import read_checkpoint, save_checkpoint, start_from_checkpoint
-from .collector import CollectorLearning, LearnerActor, frames_within_budget, store_frames, time_major
+from .collector import CollectorLearning, LearnerActor, drive, store_frames
 from .config import config_differences, resolve_config, trainer_of
 from .dog import dog_module, make_dog_policy
 from .envs import game_state, make_env, restore_game_state
@@ -63,7 +63,7 @@ from .learned import LearnedSheep
 from .learner import StackedLearner
 from .plot import learning_curve
 from .run_base import (
-    CHECKPOINT, CURVE, RESULTS, Progress, crossed, derive_seed, finished_results, make_logger, prepare_run_dir,
+    CHECKPOINT, CURVE, RESULTS, Progress, derive_seed, finished_results, make_logger, prepare_run_dir,
     progress_bar, restore_logger, rng_state, seed_everything, set_rng_state, selection_record, sheep_schedule,
     write_sheep_results,
 )
@@ -178,35 +178,22 @@ class TrainingRun:
 
     # -- the run ----------------------------------------------------------------------------
     def train(self) -> None:
-        """Collect and learn until the budget's episodes have finished."""
+        """Collect and learn until the budget's episodes have finished (:func:`.collector.drive`)."""
         p, budget = self.progress, self.cfg.budget
         bar = progress_bar(budget.train_episodes, p.episodes, self.cfg.model.name, self.cfg.logger.progress_bar)
-        start = time.perf_counter()
-        try:
-            for data in self.collector:
-                data = frames_within_budget(time_major(data), budget.train_episodes - p.episodes)
-                before = p.episodes
-                finished = data["next", "done"].reshape(-1)
-                store_frames(self.learner, data, GROUP)
-                p.record(data["next", GROUP, "info", "outcome"].reshape(-1)[finished], data.numel())
-                self.learning.learn(data.numel())
-                self._periodic(before)
-                done = p.episodes >= budget.train_episodes
-                p.wall_seconds += time.perf_counter() - start
-                start = time.perf_counter()
-                if done and self.best is not None:  # budget.select_best: the final policy is the best evaluated one
-                    best = models_policy(self.learner.architecture, self.best["state_dict"])
-                    self.learner.net.load_member(0, best)
-                if done or crossed(before, p.episodes, budget.checkpoint_every):
-                    p.finished = done
-                    self._checkpoint()
-                bar.update(p.episodes - before)
-                bar.set_postfix(**p.postfix(), explore=f"{float(self._level()[0]):.3f}", refresh=False)
-                if done:
-                    break
-        finally:
-            bar.close()
-            self.collector.shutdown()
+        drive(self.collector, p, budget, bar, self._learn_from, self._periodic, self._finish, self._checkpoint,
+              lambda: {**p.postfix(), "explore": f"{float(self._level()[0]):.3f}"})
+
+    def _learn_from(self, data) -> None:
+        finished = data["next", "done"].reshape(-1)
+        store_frames(self.learner, data, GROUP)
+        self.progress.record(data["next", GROUP, "info", "outcome"].reshape(-1)[finished], data.numel())
+        self.learning.learn(data.numel())
+
+    def _finish(self) -> None:
+        """budget.select_best: the final policy is the best evaluated one."""
+        if self.best is not None:
+            self.learner.net.load_member(0, models_policy(self.learner.architecture, self.best["state_dict"]))
 
     def grade(self) -> dict:
         """Grade the final greedy sheep and write ``results.json`` and the learning curve."""

@@ -12,7 +12,6 @@ opponent change; episodes are counted as in :mod:`.loop`.
 from __future__ import annotations
 
 import os
-import time
 
 import numpy as np
 import torch
@@ -21,7 +20,7 @@ from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector
 
 from .checkpoint import save_checkpoint, start_from_checkpoint
-from .collector import CollectorLearning, LearnerActor, frames_within_budget, store_frames, time_major
+from .collector import CollectorLearning, LearnerActor, drive, store_frames
 from .envs import make_env
 from .learned import LEARNED_POLICIES
 from .loop import models_policy, one_member_learner
@@ -159,34 +158,16 @@ class SelfPlayRun:
 
     # -- the run ----------------------------------------------------------------------------
     def train(self) -> None:
-        """Collect and learn until the budget's episodes have finished."""
+        """Collect and learn until the budget's episodes have finished (:func:`.collector.drive`)."""
         p, budget = self.progress, self.cfg.budget
         bar = progress_bar(budget.train_episodes, 0, "selfplay", self.cfg.logger.progress_bar)
-        start = time.perf_counter()
-        try:
-            for data in self.collector:
-                data = frames_within_budget(time_major(data), budget.train_episodes - p.episodes)
-                before = p.episodes
-                self._learn_from(data)
-                self._after_batch(before)
-                done = p.episodes >= budget.train_episodes
-                p.wall_seconds += time.perf_counter() - start
-                start = time.perf_counter()
-                if done or crossed(before, p.episodes, budget.checkpoint_every):
-                    p.finished = done
-                    if done:  # the sheep the run ends with (SheepSelection), in its learner and checkpoint
-                        chosen = self.selection.final(self.policy_state("sheep"))
-                        self.learners["sheep"].net.load_member(0, models_policy(chosen["architecture"],
-                                                                                chosen["state_dict"]))
-                    self.checkpoint()
-                bar.update(p.episodes - before)
-                bar.set_postfix(escape=f"{p.recent_escape_rate:.2f}", dog=self.roles["dog"],
-                                sheep=self.roles["sheep"], refresh=False)
-                if done:
-                    break
-        finally:
-            bar.close()
-            self.collector.shutdown()
+        drive(self.collector, p, budget, bar, self._learn_from, self._after_batch, self._finish, self.checkpoint,
+              lambda: {"escape": f"{p.recent_escape_rate:.2f}", "dog": self.roles["dog"], "sheep": self.roles["sheep"]})
+
+    def _finish(self) -> None:
+        """The sheep the run ends with (:class:`.selfplay_roles.SheepSelection`), in its learner."""
+        chosen = self.selection.final(self.policy_state("sheep"))
+        self.learners["sheep"].net.load_member(0, models_policy(chosen["architecture"], chosen["state_dict"]))
 
     def grade(self) -> dict:
         """Grade the final greedy dog and sheep beside the reference dog; write

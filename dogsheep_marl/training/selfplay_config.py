@@ -31,7 +31,8 @@ from .config import (
     _check_choice, _check_int, _check_real, _fail, plain_config, resolve_config, resolve_learner, trainer_of,
 )
 from .models import OBSERVATION_FEATURES
-from .schema import DOG_MODEL_SCHEMAS, SelfPlaySchema, check_schema, keys, with_defaults
+from .schema import DOG_MODEL_SCHEMAS, SelfPlaySchema, keys, with_defaults
+from .schema_check import check_schema
 
 SIDES = ("dog", "sheep")
 SCHEDULES = ("simultaneous", "alternating")
