@@ -95,7 +95,7 @@ class LearnerActor(TensorDictModuleBase):
             action = self.learner.act(flat, self.level(), self.generator)
         else:
             action = self.learner.greedy(flat)
-        per_agent = () if self.learner.algorithm == "dqn" else (1,)
+        per_agent = () if self.learner.algo.discrete else (1,)
         tensordict.set((self.group, "action"), action.reshape(*lead, *per_agent))
         return tensordict
 
@@ -113,7 +113,7 @@ def store_frames(learner: StackedLearner, data: TensorDictBase, group: str, froz
     ended = data["next", "done"].reshape(-1)
     for t in range(obs.shape[0]):
         s = slice(t, t + 1)
-        learner.store(obs[s], next_obs[s], action[s].squeeze(-1) if learner.algorithm == "dqn" else action[s],
+        learner.store(obs[s], next_obs[s], action[s].squeeze(-1) if learner.algo.discrete else action[s],
                       reward[s], terminated[s], ended=ended[s] if learner.window is not None else None)
 
 

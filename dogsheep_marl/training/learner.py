@@ -62,6 +62,12 @@ def with_defaults(mcfg: SimpleNamespace) -> SimpleNamespace:
 ALGORITHMS = {"dqn": DQN, "ddpg": DDPG}
 
 
+def action_size(algorithm: str, space) -> int:
+    """What a learner of ``algorithm`` is built for in the action ``space`` (a TorchRL spec's
+    ``.space``): the size of a discrete set, or 1 (one number in ``[−1, 1]``)."""
+    return int(space.n) if ALGORITHMS[algorithm].discrete else 1
+
+
 class UpdateCredit:
     """``updates_per_frame`` gradient steps per frame, fractions carried over: both drivers'
     cadence (the population steps after every frame, the collector after every batch)."""

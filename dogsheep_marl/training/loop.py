@@ -60,7 +60,7 @@ from .config import config_differences, resolve_config, trainer_of
 from .dog import dog_module, make_dog_policy
 from .envs import game_state, make_env, restore_game_state
 from .learned import LearnedSheep
-from .learner import StackedLearner
+from .learner import StackedLearner, action_size
 from .plot import learning_curve
 from .run_base import (
     CHECKPOINT, CURVE, RESULTS, Progress, derive_seed, finished_results, make_logger, prepare_run_dir,
@@ -76,7 +76,7 @@ def one_member_learner(model_cfg, group: str, env, seed: int) -> StackedLearner:
     member, initialised from ``seed`` as every run of that seed is."""
     mcfg = SimpleNamespace(**OmegaConf.to_container(model_cfg))
     spec = env.full_action_spec_unbatched[group, "action"]
-    n_actions = int(spec.space.n) if mcfg.algorithm == "dqn" else 1
+    n_actions = action_size(mcfg.algorithm, spec.space)
     return StackedLearner(mcfg, n_actions, [seed])
 
 

@@ -55,7 +55,7 @@ from ..runfiles import POPULATION_STATE
 from .checkpoint import save_checkpoint
 from .config import population_learner, resolve_config
 from .learned import LearnedSheep
-from .learner import StackedLearner
+from .learner import StackedLearner, action_size
 from .loop import regrade
 from .run_base import CHECKPOINT, OWNED, RESULTS, finished_results, selection_record, sheep_schedule, write_sheep_results
 from .run_loop import RunLoop
@@ -124,7 +124,7 @@ class Population(RunLoop):
 
     def _learners(self) -> dict[str, StackedLearner]:
         model = SimpleNamespace(**OmegaConf.to_container(self.cfgs[0].model))  # plain attributes: read per update
-        n_actions = int(self.env.full_action_spec_unbatched["sheep", "action"].space.n) if model.algorithm == "dqn" else 1
+        n_actions = action_size(model.algorithm, self.env.full_action_spec_unbatched["sheep", "action"].space)
         return {"sheep": StackedLearner(model, n_actions, [cfg.seed for cfg in self.cfgs], self.device)}
 
     @property

@@ -54,7 +54,7 @@ from omegaconf import OmegaConf
 from .checkpoint import save_checkpoint
 from .config import trainer_of
 from .learned import LEARNED_POLICIES
-from .learner import StackedLearner
+from .learner import StackedLearner, action_size
 from .run_base import crossed, derive_seed
 from .run_loop import RunLoop
 from .selfplay_collector import SelfPlayRun
@@ -115,7 +115,7 @@ class SelfPlayPopulation(RunLoop):
         learners = {}
         for side, model in (("dog", first.dog_model), ("sheep", first.model)):
             c = SimpleNamespace(**OmegaConf.to_container(model))
-            n_actions = int(spec[side, "action"].space.n) if c.algorithm == "dqn" else 1
+            n_actions = action_size(c.algorithm, spec[side, "action"].space)
             learners[side] = StackedLearner(c, n_actions, [side_seed(cfg.seed, side) for cfg in self.cfgs], self.device,
                                             uneven=True)
         return learners
