@@ -29,7 +29,8 @@ PACKAGES = ("dogsheep-marl", "torch", "torchrl", "tensordict", "pettingzoo", "gy
             "hydra-core", "omegaconf", "matplotlib")
 _RULES = ("ops.py", "params.py", "rules.py", "actions.py", "policies.py")
 CODE_GROUPS = {
-    "training": _RULES + ("envs/dogsheep.py", "envs/batched.py", "training/envs.py", "training/models.py",
+    "training": _RULES + ("envs/dogsheep.py", "envs/batched.py", "envs/batched_layout.py", "training/envs.py",
+                          "training/models.py",
                           "training/networks.py", "training/optim.py", "training/replay.py", "training/dqn.py",
                           "training/ddpg.py", "training/learner.py", "training/collector.py", "training/loop.py",
                           "training/run_loop.py", "training/population.py", "training/run_base.py", "training/dog.py",

@@ -15,81 +15,34 @@ Every step runs :func:`dogsheep_marl.rules.step` and the other rules (the
 deflections of eq. 19, the time-out reward of eq. 20, the regions of eq. 13) on
 torch tensors, the same lines the PettingZoo env runs on Python floats. The
 state is kept in float64 (or float32 if asked). See ``docs/rules.md`` for the game.
+This module holds the games' state and how it moves (seeding, starts, resets,
+steps, the lean path); :mod:`.batched_layout` holds the layout (the groups and
+keys, the specs, the actions' checks and the output tensordicts).
 """
 
 from __future__ import annotations
 
 import torch
-from gymnasium.spaces import Discrete
 from tensordict import TensorDict
-from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
 from torchrl.envs import EnvBase
 
 from .. import rules
-from ..compat import new_tensordict
-from ..actions import dog_action_space, sheep_action_space
 from ..rules import region
 from ..ops import torch_ops
 from ..params import PARAM_NAMES, GameBatch, GameParams
 from ..rules import Outcome
-from .dogsheep import DOG, SHEEP, START_KEYS, asks_for_start
+from .batched_layout import (
+    DONE_KEYS, GROUP_MAP, GROUPS, INFO_KEYS, action_sizes, float32_columns, game_outputs, read_action,
+    restarted_rows, unbatched_specs, widest,
+)
+from .dogsheep import START_KEYS, asks_for_start
 
-GROUP_MAP = {"dog": [DOG], "sheep": [SHEEP]}
-"""The groups, as ``PettingZooWrapper`` forms them from the agent names ``dog_0``, ``sheep_0``."""
-GROUPS = tuple(GROUP_MAP)
-INFO_KEYS = ("outcome", "t", "birth_region")
-DONE_KEYS = ("done", "terminated", "truncated")
+__all__ = ["BatchedDogSheepEnv", "STATE_ATTRIBUTES", "STATE_DTYPES",  # and the layout's, imported from here too:
+           "GROUP_MAP", "GROUPS", "INFO_KEYS", "DONE_KEYS", "action_sizes", "unbatched_specs", "float32_columns"]
+
 STATE_DTYPES = {"float64": torch.float64, "float32": torch.float32}
 STATE_ATTRIBUTES = ("rs", "theta_s", "theta_d", "t", "r_birth", "last_outcome", "birth_region")
 """The attributes that hold the games' state, ``[N]`` tensors."""
-
-
-def action_sizes(p: GameParams) -> dict[str, int | None]:
-    """Per group, the number of discrete actions, or ``None`` where the action is continuous."""
-    spaces = {"dog": dog_action_space(p), "sheep": sheep_action_space(p)}
-    return {g: int(s.n) if isinstance(s, Discrete) else None for g, s in spaces.items()}
-
-
-def _action_spec(n: int | None, categorical: bool):
-    """One agent's action spec, as ``PettingZooWrapper`` converts the Gymnasium space."""
-    if n is None:
-        return Bounded(low=-1.0, high=1.0, shape=(1, 1), dtype=torch.float32)
-    if categorical:
-        return Categorical(n, shape=(1,), dtype=torch.int64)
-    return OneHot(n, shape=(1, n), dtype=torch.int64)
-
-
-def _bounded(bounds, shape) -> Bounded:
-    low, high = (torch.tensor(b, dtype=torch.float32).expand(shape).clone() for b in bounds)
-    return Bounded(low=low, high=high, shape=shape, dtype=torch.float32)
-
-
-def unbatched_specs(
-    p: GameParams, categorical_actions: bool = True, return_state: bool = False
-) -> dict[str, Composite]:
-    """The specs of one game, laid out as ``PettingZooWrapper`` lays them out
-    (``batch_size=[]``): ``{"full_observation_spec", "full_action_spec",
-    "full_reward_spec", "full_done_spec"}``."""
-    flag = lambda shape: Categorical(2, shape=shape, dtype=torch.bool)  # noqa: E731
-    obs = _bounded(rules.observation_bounds(p), (1, rules.N_OBS))
-    info = Composite({k: Unbounded(shape=(1,), dtype=torch.float32) for k in INFO_KEYS}, shape=(1,))
-    observation = Composite({g: Composite(observation=obs.clone(), info=info.clone(), shape=(1,)) for g in GROUPS})
-    if return_state:
-        observation["state"] = _bounded(rules.state_bounds(p), (rules.N_STATE,))
-    sizes = action_sizes(p)
-    action = Composite(
-        {g: Composite(action=_action_spec(sizes[g], categorical_actions), shape=(1,)) for g in GROUPS}
-    )
-    reward = Composite({g: Composite(reward=Unbounded(shape=(1, 1), dtype=torch.float32), shape=(1,)) for g in GROUPS})
-    done = Composite({k: flag((1,)) for k in DONE_KEYS})
-    for g in GROUPS:
-        done[g] = Composite({k: flag((1, 1)) for k in DONE_KEYS}, shape=(1,))
-    return {
-        "full_observation_spec": observation,
-        "full_action_spec": action,
-        "full_reward_spec": reward,
-        "full_done_spec": done,
-    }
 
 
 class BatchedDogSheepEnv(EnvBase):
@@ -183,7 +136,7 @@ class BatchedDogSheepEnv(EnvBase):
         specs = [unbatched_specs(g, categorical_actions, return_state) for g in dict.fromkeys(self.games)]
         for name, spec in specs[0].items():
             if len(specs) > 1:  # mixed games: the observation bounds cover all of them
-                spec = _widest([s[name] for s in specs])
+                spec = widest([s[name] for s in specs])
             setattr(self, name, spec.expand(num_envs).to(self.device))
         self._start = None if start is None else self._requested_start(start, "start")
         if start is not None and self._start is None:
@@ -293,33 +246,7 @@ class BatchedDogSheepEnv(EnvBase):
             return tensordict
         index = ended.nonzero().squeeze(-1)
         obs, fresh_info, state = self._features(self._restart(index, None), index)
-        # Every ended game restarts, so no game is done any more and every outcome
-        # is 0. The groups are rebuilt, keeping what else they hold (the actions,
-        # a policy's outputs), rather than set entry by entry, which validates
-        # each entry and costs more than the restart itself at small N. As in
-        # _output, the groups share what is the same for both agents.
-        running = torch.zeros_like(tensordict.get("done"))
-        for key in DONE_KEYS:
-            tensordict.set(key, running.clone())
-        device = self.device
-        first = tensordict.get(GROUPS[0])
-        shared = {key: running.unsqueeze(-1).clone() for key in DONE_KEYS}
-        shared["observation"] = _with_rows(first.get("observation"), index, obs.unsqueeze(1))
-        first_info = first.get("info")
-        restarted_info = {"outcome": torch.zeros_like(first_info.get("outcome"))}
-        for key in ("t", "birth_region"):
-            restarted_info[key] = _with_rows(first_info.get(key), index, fresh_info[key].unsqueeze(-1))
-        for g in GROUPS:
-            group = tensordict.get(g)
-            entries = dict(group.items())
-            entries.update(shared)
-            info = dict(entries["info"].items())
-            info.update(restarted_info)
-            entries["info"] = new_tensordict(info, group.batch_size, device)
-            tensordict.set(g, new_tensordict(entries, group.batch_size, device))
-        if state is not None:
-            tensordict.set("state", _with_rows(tensordict.get("state"), index, state))
-        return tensordict
+        return restarted_rows(tensordict, index, obs, fresh_info, state, self.device)
 
     def _restart(self, index, start, given_rows: bool = False) -> dict:
         """Puts the games ``index`` (all if ``None``) at their start: ``start``
@@ -354,49 +281,15 @@ class BatchedDogSheepEnv(EnvBase):
         return values
 
     # -- step -------------------------------------------------------------------------------
-    def _action(self, tensordict, group: str):
-        """A group's actions as a ``[N]`` tensor of the state's dtype, after checking them."""
-        action = tensordict.get((group, "action"), None)
-        n = self._action_sizes[group]
-        N = self.num_envs
-        if n is None:
-            space, shape = "floats in [-1, 1]", (N, 1, 1)
-        elif self.categorical_actions:
-            space, shape = f"integers in [0, {n - 1}]", (N, 1)
-        else:
-            space, shape = f"one-hot integer vectors of length {n}", (N, 1, n)
-        expected = f"expected {space} of shape {shape}"
-        if action is None:
-            raise ValueError(f"missing action for group {group!r}: {expected}")
-        if tuple(action.shape) != shape:
-            raise ValueError(f"invalid action for group {group!r}: shape {tuple(action.shape)}, {expected}")
-        integral = not (action.is_floating_point() or action.is_complex() or action.dtype == torch.bool)
-        if (n is None) == integral:
-            raise ValueError(f"invalid action for group {group!r}: dtype {action.dtype}, {expected}")
-        low, high = (-1.0, 1.0) if n is None else (0, n - 1 if self.categorical_actions else 1)
-        # One pass over the batch for the common, valid case; NaN fails both tests.
-        least, most = torch.aminmax(action)
-        valid = bool(least >= low) and bool(most <= high)
-        if valid and n is not None and not self.categorical_actions:
-            valid = bool((action.sum(-1) == 1).all())
-        if not valid:
-            bad = ~((action >= low) & (action <= high))
-            if n is not None and not self.categorical_actions:
-                bad = bad | (action.sum(-1, keepdim=True) != 1)
-            game = int(bad.reshape(N, -1).any(-1).nonzero()[0])
-            raise ValueError(f"invalid action for group {group!r} in game {game}: {action[game].tolist()}; {expected}")
-        if n is not None and not self.categorical_actions:
-            action = action.argmax(-1)
-        return action.reshape(N).to(self.state_dtype)
-
     def _step(self, tensordict) -> TensorDict:
         stepping = tensordict.get("_step", None)
         if stepping is not None:
             stepping = stepping.reshape(self.num_envs)
             if stepping.all():
                 stepping = None
-        dog = self._action(tensordict, "dog")
-        sheep = self._action(tensordict, "sheep")
+        sizes, categorical, N, dtype = self._action_sizes, self.categorical_actions, self.num_envs, self.state_dtype
+        dog = read_action(tensordict, "dog", sizes["dog"], categorical, N, dtype)
+        sheep = read_action(tensordict, "sheep", sizes["sheep"], categorical, N, dtype)
         finished = self.last_outcome if stepping is None else self.last_outcome * stepping  # RUNNING is 0
         if finished.any():
             games = finished.nonzero().squeeze(-1)[:10].tolist()
@@ -482,62 +375,6 @@ class BatchedDogSheepEnv(EnvBase):
     def _output(self, sheep_reward=None) -> TensorDict:
         """The tensordict of every game's current state: observations, infos, done
         flags, the global state if asked, and the rewards of a step if given."""
-        N, device = self.num_envs, self.device
-        code = self.last_outcome
-        done = code != int(Outcome.RUNNING)
-        truncated = code == int(Outcome.TRUNCATED)
-        flags = {"done": done, "terminated": done & ~truncated, "truncated": truncated}
         obs, info, state = self._features()
-        per_agent = torch.Size((N, 1))
-        out = {k: v.unsqueeze(-1) for k, v in flags.items()}
-        if sheep_reward is not None:
-            sheep = sheep_reward.to(torch.float32).reshape(N, 1, 1)
-            rewards = {"dog": -sheep, "sheep": sheep}
-        # What is the same for both agents is one tensor in both groups (see the class docstring).
-        shared = {k: v.reshape(N, 1, 1).clone() for k, v in flags.items()}
-        shared["observation"] = obs.unsqueeze(1)
-        info = {k: v.unsqueeze(-1) for k, v in info.items()}
-        for g in GROUPS:
-            group = dict(shared)
-            group["info"] = new_tensordict(info, per_agent, device)
-            if sheep_reward is not None:
-                group["reward"] = rewards[g]
-            out[g] = new_tensordict(group, per_agent, device)
-        if state is not None:
-            out["state"] = state
-        # Every entry is built here with the spec's shapes, so the validation a
-        # public constructor does (a tenth of a step at small N) is skipped.
-        return new_tensordict(out, self.batch_size, device)
+        return game_outputs(self.last_outcome, obs, info, state, sheep_reward, self.batch_size, self.device)
 
-
-def _widest(specs):
-    """The spec whose bounded entries span all of ``specs``' bounds (same keys and shapes)."""
-    out = specs[0].clone()
-    for key, spec in out.items(True, True):
-        if isinstance(spec, Bounded):
-            low = torch.stack([s[key].space.low for s in specs]).amin(0)
-            high = torch.stack([s[key].space.high for s in specs]).amax(0)
-            out[key] = Bounded(low=low, high=high, shape=spec.shape, dtype=spec.dtype)
-    return out
-
-
-def _with_rows(values, index, rows):
-    """A copy of ``values`` with the rows ``index`` replaced by ``rows``."""
-    values = values.clone()
-    values[index] = rows
-    return values
-
-
-def float32_columns(columns):
-    """``[M, K]`` float32 from K columns of shape ``[M]``: columns of one shape and dtype
-    stacked, then converted (one conversion per element, as a column's write does: the
-    same numbers; about a third of the time of K strided writes at ``M = 1`` with
-    PyTorch 2.13), others written one column at a time (broadcasting)."""
-    first = columns[0]
-    if all(isinstance(c, torch.Tensor) and c.shape == first.shape and c.dtype == first.dtype for c in columns) \
-            and first.dim() == 1:
-        return torch.stack(columns, -1).to(torch.float32)
-    out = torch.empty((first.shape[0], len(columns)), dtype=torch.float32, device=first.device)
-    for j, column in enumerate(columns):
-        out[:, j] = column
-    return out
