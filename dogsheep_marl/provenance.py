@@ -36,7 +36,10 @@ CODE_GROUPS = {
                           "training/run_loop.py", "training/population.py", "training/run_base.py", "training/dog.py",
                           "training/learned.py",
                           "training/config.py", "training/schema.py"),
-    "grade": _RULES + ("evaluation.py", "grading.py", "analysis/oracle.py", "analysis/oracle_grid.py"),
+    "grade": _RULES + ("evaluation.py", "grading.py", "analysis/oracle.py", "analysis/oracle_resolution.py",
+                       "analysis/oracle_dogs.py", "analysis/oracle_solver.py", "analysis/oracle_minmax.py",
+                       "analysis/oracle_solutions.py", "analysis/oracle_response.py", "analysis/oracle_cost.py",
+                       "analysis/oracle_grid.py"),
 }
 
 
