@@ -30,11 +30,10 @@ PACKAGES = ("dogsheep-marl", "torch", "torchrl", "tensordict", "pettingzoo", "gy
 _RULES = ("ops.py", "params.py", "rules.py", "actions.py", "policies.py")
 CODE_GROUPS = {
     "training": _RULES + ("envs/dogsheep.py", "envs/batched.py", "envs/batched_layout.py", "training/envs.py",
-                          "training/models.py",
-                          "training/networks.py", "training/optim.py", "training/replay.py", "training/dqn.py",
-                          "training/ddpg.py", "training/learner.py", "training/collector.py", "training/loop.py",
-                          "training/run_loop.py", "training/population.py", "training/run_base.py", "training/dog.py",
-                          "training/learned.py",
+                          "training/models.py", "training/networks.py", "training/optim.py", "training/replay.py",
+                          "training/exploration.py", "training/dqn.py", "training/ddpg.py", "training/learner.py",
+                          "training/collector.py", "training/loop.py", "training/run_loop.py", "training/run_state.py",
+                          "training/population.py", "training/run_base.py", "training/dog.py", "training/learned.py",
                           "training/config.py", "training/schema.py"),
     "grade": _RULES + ("evaluation.py", "grading.py", "analysis/oracle.py", "analysis/oracle_resolution.py",
                        "analysis/oracle_dogs.py", "analysis/oracle_solver.py", "analysis/oracle_minmax.py",
