@@ -31,7 +31,7 @@ _RULES = ("ops.py", "params.py", "rules.py", "actions.py", "policies.py")
 CODE_GROUPS = {
     "training": _RULES + ("envs/dogsheep.py", "envs/batched.py", "training/envs.py", "training/models.py",
                           "training/networks.py", "training/optim.py", "training/replay.py", "training/dqn.py",
-                          "training/ddpg.py", "training/learner.py", "training/collector.py", "training/loop.py",
+                          "training/ddpg.py", "training/sac.py", "training/learner.py", "training/collector.py", "training/loop.py",
                           "training/run_loop.py", "training/population.py", "training/run_base.py", "training/dog.py",
                           "training/learned.py",
                           "training/config.py", "training/schema.py"),

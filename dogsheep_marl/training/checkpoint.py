@@ -37,6 +37,7 @@ from ..actions import dog_action_space, sheep_action_space
 from ..params import GameParams
 from . import models
 from .learned import LEARNED_POLICIES, LearnedPolicy
+from .learner import ALGORITHMS
 
 FORMAT = "dogsheep-marl/training-checkpoint"
 VERSION = 1
@@ -67,7 +68,9 @@ def read_checkpoint(path: str) -> dict:
 
 
 def _expected_actions(group: str, params: GameParams) -> tuple[str, int]:
-    """The algorithm family and action count a policy of ``group`` must have."""
+    """The algorithm family (``dqn``: a discrete set; ``ddpg``: a continuous actor, which
+    every continuous algorithm's policy network is, SAC's too) and action count a policy
+    of ``group`` must have."""
     space = sheep_action_space(params) if group == "sheep" else dog_action_space(params)
     if isinstance(space, Discrete):
         return "dqn", int(space.n)
@@ -97,7 +100,8 @@ def policy_from_checkpoint(ckpt: dict, path: str = "<checkpoint>") -> LearnedPol
         raise CheckpointError(f"checkpoint {path!r} has invalid features {features!r}: a list of observation columns "
                               f"in [0, {rules.N_OBS - 1}]")
     family, n_actions = _expected_actions(group, params)
-    if (arch["algorithm"], arch["n_actions"]) != (family, n_actions):
+    if arch["algorithm"] not in ALGORITHMS or (models.is_discrete(arch["algorithm"]), arch["n_actions"]) != (
+            family == "dqn", n_actions):
         raise CheckpointError(
             f"checkpoint {path!r} holds a {arch['algorithm']} policy with {arch['n_actions']} action(s), but its "
             f"{group} action set ({params.sheep_action if group == 'sheep' else params.dog_action!r}) needs "

@@ -26,7 +26,7 @@ Sections:
 * ``env``: every :class:`GameParams` field, plus ``backend`` (``pettingzoo`` or
   ``batched``), ``num_envs`` and ``dog`` (the dog's policy: a name from
   :data:`dogsheep_marl.policies.DOG_POLICIES` or ``checkpoint:PATH``).
-* ``model``: ``name`` and ``algorithm`` (``dqn`` or ``ddpg``) and the learner's
+* ``model``: ``name`` and ``algorithm`` (``dqn``, ``ddpg`` or ``sac``) and the learner's
   hyper-parameters (:data:`COMMON_KEYS` plus those of its algorithm).
 * ``collector``: ``kind`` (``single``: TorchRL's ``Collector`` in this process) and
   ``frames_per_batch``.
@@ -81,7 +81,7 @@ PAPER_MODELS = {
     "ddpg_t": {"algorithm": "ddpg", "sheep_action": "continuous", "timeout_reward": False},
 }
 # The action sets each algorithm can act in.
-ALGORITHM_ACTIONS = {"dqn": ("attenuated", "fixed", "discrete"), "ddpg": ("continuous",)}
+ALGORITHM_ACTIONS = {"dqn": ("attenuated", "fixed", "discrete"), "ddpg": ("continuous",), "sac": ("continuous",)}
 ACTIVATIONS = ("relu", "tanh", "elu")
 BACKENDS = ("pettingzoo", "batched")
 COLLECTORS = ("single",)  # torchrl.collectors.Collector in this process (it drives the learner there)
@@ -204,6 +204,13 @@ def _check_learner_values(model, where: str) -> None:
         _check_real(model, m, "eps_init", 0.0, 1.0)
         _check_real(model, m, "eps_end", 0.0, model["eps_init"])
         _check_int(model, m, "eps_annealing_episodes", 1)
+    elif model["algorithm"] == "sac":
+        _check_real(model, m, "actor_lr", 0.0, low_open=True)
+        _check_real(model, m, "critic_lr", 0.0, low_open=True)
+        _check_real(model, m, "alpha_lr", 0.0, low_open=True)
+        _check_hidden(model, m, "actor_hidden")
+        _check_real(model, m, "alpha_init", 0.0, low_open=True)
+        _check_real(model, m, "target_entropy", -math.inf)  # any real number
     else:
         _check_real(model, m, "actor_lr", 0.0, low_open=True)
         _check_real(model, m, "critic_lr", 0.0, low_open=True)

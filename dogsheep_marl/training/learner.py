@@ -18,9 +18,11 @@ moments, no step count, no target move. So member ``m``'s update is its
 standalone update, and only the random draws (starts, exploration, sampling)
 depend on its population.
 
-The algorithm's own part (:data:`ALGORITHMS`; :class:`.dqn.DQN`, :class:`.ddpg.DDPG`) gives
-the networks, the exploration (:mod:`.exploration`), the loss and which networks step at
-an update; everything else here is every algorithm's.
+The algorithm's own part (:data:`ALGORITHMS`; :class:`.dqn.DQN`, :class:`.ddpg.DDPG`,
+:class:`.sac.SAC`) gives the networks, the exploration (:mod:`.exploration`), the loss and
+which networks step at an update (and, optionally, ``export_member``: how its policy
+network's member becomes the checkpoint's plain network, by default
+:meth:`.networks.StackedMLP.export_member`); everything else here is every algorithm's.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from ..rules import N_OBS
 from . import models
 from .ddpg import DDPG
 from .dqn import DQN
+from .sac import SAC
 from .networks import StackedMLP
 from .optim import MemberAdam, clip_per_member, soft_update
 from .replay import NStepWindow, StackedReplay
@@ -57,9 +60,9 @@ def with_defaults(mcfg: SimpleNamespace) -> SimpleNamespace:
     return SimpleNamespace(**{**absent_defaults(mcfg.algorithm), **vars(mcfg)})
 
 
-# model.algorithm → its part of the learner: networks, exploration, loss (dqn.py, ddpg.py).
+# model.algorithm → its part of the learner: networks, exploration, loss (dqn.py, ddpg.py, sac.py).
 # An algorithm added to the core is a class of that shape, its schema (schema.MODEL_SCHEMAS) and its config.
-ALGORITHMS = {"dqn": DQN, "ddpg": DDPG}
+ALGORITHMS = {"dqn": DQN, "ddpg": DDPG, "sac": SAC}
 
 
 def action_size(algorithm: str, space) -> int:
@@ -275,9 +278,9 @@ class StackedLearner:
         """The plain policy network (the format of every checkpoint) with the weights of
         ``slot`` (or of ``flat``, one row of a policy network's parameters)."""
         net = models.policy_network(self.architecture)
-        if flat is None:
-            return self.net.export_member(slot, net).eval()
-        return self.net.with_rows(flat).export_member(0, net).eval()
+        stacked, m = (self.net, slot) if flat is None else (self.net.with_rows(flat), 0)
+        export = getattr(self.algo, "export_member", None)  # an algorithm's own (SAC's: the mean's row)
+        return (stacked.export_member(m, net) if export is None else export(stacked, m, net)).eval()
 
     def state_dict(self) -> dict:
         return {"nets": {k: n.state_dict() for k, n in self.nets.items()},

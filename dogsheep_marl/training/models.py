@@ -121,10 +121,20 @@ def critic_network(n_obs: int, n_actions: int, hidden, activation: str) -> nn.Mo
     return mlp(n_obs + n_actions, 1, hidden, activation)
 
 
+def is_discrete(algorithm: str) -> bool:
+    """Whether ``algorithm``'s policy acts by an index of a discrete set (a Q-network) rather
+    than by a continuous actor (:data:`.learner.ALGORITHMS`' ``discrete``); an algorithm this
+    code does not know is taken as a continuous actor (a checkpoint's check refuses it)."""
+    from .learner import ALGORITHMS  # the learner imports this module
+
+    algo = ALGORITHMS.get(algorithm)
+    return bool(algo is not None and algo.discrete)
+
+
 def architecture(model_cfg, n_obs: int, n_actions: int) -> dict:
     """The record that rebuilds a learner's policy network (see :func:`policy_network`)."""
     algorithm = model_cfg["algorithm"]
-    hidden = model_cfg["hidden"] if algorithm == "dqn" else model_cfg["actor_hidden"]
+    hidden = model_cfg["hidden"] if is_discrete(algorithm) else model_cfg["actor_hidden"]
     arch = {
         "algorithm": algorithm,
         "n_obs": int(n_obs),
@@ -142,7 +152,7 @@ def architecture(model_cfg, n_obs: int, n_actions: int) -> dict:
 
 def policy_network(arch: dict) -> nn.Module:
     """The untrained policy network of an :func:`architecture` record."""
-    if arch["algorithm"] == "dqn":
+    if is_discrete(arch["algorithm"]):
         return reading(arch.get("features"), q_network, arch["n_obs"], arch["n_actions"], arch["hidden"],
                        arch["activation"], bool(arch.get("dueling", False)))
     return reading(arch.get("features"), actor_network, arch["n_obs"], arch["n_actions"], arch["hidden"],
@@ -151,8 +161,9 @@ def policy_network(arch: dict) -> nn.Module:
 
 def greedy_action(arch: dict, net: nn.Module, obs: torch.Tensor) -> torch.Tensor:
     """The action the policy network takes without exploration: ``argmax`` of the
-    Q-values (int64, shape ``[N]``) or the actor's output (float32, ``[N, 1]``)."""
+    Q-values (int64, shape ``[N]``) or the actor's output (float32, ``[N, 1]``; DDPG's and
+    SAC's: a checkpoint's SAC actor is its mean, squashed)."""
     out = net(obs)
-    if arch["algorithm"] == "dqn":
+    if is_discrete(arch["algorithm"]):
         return out.argmax(-1)
     return out

@@ -129,6 +129,27 @@ class DDPGModelSchema(ModelSchema):
 
 
 @dataclass
+class SACModelSchema(ModelSchema):
+    """SAC (Haarnoja et al. 2018, automatic temperature; not a paper model;
+    dogsheep_marl/training/sac.py, configs/model/sac.yaml). The network sizes, discount,
+    replay and update rate are DDPG's (DDPGModelSchema), so the two compare on one footing;
+    no full-budget run has tuned them."""
+
+    name: str = "sac"
+    algorithm: str = "sac"
+    hidden: list[int] = widths(128, 128)  # each critic's hidden layers (DDPG's)
+    gamma: float = 0.999            # DDPG's
+    buffer_size: int = 100000       # DDPG's
+    updates_per_frame: float = 2.0  # DDPG's
+    actor_lr: float = 1.0e-3
+    critic_lr: float = 1.0e-3
+    alpha_lr: float = 3.0e-4        # Adam on each member's log(alpha), the entropy temperature
+    actor_hidden: list[int] = widths(128, 128)  # the actor's (two outputs: the mean and the log-std)
+    alpha_init: float = 1.0         # alpha at the start (TorchRL's SACLoss default)
+    target_entropy: float = -1.0    # the policy entropy alpha is tuned toward: minus the action's dimension
+
+
+@dataclass
 class CollectorSchema:
     kind: str = "single"            # torchrl.collectors.Collector in this process
     frames_per_batch: int = 10
@@ -211,7 +232,7 @@ class SelfPlaySchema:
     sheep_selection: str = later("last")
 
 
-MODEL_SCHEMAS = {"dqn": DQNModelSchema, "ddpg": DDPGModelSchema}
+MODEL_SCHEMAS = {"dqn": DQNModelSchema, "ddpg": DDPGModelSchema, "sac": SACModelSchema}
 DOG_MODEL_SCHEMAS = {"dqn": DQNDogModelSchema, "ddpg": DDPGDogModelSchema}
 
 
