@@ -63,8 +63,8 @@ LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 class StackedScalar:
     """One learnable number per member (SAC's ``log α``), with the interface of a
     :class:`~.networks.StackedMLP` that the learner and :class:`~.optim.MemberAdam` use:
-    :attr:`params` (one tensor ``[M, 1, 1]``), :meth:`leaf`, :meth:`copy`, :meth:`keep`,
-    the state."""
+    :attr:`params` (one tensor ``[M, 1, 1]``), :attr:`flat`, :meth:`leaf`, :meth:`copy`,
+    :meth:`keep`, the state."""
 
     def __init__(self, members: int, value: float = 0.0, device="cpu"):
         self.params = [torch.full((members, 1, 1), float(value), device=device)]
@@ -76,6 +76,15 @@ class StackedScalar:
     @property
     def members(self) -> int:
         return self.params[0].shape[0]
+
+    @property
+    def flat(self) -> torch.Tensor:
+        """Each member's number as a row, ``[M, 1]`` (a copy)."""
+        return self.params[0].reshape(-1, 1).clone()
+
+    @flat.setter
+    def flat(self, value: torch.Tensor) -> None:
+        self.params = [value.reshape(-1, 1, 1).clone()]
 
     @property
     def value(self) -> torch.Tensor:
@@ -94,7 +103,7 @@ class StackedScalar:
         self.params = [p[idx].contiguous() for p in self.params]
 
     def state_dict(self) -> dict:
-        return {"flat": self.params[0].reshape(-1, 1).clone()}
+        return {"flat": self.flat}
 
     def load_state_dict(self, state: dict) -> None:
         self.params[0].copy_(state["flat"].reshape(self.params[0].shape))
