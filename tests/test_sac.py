@@ -118,6 +118,8 @@ def test_the_sac_losses_and_their_gradients_are_torchrls(alpha, monkeypatch):
 def test_a_sac_population_of_three_holds_the_weights_of_three_standalone_runs(over):
     cfg = model_cfg("sac", **over, max_grad_norm=0.5)
     pop, singles = learners(cfg)
+    for m, single in enumerate(singles):  # each member its own α (Adam moves them alike from one value)
+        pop.nets["log_alpha"].params[0][m] = single.nets["log_alpha"].params[0][0] = math.log(0.2 * (m + 1))
     fill(pop, singles)
     g = torch.Generator().manual_seed(1)
     for _ in range(7):
