@@ -35,9 +35,11 @@ from torchrl.data import Bounded
 from torchrl.modules import ProbabilisticActor, TanhNormal
 from torchrl.objectives import SACLoss, ValueEstimators
 
+from dogsheep_marl import evaluation
 from dogsheep_marl.errors import ConfigError
+from dogsheep_marl.policies import ScriptedDog
 from dogsheep_marl.rules import N_OBS
-from dogsheep_marl.training import models
+from dogsheep_marl.training import load_policy, models
 from dogsheep_marl.training.config import resolve_config
 from dogsheep_marl.training.learner import StackedLearner
 from dogsheep_marl.training.networks import flatten
@@ -155,7 +157,8 @@ def run_cfg(run_dir, *extra):
 
 def test_a_tiny_sac_run_beats_the_straight_sheep(tmp_path):
     """One member, 120 episodes against the scripted dog (speed ratio 2): its greedy sheep escapes
-    more often than the straight-running sheep from the same starts (the grade's baseline)."""
+    more often than the straight-running sheep from the same starts (the grade's baseline), and
+    its checkpoint, loaded as a policy, escapes from the same starts as often."""
     extra = ["budget.train_episodes=120", "budget.eval_every=0", "budget.select_best=false",
              "budget.eval_episodes=500", "budget.checkpoint_every=0", "budget.log_every=10",
              "model.hidden=[32,32]", "model.actor_hidden=[32,32]", "model.batch_size=32",
@@ -164,6 +167,10 @@ def test_a_tiny_sac_run_beats_the_straight_sheep(tmp_path):
     (r,) = train_population([run_cfg(tmp_path / "m0", "seed=0", *extra)], str(tmp_path / "state"))
     assert r["grade"]["escape_rate"] > r["grade"]["baselines"]["straight"], r["grade"]
     assert time.perf_counter() - start < 60
+    sheep = load_policy(str(tmp_path / "m0" / "checkpoint.pt"))  # the checkpoint is a plain actor, read as DDPG's
+    assert sheep.architecture["algorithm"] == "sac" and isinstance(sheep.network[-1], nn.Tanh)
+    grade = evaluation.evaluate(sheep, ScriptedDog(sheep.params), sheep.params, 500, 0)
+    assert grade["escape_rate"] == r["grade"]["escape_rate"]
 
 
 @pytest.mark.parametrize("key,value,message", [
