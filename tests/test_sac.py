@@ -185,3 +185,26 @@ def test_a_bad_sac_value_is_refused_naming_its_key(tmp_path, key, value, message
 def test_sac_acts_only_in_the_continuous_set(tmp_path):
     with pytest.raises(ConfigError, match="env.sheep_action"):
         resolve_config(run_cfg(tmp_path, "env.sheep_action=attenuated"))
+
+
+def test_a_sac_learner_saved_and_loaded_continues_identically_and_keeps_members():
+    """Its state (``log α`` and its Adam moments included) round-trips; a compacted learner
+    (``keep``) holds the kept members' rows."""
+    cfg = model_cfg("sac", hidden=[16, 16], actor_hidden=[16, 16])
+    a, _ = learners(cfg)
+    fill(a, [StackedLearner(cfg, 1, [0])] * 3)
+    g = torch.Generator().manual_seed(2)
+    a.update(g)
+    b = StackedLearner(cfg, 1, [7, 8, 9])
+    b.load_state_dict(a.state_dict())
+    ga, gb = torch.Generator().manual_seed(3), torch.Generator().manual_seed(3)
+    for _ in range(3):
+        a.update(ga)
+        b.update(gb)
+    for k in a.nets:
+        torch.testing.assert_close(a.nets[k].flat, b.nets[k].flat)
+        torch.testing.assert_close(a.optimisers[k].exp_avg_sq, b.optimisers[k].exp_avg_sq)
+    alphas = a.nets["log_alpha"].flat.clone()
+    a.keep(torch.tensor([0, 2]))
+    torch.testing.assert_close(a.nets["log_alpha"].flat, alphas[[0, 2]])
+    a.update(ga)  # and it still learns
