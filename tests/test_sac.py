@@ -193,6 +193,7 @@ def test_a_sac_learner_saved_and_loaded_continues_identically_and_keeps_members(
     cfg = model_cfg("sac", hidden=[16, 16], actor_hidden=[16, 16])
     a, _ = learners(cfg)
     fill(a, [StackedLearner(cfg, 1, [0])] * 3)
+    a.nets["log_alpha"].params[0].copy_(torch.tensor([0.2, 0.4, 0.6]).log().reshape(3, 1, 1))  # each its own
     g = torch.Generator().manual_seed(2)
     a.update(g)
     b = StackedLearner(cfg, 1, [7, 8, 9])
