@@ -378,7 +378,7 @@ def run_reproduce(argv: list[str]) -> int:
     return _load_script("reproduce").main(argv, command="dogsheep reproduce")
 
 
-TRAIN_SCRIPTS = ("dqn", "ddpg", "population", "selfplay")
+TRAIN_SCRIPTS = ("dqn", "ddpg", "population", "selfplay", "imitation")
 
 
 def run_train(argv: list[str]) -> int:

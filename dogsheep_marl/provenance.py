@@ -34,7 +34,7 @@ CODE_GROUPS = {
                           "training/exploration.py", "training/dqn.py", "training/ddpg.py", "training/sac.py",
                           "training/learner.py", "training/collector.py", "training/loop.py", "training/run_loop.py",
                           "training/run_state.py", "training/population.py", "training/run_base.py", "training/dog.py",
-                          "training/learned.py", "training/config.py", "training/schema.py"),
+                          "training/learned.py", "training/config.py", "training/schema.py", "training/imitation.py"),
     "grade": _RULES + ("evaluation.py", "grading.py", "analysis/oracle.py", "analysis/oracle_resolution.py",
                        "analysis/oracle_dogs.py", "analysis/oracle_solver.py", "analysis/oracle_minmax.py",
                        "analysis/oracle_solutions.py", "analysis/oracle_response.py", "analysis/oracle_cost.py",
