@@ -120,6 +120,8 @@ def test_checkpoint_loads_and_grades_as_the_in_process_policy(tmp_path):
     ("imitation.lr=-1", "imitation.lr"),
     ("env.dog=checkpoint:x.pt", "env.dog"),
     ("env.speed_ratio=-2", "env"),
+    ("num_threads=0", "num_threads"),
+    ("+imitation.epoch=3", "imitation.epoch"),
 ])
 def test_bad_config_refused_by_key(tmp_path, override, key):
     """A bad value is refused before anything runs, naming its key (break: dropping a

@@ -175,6 +175,13 @@ def check_config(cfg) -> tuple[dict, GameParams]:
     for key in ("seed", "eval_seed"):
         if isinstance(plain.get(key), bool) or not isinstance(plain.get(key), int):
             _fail(key, plain.get(key), "must be an integer")
+    if isinstance(plain.get("num_threads"), bool) or not isinstance(plain.get("num_threads"), int) \
+            or plain["num_threads"] < 1:
+        _fail("num_threads", plain.get("num_threads"), "must be an integer >= 1")
+    if not isinstance(plain.get("overwrite"), bool):
+        _fail("overwrite", plain.get("overwrite"), "must be true or false")
+    if not isinstance(plain.get("run_dir"), str) or not plain["run_dir"]:
+        _fail("run_dir", plain.get("run_dir"), "must be a non-empty path")
     if plain["env"]["dog"] != "scripted":
         _fail("env.dog", plain["env"]["dog"], "imitation is of the oracle against the scripted dog: must be 'scripted'")
     game = {k: v for k, v in plain["env"].items() if k not in ("backend", "num_envs", "dog")}
