@@ -18,7 +18,7 @@ from __future__ import annotations
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent
-TRAIN_SCRIPTS = ("dqn", "ddpg", "population", "selfplay", "reproduce")
+TRAIN_SCRIPTS = ("dqn", "ddpg", "population", "selfplay", "reproduce", "imitation")
 
 
 def _shipped(name: str) -> Path:
