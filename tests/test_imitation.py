@@ -55,9 +55,8 @@ def test_labels_are_the_oracles_decisions(sheep_action):
         np.testing.assert_array_equal(labels.numpy().reshape(-1), np.clip(delta / (np.pi / 2), -1, 1).astype(np.float32))
     else:
         np.testing.assert_array_equal(labels.numpy(), (delta > 0).astype(np.int64))
-    # The states are the oracle's own play: from each start, the next state is the oracle's move.
-    first = obs[:, 4] == 0  # t/max_cycles = 0: the starts
-    assert int(first.sum()) == 60
+    # Every one of the 60 games gives its start (t/max_cycles = 0) and is played to its end.
+    assert int((obs[:, 4] == 0).sum()) == 60
 
 
 def test_tiny_bc_beats_the_straight_sheep(tmp_path):
