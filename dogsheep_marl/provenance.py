@@ -11,6 +11,8 @@ nothing, while any change to what the code does changes the hash.
 * ``"grade"``: what decides a graded number: the rules, the policies, the
   evaluation, the oracle and the grade. A cached evaluation is reused only
   when its saved hash matches.
+* ``"imitation"``: what decides a network imitating the oracle
+  (:mod:`dogsheep_marl.training.imitation`): both groups above and that module.
 """
 
 from __future__ import annotations
@@ -34,12 +36,17 @@ CODE_GROUPS = {
                           "training/exploration.py", "training/dqn.py", "training/ddpg.py", "training/sac.py",
                           "training/learner.py", "training/collector.py", "training/loop.py", "training/run_loop.py",
                           "training/run_state.py", "training/population.py", "training/run_base.py", "training/dog.py",
-                          "training/learned.py", "training/config.py", "training/schema.py", "training/imitation.py"),
+                          "training/learned.py", "training/config.py", "training/schema.py"),
     "grade": _RULES + ("evaluation.py", "grading.py", "analysis/oracle.py", "analysis/oracle_resolution.py",
                        "analysis/oracle_dogs.py", "analysis/oracle_solver.py", "analysis/oracle_minmax.py",
                        "analysis/oracle_solutions.py", "analysis/oracle_response.py", "analysis/oracle_cost.py",
                        "analysis/oracle_grid.py"),
 }
+# What decides an imitation network (training/imitation.py): the training code, the oracle that
+# labels the states, and the module itself. A group of its own, so that adding it does not
+# mark the learners' runs as trained by other code.
+CODE_GROUPS["imitation"] = tuple(dict.fromkeys(CODE_GROUPS["training"] + CODE_GROUPS["grade"]
+                                               + ("training/imitation.py",)))
 
 
 def _strip_docstrings(tree: ast.AST) -> ast.AST:

@@ -30,10 +30,12 @@ def test_a_comment_or_docstring_does_not_change_the_code_hash_but_code_does():
 
 def test_the_code_hashes_name_the_modules_that_decide_results():
     hashes = provenance.provenance()["code_hash"]
-    assert set(hashes) == {"training", "grade"} and hashes["training"] != hashes["grade"]
+    assert set(hashes) == {"training", "grade", "imitation"} and len(set(hashes.values())) == 3
     for group, names in provenance.CODE_GROUPS.items():
         assert "rules.py" in names and all((provenance.PACKAGE / n).is_file() for n in names), group
     assert "grading.py" in provenance.CODE_GROUPS["grade"] and "training/learner.py" in provenance.CODE_GROUPS["training"]
+    assert "training/imitation.py" in provenance.CODE_GROUPS["imitation"]
+    assert "training/imitation.py" not in provenance.CODE_GROUPS["training"]  # the learners' runs do not depend on it
     with pytest.raises(ValueError, match="code group"):
         provenance.code_hash("nope")
 
