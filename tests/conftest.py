@@ -27,3 +27,14 @@ def caches_in_tmp(session_cache_dir, monkeypatch):
     for name in (oracle_cache.MAX_MB_ENV, oracle.MAX_MB_ENV, oracle.MAX_SECONDS_ENV):
         monkeypatch.delenv(name, raising=False)
     return session_cache_dir
+
+
+@pytest.fixture(scope="session")
+def fork_server():
+    """The fork server that the tests' training processes are forked from (tests/forked.py),
+    ended with the session."""
+    import forked
+
+    context = forked.server()
+    yield context
+    forked.stop_server()

@@ -11,6 +11,7 @@ import time
 import warnings
 from pathlib import Path
 
+import forked
 import numpy as np
 import pytest
 import torch
@@ -26,6 +27,10 @@ torch.set_num_threads(1)
 
 SMALL = Resolution(n_theta=120, n_actions=9, refine=2, radial=1)
 FIXED = GameParams(speed_ratio=3.0, sheep_action="fixed")  # a 0.1 s solve at SMALL
+# A table that is rebuilt dozens of times: the same four arrays in the same file layout as FIXED's at
+# SMALL, a twelfth of its size (about 110 kB), so each rebuild costs a fraction of FIXED's.
+QUICK = GameParams(speed_ratio=1.5, sheep_action="fixed")
+QUICK_RESOLUTION = Resolution(n_theta=40, n_actions=9, refine=2, radial=1)
 
 
 def tables(solution):
@@ -174,7 +179,7 @@ def damage(data: bytes, rng) -> bytes:
 
 
 def test_files_damaged_at_random_offsets_are_rebuilt_identically(tmp_path):
-    first = solve(FIXED, resolution=SMALL, cache=tmp_path)
+    first = solve(QUICK, resolution=QUICK_RESOLUTION, cache=tmp_path)
     path = oracle_cache.path_for(first.key, tmp_path)
     clean = path.read_bytes()
     rng = np.random.default_rng(20240611)
@@ -182,7 +187,7 @@ def test_files_damaged_at_random_offsets_are_rebuilt_identically(tmp_path):
         path.write_bytes(b"" if case == 0 else damage(clean, rng))
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            again = solve(FIXED, resolution=SMALL, cache=tmp_path)
+            again = solve(QUICK, resolution=QUICK_RESOLUTION, cache=tmp_path)
         assert_same_tables(again, first)
         assert all(path.name in str(w.message) for w in caught if w.category is RuntimeWarning)
         stored = oracle_cache.load(first.key, tmp_path)  # rebuilt whole (or the damage was harmless)
@@ -350,6 +355,8 @@ def test_main_gives_one_line_for_a_bad_config_and_a_traceback_for_a_bug(module, 
 # takes) under a small wrapper that only announces what it does on stdout: when training starts,
 # when a checkpoint write starts, when it is half written (pausing there 0.25 s, so that a kill can
 # land inside the write), and when it is done. The wrapper changes no number the run computes.
+# Each run is a process of its own, forked from the session's fork server (tests/forked.py: the
+# training stack imported once, not in every child).
 FAULT_WRAPPER = r'''
 import runpy, sys, time
 from dogsheep_marl.training import checkpoint, loop, population, run_loop
@@ -410,15 +417,11 @@ KILL_RUN = ["logger=none", "logger.progress_bar=false", f"budget.train_episodes=
 DECIDED = ("train_episodes", "train_frames", "updates", "grade", "learning_curve")  # not the timings
 
 
-def _training_child(run_dir: Path, log: Path, trainer: str):
-    import subprocess
-    import sys
-
+def _training_child(context, run_dir: Path, log: Path, trainer: str):
     from dogsheep_marl.resources import train_script
 
-    cmd = [sys.executable, "-c", FAULT_WRAPPER, str(train_script("dqn")), f"run_dir={run_dir}", "resume=true", f"trainer={trainer}",
-           *KILL_RUN]
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log.open("a"), text=True, cwd=run_dir.parent)
+    argv = [train_script("dqn"), f"run_dir={run_dir}", "resume=true", f"trainer={trainer}", *KILL_RUN]
+    return forked.Child(context, FAULT_WRAPPER, argv, run_dir.parent, log)
 
 
 def _probe_lines(proc, events):
@@ -429,14 +432,14 @@ def _probe_lines(proc, events):
     events.put(None)
 
 
-def _run_and_kill(run_dir: Path, log: Path, trigger, delay: float, trainer: str) -> tuple[list, int]:
+def _run_and_kill(context, run_dir: Path, log: Path, trigger, delay: float, trainer: str) -> tuple[list, int]:
     """Start the run (resuming what is on disk), SIGKILL it ``delay`` seconds after the probe
     event ``trigger``; returns every probe event it printed and its exit code."""
     import queue
     import signal
     import threading
 
-    proc = _training_child(run_dir, log, trainer)
+    proc = _training_child(context, run_dir, log, trainer)
     events: queue.Queue = queue.Queue()
     reader = threading.Thread(target=_probe_lines, args=(proc, events), daemon=True)
     reader.start()
@@ -517,7 +520,7 @@ def _assert_tensors_equal(a, b, where: str):
 
 
 @pytest.mark.parametrize("trainer", ["population", "collector"])
-def test_a_run_killed_at_five_random_points_resumes_to_the_unkilled_result(tmp_path, trainer):
+def test_a_run_killed_at_five_random_points_resumes_to_the_unkilled_result(tmp_path, trainer, fork_server):
     """SIGKILL a tiny DQN run at 5 seeded random points (a random number of checkpoint writes in,
     then inside the next write or a random time later), resume each time with the same command;
     the result is the unkilled run's: networks, learner state, counters and grade. With either
@@ -531,7 +534,8 @@ def test_a_run_killed_at_five_random_points_resumes_to_the_unkilled_result(tmp_p
     ref_dir, run_dir = tmp_path / "unkilled", tmp_path / "killed"
     ref_dir.mkdir()
     run_dir.mkdir()
-    ref_seen, code = _run_and_kill(ref_dir, tmp_path / "unkilled.log", trigger=("never",), delay=0, trainer=trainer)
+    ref_seen, code = _run_and_kill(fork_server, ref_dir, tmp_path / "unkilled.log", trigger=("never",), delay=0,
+                                   trainer=trainer)
     assert code == 0, (tmp_path / "unkilled.log").read_text()[-3000:]
     ref_writes = sum(e[0] == "done" for e in ref_seen)
     assert ref_writes >= 8 and not _on_disk(ref_dir)["temp_files"]
@@ -547,7 +551,7 @@ def test_a_run_killed_at_five_random_points_resumes_to_the_unkilled_result(tmp_p
             trigger, delay = ("half", str(writes + 1)), 0.0
         else:
             trigger, delay = (("done", str(writes)) if writes else ("training",)), rng.uniform(0.0, 0.4)
-        seen, code = _run_and_kill(run_dir, tmp_path / "killed.log", trigger, delay, trainer)
+        seen, code = _run_and_kill(fork_server, run_dir, tmp_path / "killed.log", trigger, delay, trainer)
         after = _on_disk(run_dir)
         assert code == -9, f"attempt {attempt}: the run ended (exit {code}) before its kill ({trigger}, {delay:.2f} s)"
         landings.append({"attempt": attempt, "plan": f"{kind}: {writes} write(s) in, then "
@@ -556,7 +560,8 @@ def test_a_run_killed_at_five_random_points_resumes_to_the_unkilled_result(tmp_p
         assert after["episodes"] >= before["episodes"]  # a kill never loses a finished checkpoint
     for entry in landings:
         print(entry)
-    final_seen, code = _run_and_kill(run_dir, tmp_path / "killed.log", trigger=("never",), delay=0, trainer=trainer)
+    final_seen, code = _run_and_kill(fork_server, run_dir, tmp_path / "killed.log", trigger=("never",), delay=0,
+                                     trainer=trainer)
     assert code == 0, (tmp_path / "killed.log").read_text()[-3000:]
     ref = json.loads((ref_dir / "results.json").read_text())
     got = json.loads((run_dir / "results.json").read_text())
@@ -580,25 +585,24 @@ def test_a_run_killed_at_five_random_points_resumes_to_the_unkilled_result(tmp_p
 # -- self-play on the population trainer resumes after a kill ------------------------------------
 SELFPLAY_KILL_RUN = ["logger=none", "logger.progress_bar=false", "env.speed_ratio=5", "env.dog_speed=32",
                      "model.hidden=[16,16]", "dog_model.hidden=[16,16]", "model.learning_starts=50",
-                     "dog_model.learning_starts=50", "budget.train_episodes=120", "budget.eval_every=40",
+                     "dog_model.learning_starts=50", "budget.train_episodes=60", "budget.eval_every=30",
                      "budget.eval_episodes=100", "budget.periodic_eval_episodes=30", "budget.checkpoint_every=8",
                      "budget.resolution_error=false", "selfplay.pool_every=10", "selfplay.opponent_every=5",
                      "selfplay.pool_probability=0.5", "selfplay.sheep_selection=least_exploitable",
                      "model.updates_per_frame=0.2", "dog_model.updates_per_frame=0.5"]
+# The kills land after the first state write and 0.4 s after the next (every 8 episodes); the
+# resumed run then goes through both gradings (episodes 30 and 60) that choose the final sheep.
 SELFPLAY_DECIDED = ("train_episodes", "train_frames", "train_escape_rate", "dog", "sheep", "learning_curve")
 
 
-def _selfplay_child(run_dir: Path, log: Path, *extra: str):
-    import subprocess
-    import sys
-
+def _selfplay_child(context, run_dir: Path, log: Path, *extra: str):
     from dogsheep_marl.resources import train_script
 
-    cmd = [sys.executable, str(train_script("selfplay")), f"run_dir={run_dir}", *SELFPLAY_KILL_RUN, *extra]
-    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log.open("a"), cwd=run_dir.parent)
+    argv = [train_script("selfplay"), f"run_dir={run_dir}", *SELFPLAY_KILL_RUN, *extra]
+    return forked.Child(context, forked.RUN_SCRIPT, argv, run_dir.parent, log, stdout=False)
 
 
-def test_a_selfplay_population_killed_twice_resumes_to_the_unkilled_result(tmp_path):
+def test_a_selfplay_population_killed_twice_resumes_to_the_unkilled_result(tmp_path, fork_server):
     """SIGKILLed twice, each time some time after a state write, and resumed with
     ``resume=true``, a self-play run ends with the unkilled run's grades, counts and curve:
     both learners, their memories and Adam states, the pools, the roles, every random
@@ -606,10 +610,11 @@ def test_a_selfplay_population_killed_twice_resumes_to_the_unkilled_result(tmp_p
     import signal
 
     ref_dir, run_dir = tmp_path / "ref", tmp_path / "run"
-    assert _selfplay_child(ref_dir, tmp_path / "ref.log").wait(timeout=600) == 0, (tmp_path / "ref.log").read_text()[-3000:]
+    unkilled = _selfplay_child(fork_server, ref_dir, tmp_path / "ref.log")
+    assert unkilled.wait(timeout=600) == 0, (tmp_path / "ref.log").read_text()[-3000:]
     state = run_dir / "population.pt"
     for delay in (0.0, 0.4):
-        proc = _selfplay_child(run_dir, tmp_path / "killed.log", "resume=true")
+        proc = _selfplay_child(fork_server, run_dir, tmp_path / "killed.log", "resume=true")
         before = state.stat().st_mtime_ns if state.exists() else None
         deadline = time.monotonic() + 300
         while time.monotonic() < deadline and proc.poll() is None:  # the next state write
@@ -620,7 +625,7 @@ def test_a_selfplay_population_killed_twice_resumes_to_the_unkilled_result(tmp_p
         proc.send_signal(signal.SIGKILL)
         assert proc.wait(timeout=60) == -signal.SIGKILL, "the run ended before its kill"
         assert state.exists()
-    final = _selfplay_child(run_dir, tmp_path / "killed.log", "resume=true")
+    final = _selfplay_child(fork_server, run_dir, tmp_path / "killed.log", "resume=true")
     assert final.wait(timeout=600) == 0, (tmp_path / "killed.log").read_text()[-3000:]
     ref = json.loads((ref_dir / "results.json").read_text())
     got = json.loads((run_dir / "results.json").read_text())

@@ -9,7 +9,9 @@ never taken for a run's output.
 The holders here are either a light process that only takes the lock
 (``HOLDER``, a fraction of a second to start) or the real training script paused
 right after its first checkpoint write (``PAUSING``), so that every refusal and
-kill lands while the lock is held, with no timing to guess.
+kill lands while the lock is held, with no timing to guess. The training script's
+processes are forked from the session's fork server (tests/forked.py), which has
+imported the training stack once.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import forked
 import pytest
 
 from dogsheep_marl import runlock
@@ -55,8 +58,9 @@ sys.stdin.readline()
 
 # The training script itself (argv[1:]), paused right after its first complete
 # checkpoint write (checkpoint.pt or population.pt) until its stdin closes: the
-# run holds its lock and has a checkpoint on disk. Only dogsheep_marl.atomic is
-# patched, before any trainer imports it; no number the run computes changes.
+# run holds its lock and has a checkpoint on disk. Only dogsheep_marl.atomic's
+# atomic_path is patched (atomic_write, which every checkpoint write goes through,
+# looks it up when it writes); no number the run computes changes.
 PAUSING = r'''
 import contextlib, os, runpy, sys
 from dogsheep_marl import atomic
@@ -116,26 +120,25 @@ def try_to_lock(run_dir: Path) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-c", code, str(run_dir)], capture_output=True, text=True, timeout=60)
 
 
-def training(run_dir: Path, log: Path, *overrides, pause: bool = False) -> subprocess.Popen:
-    """``train/dqn.py run_dir=... *overrides`` (tiny), its stderr in ``log``."""
+def training(context, run_dir: Path, log: Path, *overrides, pause: bool = False) -> forked.Child:
+    """``train/dqn.py run_dir=... *overrides`` (tiny), its stderr in ``log``: a process of its own,
+    forked from the session's fork server (tests/forked.py: the training stack imported once)."""
     from dogsheep_marl.resources import train_script
 
-    wrapper = [sys.executable, "-c", PAUSING] if pause else [sys.executable]
-    with log.open("w") as err:
-        return subprocess.Popen([*wrapper, str(train_script("dqn")), f"run_dir={run_dir}", *overrides, *RUN],
-                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=err, text=True,
-                                cwd=run_dir.parent)
+    log.write_text("")
+    return forked.Child(context, PAUSING if pause else forked.RUN_SCRIPT,
+                        [train_script("dqn"), f"run_dir={run_dir}", *overrides, *RUN], run_dir.parent, log, stdin=True)
 
 
-def finish(proc: subprocess.Popen, log: Path) -> tuple[int, str]:
+def finish(proc: forked.Child, log: Path) -> tuple[int, str]:
     """Let ``proc`` go on (a paused one resumes) and end; its exit code and stderr."""
     proc.communicate(input="\n", timeout=300)
     return proc.returncode, log.read_text()
 
 
-def paused_training(run_dir: Path, log: Path, *overrides) -> subprocess.Popen:
+def paused_training(context, run_dir: Path, log: Path, *overrides) -> forked.Child:
     """The real training script, started and waited for until it holds the lock with a checkpoint written."""
-    proc = training(run_dir, log, *overrides, pause=True)
+    proc = training(context, run_dir, log, *overrides, pause=True)
     for line in proc.stdout:
         if line == "runlock-probe: paused\n":
             return proc
@@ -144,13 +147,13 @@ def paused_training(run_dir: Path, log: Path, *overrides) -> subprocess.Popen:
 
 
 # -- two processes, one run directory: the issue's two main jobs ----------------------------------
-def test_a_second_run_in_a_run_dir_in_use_is_refused_at_once_and_the_first_keeps_its_result(tmp_path):
+def test_a_second_run_in_a_run_dir_in_use_is_refused_at_once_and_the_first_keeps_its_result(tmp_path, fork_server):
     run_dir = tmp_path / "run"
-    first = paused_training(run_dir, tmp_path / "first.log", "seed=0")
+    first = paused_training(fork_server, run_dir, tmp_path / "first.log", "seed=0")
     try:
         on_disk = snapshot(run_dir, with_hydras=False)
         assert on_disk, "the first run wrote its checkpoint"
-        second = training(run_dir, tmp_path / "second.log", "seed=1")
+        second = training(fork_server, run_dir, tmp_path / "second.log", "seed=1")
         code, err = finish(second, tmp_path / "second.log")  # the first is paused: a second that waited would hang
         assert first.poll() is None  # it was refused while the first held the directory
         assert code != 0
@@ -167,20 +170,20 @@ def test_a_second_run_in_a_run_dir_in_use_is_refused_at_once_and_the_first_keeps
     assert not (run_dir / LOCK_FILE).exists()  # a run that ends removes its lock file
 
 
-def test_a_refused_launch_leaves_the_holders_hydra_record_alone(tmp_path):
+def test_a_refused_launch_leaves_the_holders_hydra_record_alone(tmp_path, fork_server):
     run_dir = tmp_path / "run"
     (run_dir / ".hydra").mkdir(parents=True)
     (run_dir / ".hydra" / "config.yaml").write_text("seed: 0  # the holder's\n")
     with held_elsewhere(run_dir):
-        code, err = finish(training(run_dir, tmp_path / "second.log", "seed=1"), tmp_path / "second.log")
+        code, err = finish(training(fork_server, run_dir, tmp_path / "second.log", "seed=1"), tmp_path / "second.log")
     assert code != 0 and "is in use" in err, err[-3000:]
     assert sorted(snapshot(run_dir)) == [".hydra/config.yaml"]
     assert (run_dir / ".hydra" / "config.yaml").read_text() == "seed: 0  # the holder's\n"
 
 
-def test_a_run_killed_while_holding_the_lock_is_resumed(tmp_path):
+def test_a_run_killed_while_holding_the_lock_is_resumed(tmp_path, fork_server):
     run_dir = tmp_path / "run"
-    killed = paused_training(run_dir, tmp_path / "killed.log", "seed=0")
+    killed = paused_training(fork_server, run_dir, tmp_path / "killed.log", "seed=0")
     killed.kill()  # SIGKILL, with its checkpoint written and its lock held
     assert killed.wait(timeout=60) == -signal.SIGKILL
     assert f"pid: {killed.pid}\n" in (run_dir / LOCK_FILE).read_text()  # the dead holder's text is left ...
@@ -192,7 +195,8 @@ def test_a_run_killed_while_holding_the_lock_is_resumed(tmp_path):
     assert message.startswith("error: ") and "resume=true" in message and "in use" not in message, message
     runlock.release(run_dir)  # this process took the lock on the way
     assert not runlock.holds(run_dir)
-    code, err = finish(training(run_dir, tmp_path / "resumed.log", "seed=0", "resume=true"), tmp_path / "resumed.log")
+    code, err = finish(training(fork_server, run_dir, tmp_path / "resumed.log", "seed=0", "resume=true"),
+                       tmp_path / "resumed.log")
     assert code == 0, err[-3000:]
     results = json.loads((run_dir / "results.json").read_text())
     assert (results["seed"], results["train_episodes"]) == (0, EPISODES)
