@@ -192,7 +192,8 @@ def test_import_stays_light():
 
 def test_sb3_example_runs(tmp_path):
     out = tmp_path / "grade.json"
-    env = {**os.environ, "DOGSHEEP_CACHE_DIR": str(tmp_path / "cache"), "MPLCONFIGDIR": str(tmp_path / "mpl")}
+    # The oracle cache: the session's temporary one (tests/conftest.py), whose table of this game earlier tests solved.
+    env = {**os.environ, "MPLCONFIGDIR": str(tmp_path / "mpl")}
     run = subprocess.run([sys.executable, str(ROOT / "examples" / "sb3_dqn.py"), "--frames", "3000", "--num-envs",
                           "8", "--eval-episodes", "2000", "--json", str(out)], env=env, cwd=tmp_path,
                          capture_output=True, text=True, timeout=300)

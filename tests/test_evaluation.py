@@ -18,10 +18,8 @@ from dogsheep_marl.policies import (
 )
 
 
-@pytest.fixture(autouse=True)
-def oracle_cache_in_tmp(tmp_path_factory, monkeypatch):
-    """The CLI solves oracles; keep their cache out of the user's home."""
-    monkeypatch.setenv("DOGSHEEP_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "oracle-cache"))
+# The CLI's oracle tables go to the session's temporary cache (tests/conftest.py), not the user's home:
+# the tables these tests solve serve the later tests, and theirs these.
 
 
 def play_in_pettingzoo(sheep, dog, params, starts):

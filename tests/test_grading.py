@@ -23,7 +23,9 @@ def _grade(sheep, params, **kwargs):
 
 @pytest.mark.parametrize("action_set", ["attenuated", "continuous", "fixed"])
 def test_the_oracle_graded_as_a_policy_has_regret_zero_and_fraction_one(action_set):
-    params = GameParams(speed_ratio=2.5, sheep_action=action_set)
+    # At the default speed ratio, whose three default-resolution tables the session's other tests solve
+    # anyway (each a second or more, the continuous one ten): the property holds at any speed ratio.
+    params = GameParams(speed_ratio=2.0, sheep_action=action_set)
     g = _grade(solve(params).policy(), params)
     assert g["regret_points"] == 0 and g["fraction_of_oracle"] == 1 and g["beats_oracle"] == 0
     assert g["escape_rate"] == g["oracle_escape_rate"]

@@ -193,24 +193,27 @@ def test_the_dueling_aggregation_keeps_the_greedy_action_and_centres_the_advanta
 
 
 def test_an_n_step_ddpg_population_learns(tmp_path):
-    """DDPG with 3-step returns, two members of 150 episodes: both beat the straight-running sheep."""
-    extra = ["budget.train_episodes=150", "budget.eval_every=0", "budget.select_best=false", "budget.eval_episodes=1000",
+    """DDPG with 3-step returns, two members of 100 episodes: both beat the straight-running sheep
+    by 5 points (measured: 0.80 and 0.79 against its 0.66). An actor that never learns runs nearly
+    straight (0.67 for both seeds): the margin is what tells learning apart."""
+    extra = ["budget.train_episodes=100", "budget.eval_every=0", "budget.select_best=false", "budget.eval_episodes=1000",
              "model.hidden=[32,32]", "model.actor_hidden=[32,32]", "model.batch_size=32", "model.n_step=3"]
     results = train_population([member(tmp_path / f"m{s}", "ddpg", f"seed={s}", *extra) for s in (0, 1)],
                                str(tmp_path / "state"))
     for r in results:
-        assert r["grade"]["escape_rate"] > r["grade"]["baselines"]["straight"]
+        assert r["grade"]["escape_rate"] > r["grade"]["baselines"]["straight"] + 0.05
 
 
 def test_a_ddpg_population_trains_and_grades(tmp_path):
+    # Two games whose continuous oracle tables the session solves anyway (tests/test_evaluation.py's CLI: η = 3)
     cfgs = [member(tmp_path / f"m{eta}", "ddpg", f"env.speed_ratio={eta}", "model.actor_hidden=[16,16]",
-                   "budget.train_episodes=15") for eta in (2.0, 3.5)]
+                   "budget.train_episodes=15") for eta in (2.0, 3.0)]
     results = train_population(cfgs, str(tmp_path / "state"))
     # The loop flushes denormal floats; the process gets them back afterwards.
     assert np.float64(5e-324) * 2 > 0 and torch.tensor(1e-40) * 2 > 0
     assert [r["train_episodes"] for r in results] == [15, 15]
     assert all(0 <= r["grade"]["escape_rate"] <= 1 and r["algorithm"] == "ddpg" for r in results)
-    assert load_policy(str(tmp_path / "m3.5" / "checkpoint.pt")).params.speed_ratio == 3.5
+    assert load_policy(str(tmp_path / "m3.0" / "checkpoint.pt")).params.speed_ratio == 3.0
 
 
 def test_select_best_keeps_the_best_validation_policy(tmp_path):
