@@ -334,6 +334,7 @@ def test_the_command_turns_a_bad_preset_into_a_one_line_error():
 
 
 def test_every_planned_run_is_in_exactly_one_population_and_one_process():
+    planned = {}  # preset -> its populations (planning composes a run config per model: once)
     for name in preset.available():
         chosen = preset.load(name)
         runs = sweep.planned_runs(chosen)
@@ -345,14 +346,15 @@ def test_every_planned_run_is_in_exactly_one_population_and_one_process():
         for m in {m for m, _, _ in runs}:
             cfg = _one_run_config(Path("/r"), chosen, m, 2.0, 0)
             kinds[m] = (cfg.model.algorithm, cfg.env.sheep_action)
+        planned[name] = sweep.planned_populations(chosen)
         for n_jobs in (1, 2, 3, 8):
-            jobs = sweep.packs(sweep.planned_populations(chosen), n_jobs)
+            jobs = sweep.packs(planned[name], n_jobs)
             packed = [run for job in jobs for pop in job for run in pop.runs]
             assert sorted(packed) == sorted(runs) and 1 <= len(jobs) <= n_jobs
             for pop in (p for job in jobs for p in job):  # one algorithm and action set per population
                 assert len({kinds[m] for m, _, _ in pop.runs}) == 1
     paper = preset.load("paper")
-    pops = sweep.planned_populations(paper)
+    pops = planned["paper"]
     # DDPG-T's learner config differs from DDPG's (its pre-activation penalty), so it trains apart.
     assert [p.name for p in pops] == ["dqn-attenuated", "dqn-fixed", "ddpg-continuous", "ddpg-continuous-ddpg_t"]
     assert [len(p.runs) for p in pops] == [35, 5, 30, 5]  # 5 seeds: 75 runs
@@ -360,7 +362,7 @@ def test_every_planned_run_is_in_exactly_one_population_and_one_process():
         learners = [sweep.member_config(paper, Path("/r"), m, 2.0, 0)["model"] for m in {m for m, _, _ in pop.runs}]
         assert all({k: v for k, v in x.items() if k != "name"} == {k: v for k, v in learners[0].items() if k != "name"}
                    for x in learners)
-    assert len(sweep.packs(sweep.planned_populations(paper), 8)) == 8  # split to fill the processes
+    assert len(sweep.packs(pops, 8)) == 8  # split to fill the processes
     cmd = sweep.command([Path("/r/populations/job0.json"), Path("/r/populations/job1.json")], paper, Path("/r"))
     assert cmd[2:5] == ["--multirun", "hydra/launcher=local", "hydra.launcher.n_jobs=2"]
     assert cmd[-1] == "spec=/r/populations/job0.json,/r/populations/job1.json"

@@ -329,10 +329,14 @@ def test_the_cli_records_and_grades_a_learned_dog(tiny_run, tmp_path, capsys):
     assert cli.main(["record", "--dog", f"checkpoint:{dog}", *game, "--out", str(gif)]) == 0
     assert gif.read_bytes()[:6] in (b"GIF87a", b"GIF89a")
     out = tmp_path / "r.json"
-    assert cli.main(["evaluate", "--quiet", "--episodes", "100", "--sheep", "straight,tangent", "--dog",
-                     f"checkpoint:{dog}", *game, "--json", str(out)]) == 0
+    # In the two-action set the dog was trained against: each row's oracle, solved against the learned
+    # dog (uncached, once per row), is the 2-action DP, seconds cheaper than the continuous one.
+    assert cli.main(["evaluate", "--quiet", "--episodes", "100", "--sheep", "away,tangent", "--sheep-action",
+                     "attenuated", "--dog", f"checkpoint:{dog}", *game, "--json", str(out)]) == 0
     rows = json.loads(out.read_text())["results"]
-    assert set(rows) == {"straight", "tangent"} and all(0 <= r["escape_rate"] <= 1 for r in rows.values())
+    assert set(rows) == {"away", "tangent"} and all(0 <= r["escape_rate"] <= 1 for r in rows.values())
+    assert all(r["oracle_escape_rate"] is not None and 0 <= r["oracle_escape_rate"] <= 1 for r in rows.values())
+    assert all(r["params"]["sheep_action"] == "attenuated" for r in rows.values())
     capsys.readouterr()
     with pytest.raises(SystemExit) as err:  # the dog's own game is required, and the mismatch is named
         cli.main(["record", "--dog", f"checkpoint:{dog}", "--out", str(gif)])
