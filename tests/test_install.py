@@ -149,7 +149,7 @@ def test_dogsheep_reproduce_defaults_to_the_current_folder_and_refuses_a_bad_pre
     assert done.returncode == 1 and done.stderr.strip().startswith("error: unknown preset 'papr'")
     assert str(site / "dogsheep_marl" / "configs" / "reproduce") in done.stderr
     bad = subprocess.run([str(dogsheep), "train", "dqm"], cwd=tmp_path, env=_env(tmp_path), capture_output=True, text=True)
-    assert bad.returncode == 1 and "must be one of ['dqn', 'ddpg', 'population', 'selfplay']" in bad.stderr
+    assert bad.returncode == 1 and "must be one of ['dqn', 'ddpg', 'population', 'selfplay', 'imitation']" in bad.stderr
 
 
 # -- the cluster path: submitit's launcher, local executor ---------------------------------------
