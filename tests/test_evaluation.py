@@ -19,7 +19,8 @@ from dogsheep_marl.policies import (
 
 
 # The CLI's oracle tables go to the session's temporary cache (tests/conftest.py), not the user's home:
-# the tables these tests solve serve the later tests, and theirs these.
+# the tables these tests solve serve the later tests, and theirs these. The CLI's own game is at speed
+# ratio 4, whose continuous table tests/test_grading.py and tests/test_population.py grade in too.
 
 
 def play_in_pettingzoo(sheep, dog, params, starts):
@@ -147,13 +148,13 @@ def test_policy_returning_bad_actions_is_refused():
 
 def test_cli_prints_table_and_writes_json(tmp_path, capsys):
     out = tmp_path / "sub" / "report.json"
-    assert cli.main(["evaluate", "--episodes", "500", "--speed-ratio", "3", "--json", str(out), "--quiet"]) == 0
+    assert cli.main(["evaluate", "--episodes", "500", "--speed-ratio", "4", "--json", str(out), "--quiet"]) == 0
     table = capsys.readouterr().out
     for name in ("straight", "random", "kinematic", "tangent"):
         assert name in table
     report = json.loads(out.read_text())
     assert report["protocol_version"] == evaluation.PROTOCOL_VERSION
-    assert report["params"]["speed_ratio"] == 3.0
+    assert report["params"]["speed_ratio"] == 4.0
     rows = report["results"]
     assert set(rows) == {"straight", "random", "kinematic", "tangent", "oracle"}
     assert rows["oracle"]["fraction_of_oracle"] == 1.0 and rows["oracle"]["regret_points"] == 0
@@ -182,13 +183,13 @@ def test_cli_shows_each_rows_own_game(tmp_path, capsys):
     if not ckpt.is_file():
         pytest.skip("no shipped checkpoint")
     out = tmp_path / "r.json"
-    assert cli.main(["evaluate", "--episodes", "200", "--sheep", f"checkpoint:{ckpt},straight", "--speed-ratio", "3",
+    assert cli.main(["evaluate", "--episodes", "200", "--sheep", f"checkpoint:{ckpt},straight", "--speed-ratio", "4",
                      "--quiet", "--json", str(out)]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert "speed_ratio=2.0, sheep_action=attenuated" in next(line for line in lines if line.startswith("checkpoint:"))
-    assert "speed_ratio=3.0" in next(line for line in lines if line.startswith("straight"))
+    assert "speed_ratio=4.0" in next(line for line in lines if line.startswith("straight"))
     rows = json.loads(out.read_text())["results"]
-    assert rows[f"checkpoint:{ckpt}"]["params"]["speed_ratio"] == 2.0 and rows["straight"]["params"]["speed_ratio"] == 3.0
+    assert rows[f"checkpoint:{ckpt}"]["params"]["speed_ratio"] == 2.0 and rows["straight"]["params"]["speed_ratio"] == 4.0
 
 
 def test_cli_refuses_an_empty_sheep_list(capsys):
@@ -200,7 +201,7 @@ def test_cli_refuses_an_empty_sheep_list(capsys):
 @pytest.mark.parametrize("command", [["fig2"], ["escape-map", "--sheep", "kinematic"]])
 def test_cli_plots_write_png(command, tmp_path):
     out = tmp_path / "plot.png"
-    assert cli.main([*command, "--speed-ratio", "3", "--out", str(out)]) == 0
+    assert cli.main([*command, "--speed-ratio", "4", "--out", str(out)]) == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(SystemExit):
         cli.main([*command, "--out", str(tmp_path / "plot.jpg")])

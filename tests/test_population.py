@@ -205,15 +205,15 @@ def test_an_n_step_ddpg_population_learns(tmp_path):
 
 
 def test_a_ddpg_population_trains_and_grades(tmp_path):
-    # Two games whose continuous oracle tables the session solves anyway (tests/test_evaluation.py's CLI: η = 3)
+    # Two games whose continuous oracle tables the session solves anyway (η = 4: tests/test_evaluation.py's CLI)
     cfgs = [member(tmp_path / f"m{eta}", "ddpg", f"env.speed_ratio={eta}", "model.actor_hidden=[16,16]",
-                   "budget.train_episodes=15") for eta in (2.0, 3.0)]
+                   "budget.train_episodes=15") for eta in (2.0, 4.0)]
     results = train_population(cfgs, str(tmp_path / "state"))
     # The loop flushes denormal floats; the process gets them back afterwards.
     assert np.float64(5e-324) * 2 > 0 and torch.tensor(1e-40) * 2 > 0
     assert [r["train_episodes"] for r in results] == [15, 15]
     assert all(0 <= r["grade"]["escape_rate"] <= 1 and r["algorithm"] == "ddpg" for r in results)
-    assert load_policy(str(tmp_path / "m3.0" / "checkpoint.pt")).params.speed_ratio == 3.0
+    assert load_policy(str(tmp_path / "m4.0" / "checkpoint.pt")).params.speed_ratio == 4.0
 
 
 def test_select_best_keeps_the_best_validation_policy(tmp_path):

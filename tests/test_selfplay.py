@@ -265,7 +265,7 @@ def test_selfplay_starts_either_side_from_a_checkpoint(tiny_run, tmp_path):
 
 def test_a_dog_reading_every_feature_meets_a_freshly_trained_sheep(tmp_path):
     cfg = config("selfplay", [f"run_dir={tmp_path}", *QUIET, *GAME, *SMALL, "dog_model.observation=full",
-                              "budget.train_episodes=10", "budget.eval_every=5", "budget.eval_episodes=50",
+                              "budget.train_episodes=10", "budget.eval_every=10", "budget.eval_episodes=50",
                               "budget.periodic_eval_episodes=20", "budget.checkpoint_every=0",
                               "selfplay.best_response_episodes=10"])
     results = SelfPlayRun(cfg).run()
