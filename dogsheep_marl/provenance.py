@@ -32,6 +32,7 @@ CODE_GROUPS = {
     "training": _RULES + ("envs/dogsheep.py", "envs/batched.py", "envs/batched_layout.py", "training/envs.py",
                           "training/models.py", "training/networks.py", "training/optim.py", "training/replay.py",
                           "training/exploration.py", "training/dqn.py", "training/ddpg.py", "training/sac.py",
+                          "training/ppo.py", "training/rollout.py",
                           "training/learner.py", "training/collector.py", "training/loop.py", "training/run_loop.py",
                           "training/run_state.py", "training/population.py", "training/run_base.py", "training/dog.py",
                           "training/learned.py", "training/config.py", "training/schema.py"),

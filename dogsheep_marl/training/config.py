@@ -81,7 +81,9 @@ PAPER_MODELS = {
     "ddpg_t": {"algorithm": "ddpg", "sheep_action": "continuous", "timeout_reward": False},
 }
 # The action sets each algorithm can act in.
-ALGORITHM_ACTIONS = {"dqn": ("attenuated", "fixed", "discrete"), "ddpg": ("continuous",), "sac": ("continuous",)}
+ALGORITHM_ACTIONS = {"dqn": ("attenuated", "fixed", "discrete"), "ddpg": ("continuous",), "sac": ("continuous",),
+                     "ppo": ("attenuated", "fixed", "discrete"), "ppo_continuous": ("continuous",)}
+PPO_ALGORITHMS = ("ppo", "ppo_continuous")  # on-policy (training/ppo.py): a rollout, no replay
 ACTIVATIONS = ("relu", "tanh", "elu")
 BACKENDS = ("pettingzoo", "batched")
 COLLECTORS = ("single",)  # torchrl.collectors.Collector in this process (it drives the learner there)
@@ -190,7 +192,7 @@ def _check_learner_values(model, where: str) -> None:
     _check_real(model, m, "gamma", 0.0, 1.0, low_open=True)
     _check_real(model, m, "tau", 0.0, 1.0, low_open=True)
     _check_int(model, m, "buffer_size", 1)
-    if model["buffer_size"] < model["batch_size"]:
+    if model["algorithm"] not in PPO_ALGORITHMS and model["buffer_size"] < model["batch_size"]:
         _fail(f"{where}.buffer_size", model["buffer_size"], f"must be >= {where}.batch_size={model['batch_size']}")
     _check_real(model, m, "updates_per_frame", 0.0, low_open=True)
     _check_int(model, m, "learning_starts", 0)
@@ -204,6 +206,8 @@ def _check_learner_values(model, where: str) -> None:
         _check_real(model, m, "eps_init", 0.0, 1.0)
         _check_real(model, m, "eps_end", 0.0, model["eps_init"])
         _check_int(model, m, "eps_annealing_episodes", 1)
+    elif model["algorithm"] in PPO_ALGORITHMS:
+        _check_ppo_values(model, m)
     elif model["algorithm"] == "sac":
         _check_real(model, m, "actor_lr", 0.0, low_open=True)
         _check_real(model, m, "critic_lr", 0.0, low_open=True)
@@ -223,6 +227,28 @@ def _check_learner_values(model, where: str) -> None:
         _check_real(model, m, "target_noise_clip", 0.0)
         _check_int(model, m, "policy_delay", 1)
         _check_int(model, m, "noise_annealing_episodes", 1)
+
+
+def _check_ppo_values(model, m: str) -> None:
+    """PPO's keys (training/ppo.py): its rates, sizes and coefficients, the rollout a whole
+    number of minibatches, one update per frame (a whole PPO iteration when a rollout fills)."""
+    _check_real(model, m, "actor_lr", 0.0, low_open=True)
+    _check_real(model, m, "critic_lr", 0.0, low_open=True)
+    _check_hidden(model, m, "actor_hidden")
+    _check_int(model, m, "rollout_steps", 1)
+    _check_int(model, m, "epochs", 1)
+    if model["rollout_steps"] % model["batch_size"]:
+        _fail(f"{m}rollout_steps", model["rollout_steps"],
+              f"must be a multiple of {m}batch_size={model['batch_size']} (whole minibatches)")
+    _check_real(model, m, "gae_lambda", 0.0, 1.0)
+    _check_real(model, m, "clip_epsilon", 0.0, 1.0, low_open=True, high_open=True)
+    _check_real(model, m, "value_coef", 0.0)
+    _check_real(model, m, "entropy_coef", 0.0)
+    if model["updates_per_frame"] != 1:
+        _fail(f"{m}updates_per_frame", model["updates_per_frame"],
+              "must be 1 for PPO (one update, a whole PPO iteration, when a rollout fills)")
+    if model["n_step"] != 1:
+        _fail(f"{m}n_step", model["n_step"], "must be 1 for PPO (GAE gives its returns)")
 
 
 def population_learner(model) -> dict:

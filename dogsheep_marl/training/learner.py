@@ -38,9 +38,11 @@ from . import models
 from .ddpg import DDPG
 from .dqn import DQN
 from .sac import SAC
+from .ppo import PPO, PPOContinuous
 from .networks import StackedMLP
 from .optim import MemberAdam, clip_per_member, soft_update
 from .replay import NStepWindow, StackedReplay
+from .rollout import RolloutStorage
 from .schema import MODEL_SCHEMAS
 
 
@@ -62,7 +64,9 @@ def with_defaults(mcfg: SimpleNamespace) -> SimpleNamespace:
 
 # model.algorithm → its part of the learner: networks, exploration, loss (dqn.py, ddpg.py, sac.py).
 # An algorithm added to the core is a class of that shape, its schema (schema.MODEL_SCHEMAS) and its config.
-ALGORITHMS = {"dqn": DQN, "ddpg": DDPG, "sac": SAC}
+# ppo and ppo_continuous: one algorithm (ppo.py), its discrete and its continuous policy; on-policy, a
+# class with ``on_policy = True`` learns from a rollout.RolloutStorage (StackedLearner._update_rollout).
+ALGORITHMS = {"dqn": DQN, "ddpg": DDPG, "sac": SAC, "ppo": PPO, "ppo_continuous": PPOContinuous}
 
 
 def action_size(algorithm: str, space) -> int:
@@ -161,6 +165,10 @@ class StackedLearner:
         self.updates = 0  # gradient steps taken (TD3's delayed actor steps every model.policy_delay-th)
         fields = {"observation": N_OBS, "next_observation": N_OBS, "action": 1, "reward": 1, "terminated": 1}
         self.window = None
+        self.rollout = None  # an on-policy algorithm's (PPO's): no replay
+        if getattr(self.algo, "on_policy", False):
+            self.rollout, self.replay = RolloutStorage(M, c.rollout_steps, N_OBS, dev), None
+            return
         if c.n_step > 1:  # n-step returns: a slot stores 0 to n transitions a step
             self.window = NStepWindow(M, c.n_step, c.gamma, N_OBS, 1, dev)
             fields["discount"] = 1
@@ -204,6 +212,9 @@ class StackedLearner:
         games that ended with this step, the time-out included)."""
         if self.mcfg.reward_scale != 1.0:  # (times 1 is the identity: no copy)
             reward = reward * self.mcfg.reward_scale
+        if self.rollout is not None:
+            self._store_rollout(obs, next_obs, action, reward, terminated, mask, ended)
+            return
         if self.window is None:
             self.replay.add(mask=mask, observation=obs, next_observation=next_obs, action=action.reshape(-1, 1),
                             reward=reward.unsqueeze(-1), terminated=terminated.unsqueeze(-1))
@@ -214,9 +225,25 @@ class StackedLearner:
                                              terminated, ended):
             self.replay.add(mask=rows, **fields)
 
+    def _store_rollout(self, obs, next_obs, action, reward, terminated, mask, ended) -> None:
+        """An on-policy learner's step: into each member's rollout, with the log-probability of its
+        action and the value of its state under the weights that acted (they change only at an
+        update, which clears the rollout). ``ended`` (default: ``terminated``): the games that ended."""
+        M = obs.shape[0]
+        act = action.reshape(M, 1, 1).to(torch.float32)
+        with torch.no_grad():
+            log_prob = self.algo.evaluate(self.net(self.policy_input(obs).unsqueeze(1)), act).reshape(M)
+            value = self.nets["value"](obs.unsqueeze(1)).reshape(M)
+        self.rollout.add(mask=mask, observation=obs, next_observation=next_obs, action=act.reshape(M, 1),
+                         log_prob=log_prob, value=value, reward=reward, terminated=terminated,
+                         ended=terminated if ended is None else ended)
+
     def ready(self) -> torch.Tensor | bool:
         """Whether each slot's memory holds enough to learn from (``model.learning_starts``): a
-        bool, or ``[M]`` booleans for memories that fill unevenly (self-play's, n-step ones)."""
+        bool, or ``[M]`` booleans for memories that fill unevenly (self-play's, n-step ones).
+        On-policy (PPO): each member's rollout is full, ``[M]`` booleans."""
+        if self.rollout is not None:
+            return self.rollout.full()
         return self.replay.holds(max(self.mcfg.learning_starts, self.mcfg.batch_size))
 
     # -- learning ---------------------------------------------------------------------------
@@ -235,7 +262,46 @@ class StackedLearner:
         members only (module docstring), on ``batch`` (default: :meth:`sample`'s); returns
         the loss's dict (per-member ``[M]`` losses, the TD errors)."""
         with torch.inference_mode(False), torch.enable_grad():  # a loop in inference mode: autograd here only
+            if self.rollout is not None:
+                return self._update_rollout(generator, rows, None if batch is None else batch["order"])
             return self._update(generator, rows, batch)
+
+    def _update_rollout(self, generator: torch.Generator, rows: torch.Tensor | None,
+                        order: torch.Tensor | None) -> dict:
+        """An on-policy learner's update (:mod:`.ppo`): each member's GAE on its full rollout,
+        ``model.epochs`` passes over it in minibatches of ``model.batch_size`` (each a gradient
+        step, :meth:`_update`), then the rollout of the members ``rows`` (default all) is
+        cleared. ``order`` ``[epochs, M, T]``: each pass's order of each member's frames
+        (default: drawn from ``generator``, a random permutation per member and epoch). Returns
+        the means over the steps of the loss's ``[M]`` values."""
+        c, r = self.mcfg, self.rollout
+        d, (M, T), B = r.data, r.data["reward"].shape, c.batch_size
+        with torch.no_grad():
+            next_value = self.nets["value"](d["next_observation"]).squeeze(-1)
+            advantage, value_target = r.advantages(next_value, c.gamma, c.gae_lambda)
+        if order is None:
+            dev = advantage.device
+            order = torch.stack([torch.rand((M, T), generator=generator, device=dev).argsort(-1)
+                                 for _ in range(c.epochs)])
+        fields = {"features": self.policy_input(d["observation"]), "observation": d["observation"],
+                  "action": d["action"], "log_prob": d["log_prob"], "advantage": advantage,
+                  "value_target": value_target}
+        sums, n = {}, 0
+        for epoch in range(c.epochs):
+            for start in range(0, T - B + 1, B):
+                idx = order[epoch, :, start : start + B]
+                batch = {k: v.gather(1, idx) if v.dim() == 2 else v.gather(1, idx[..., None].expand(-1, -1, v.shape[-1]))
+                         for k, v in fields.items()}
+                if c.normalize_advantage:
+                    a = batch["advantage"]
+                    batch["advantage"] = (a - a.mean(-1, keepdim=True)) / (a.std(-1, keepdim=True) + 1e-8)
+                out = self._update(generator, rows, batch)
+                for k, v in out.items():
+                    if v.dim() == 1:
+                        sums[k] = v.detach() if k not in sums else sums[k] + v.detach()
+                n += 1
+        r.clear(rows)
+        return {k: v / n for k, v in sums.items()}
 
     def _update(self, generator: torch.Generator, rows: torch.Tensor | None, batch: dict | None) -> dict:
         batch = self.sample(generator) if batch is None else batch
@@ -270,6 +336,9 @@ class StackedLearner:
             net.keep(idx)
             self.targets[k].keep(idx)
             self.optimisers[k].keep(idx)
+        if self.rollout is not None:
+            self.rollout.keep(idx)
+            return
         self.replay.keep(idx)
         if self.window is not None:
             self.window.keep(idx)
@@ -286,7 +355,9 @@ class StackedLearner:
         return {"nets": {k: n.state_dict() for k, n in self.nets.items()},
                 "targets": {k: n.state_dict() for k, n in self.targets.items()},
                 "optimisers": {k: o.state_dict() for k, o in self.optimisers.items()},
-                "replay": self.replay.state_dict(), "updates": self.updates,
+                **({"replay": self.replay.state_dict()} if self.replay is not None else {}),
+                **({"rollout": self.rollout.state_dict()} if self.rollout is not None else {}),
+                "updates": self.updates,
                 **({"window": self.window.state_dict()} if self.window is not None else {})}
 
     def load_state_dict(self, state: dict) -> None:
@@ -294,7 +365,10 @@ class StackedLearner:
             n.load_state_dict(state["nets"][k])
             self.targets[k].load_state_dict(state["targets"][k])
             self.optimisers[k].load_state_dict(state["optimisers"][k])
-        self.replay.load_state_dict(state["replay"])
+        if self.rollout is not None:
+            self.rollout.load_state_dict(state["rollout"])
+        else:
+            self.replay.load_state_dict(state["replay"])
         self.updates = state.get("updates", 0)
         if self.window is not None:
             self.window.load_state_dict(state["window"])

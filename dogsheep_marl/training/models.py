@@ -134,7 +134,8 @@ def is_discrete(algorithm: str) -> bool:
 def architecture(model_cfg, n_obs: int, n_actions: int) -> dict:
     """The record that rebuilds a learner's policy network (see :func:`policy_network`)."""
     algorithm = model_cfg["algorithm"]
-    hidden = model_cfg["hidden"] if is_discrete(algorithm) else model_cfg["actor_hidden"]
+    # the policy network's widths: a Q-network's (hidden), or an actor's (actor_hidden; PPO's discrete one too)
+    hidden = model_cfg["hidden"] if is_discrete(algorithm) and "actor_hidden" not in model_cfg else model_cfg["actor_hidden"]
     arch = {
         "algorithm": algorithm,
         "n_obs": int(n_obs),

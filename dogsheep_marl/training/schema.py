@@ -150,6 +150,46 @@ class SACModelSchema(ModelSchema):
 
 
 @dataclass
+class PPOModelSchema(ModelSchema):
+    """PPO (Schulman et al. 2017, the clipped surrogate and GAE; not a paper model;
+    dogsheep_marl/training/ppo.py, configs/model/ppo.yaml): on-policy, for the discrete sets
+    (a categorical policy); ``ppo_continuous`` is the same for the continuous set. The values
+    are the common PPO defaults (CleanRL's, Stable-Baselines3's) at this game's scale; no
+    full-budget run has tuned them. ``buffer_size``, ``learning_starts`` and ``tau`` mean
+    nothing to it (no replay, no targets); ``updates_per_frame`` must be 1 and ``n_step`` 1."""
+
+    name: str = "ppo"
+    algorithm: str = "ppo"
+    hidden: list[int] = widths(64, 64)        # the value network's hidden layers
+    actor_hidden: list[int] = widths(64, 64)  # the policy's (its checkpoint's network)
+    gamma: float = 0.99
+    buffer_size: int = 1                      # unused (no replay)
+    updates_per_frame: float = 1.0            # must be 1: one update (a whole PPO iteration) when a rollout fills
+    learning_starts: int = 0                  # unused
+    max_grad_norm: Optional[float] = 0.5      # each network's own clip, per member
+    batch_size: int = 64                      # the minibatch
+    actor_lr: float = 3.0e-4
+    critic_lr: float = 3.0e-4
+    rollout_steps: int = 1024                 # frames of each member's rollout (a multiple of batch_size)
+    epochs: int = 10                          # passes over a rollout
+    gae_lambda: float = 0.95
+    clip_epsilon: float = 0.2
+    value_coef: float = 0.5                   # c_V of the value loss (TorchRL's critic_coeff)
+    entropy_coef: float = 0.01                # c_H of the entropy bonus (TorchRL's entropy_coeff)
+    normalize_advantage: bool = True          # standardise the advantages over each minibatch
+
+
+@dataclass
+class PPOContinuousModelSchema(PPOModelSchema):
+    """PPO for the continuous set: a tanh-squashed Gaussian (dogsheep_marl/training/ppo.py,
+    configs/model/ppo_continuous.yaml); the values are PPOModelSchema's."""
+
+    name: str = "ppo_continuous"
+    algorithm: str = "ppo_continuous"
+    entropy_coef: float = 0.0                 # the Gaussian's entropy bonus off (CleanRL's continuous default)
+
+
+@dataclass
 class CollectorSchema:
     kind: str = "single"            # torchrl.collectors.Collector in this process
     frames_per_batch: int = 10
@@ -232,7 +272,8 @@ class SelfPlaySchema:
     sheep_selection: str = later("last")
 
 
-MODEL_SCHEMAS = {"dqn": DQNModelSchema, "ddpg": DDPGModelSchema, "sac": SACModelSchema}
+MODEL_SCHEMAS = {"dqn": DQNModelSchema, "ddpg": DDPGModelSchema, "sac": SACModelSchema, "ppo": PPOModelSchema,
+                 "ppo_continuous": PPOContinuousModelSchema}
 DOG_MODEL_SCHEMAS = {"dqn": DQNDogModelSchema, "ddpg": DDPGDogModelSchema}
 
 
