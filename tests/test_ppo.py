@@ -1,0 +1,303 @@
+"""PPO (dogsheep_marl.training.ppo): its losses are TorchRL's ``ClipPPOLoss``, its advantages
+TorchRL's functional GAE, a population of it is its standalone runs, its checkpoint acts
+greedily, its config is checked, a tiny run learns.
+
+The reference is TorchRL's ``ClipPPOLoss`` (``loss_critic_type="l2"``, ``critic_coeff`` our
+``value_coef``, ``entropy_coeff`` our ``entropy_coef``, ``normalize_advantage=False``) with a
+policy and a value network built from the same weights, on the same minibatch (the
+observations, actions, old log-probabilities, advantages and value targets). Where the
+definitions differ the test makes them agree:
+
+* the advantage: ours is standardised over the minibatch in the learner before the loss
+  (``model.normalize_advantage``), so both losses are handed the same advantage, TorchRL's
+  with its own normalisation off;
+* the discrete policy is ``torch.distributions.Categorical`` over the actor's logits (its
+  entropy closed-form, as ours);
+* the continuous policy is TorchRL's ``TanhNormal`` (``loc`` the actor's first output,
+  ``scale`` ``exp`` of the second clamped to ``[−5, 2]``, as ours), whose log-density is ours
+  to float tolerance; it has no closed-form entropy, and ``ClipPPOLoss`` would take a
+  one-sample Monte-Carlo estimate: ours is the pre-squash Gaussian's, so the test's
+  ``TanhNormal`` gives that as its ``entropy()`` (:class:`GaussianEntropyTanhNormal`);
+* ``loss_critic``'s ``distance_loss`` ``l2`` has no ½, as ours.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torchrl.modules import ProbabilisticActor, TanhNormal
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value.functional import generalized_advantage_estimate
+
+from dogsheep_marl.errors import ConfigError
+from dogsheep_marl.rules import N_OBS
+from dogsheep_marl.training import models
+from dogsheep_marl.training.config import resolve_config
+from dogsheep_marl.training.learner import StackedLearner
+from dogsheep_marl.training.networks import flatten
+from dogsheep_marl.training.population import train_population
+from dogsheep_marl.training.ppo import ppo_loss
+from dogsheep_marl.training.rollout import RolloutStorage
+from dogsheep_marl.training.sac import LOG_STD_MAX, LOG_STD_MIN
+from test_learning_core import N_ACTIONS, assert_members_equal, model_cfg
+from test_losses import grads_of, plain
+
+CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
+T = 32  # the tests' rollout
+
+
+
+
+
+def _cfg(name: str, **over):
+    cfg = model_cfg(name, **over)
+    cfg.rollout_steps, cfg.batch_size = over.get("rollout_steps", T), over.get("batch_size", 8)
+    cfg.epochs = over.get("epochs", 3)
+    return cfg
+
+
+def n_actions(cfg) -> int:
+    return N_ACTIONS if cfg.algorithm == "ppo" else 1
+
+
+def play(learners_and_rows, steps: int = T, seed: int = 0, M: int = 3) -> None:
+    """``steps`` frames of ``M`` games' random transitions (some ending, some terminally), each
+    learner storing its own rows of them with actions drawn by the first learner."""
+    g = torch.Generator().manual_seed(seed)
+    first = learners_and_rows[0][0]
+    for _ in range(steps):
+        obs, next_obs = torch.rand(M, N_OBS, generator=g), torch.rand(M, N_OBS, generator=g)
+        action = first.act(obs, first.level(torch.zeros(M)), g)
+        reward = torch.randn(M, generator=g)
+        ended = torch.rand(M, generator=g) < 0.15
+        terminated = ended & (torch.rand(M, generator=g) < 0.6)
+        for learner, rows in learners_and_rows:
+            learner.store(obs[rows], next_obs[rows], action[rows], reward[rows], terminated[rows].float(),
+                          ended=ended[rows])
+
+
+def population(cfg, seeds=(3, 4, 5)):
+    n = n_actions(cfg)
+    pop, singles = StackedLearner(cfg, n, list(seeds)), [StackedLearner(cfg, n, [s]) for s in seeds]
+    return pop, singles
+
+
+# -- the loss ------------------------------------------------------------------------------------
+class GaussianEntropyTanhNormal(TanhNormal):
+    """TorchRL's ``TanhNormal`` whose entropy is its pre-squash Gaussian's (ours; module docstring)."""
+
+    def entropy(self):
+        return self.root_dist.entropy().sum(-1)
+
+
+class LocScale(nn.Module):
+    def __init__(self, net: nn.Module):
+        super().__init__()
+        self.net = net
+
+    def forward(self, obs):
+        out = self.net(obs)
+        return out[..., :1], out[..., 1:].clamp(LOG_STD_MIN, LOG_STD_MAX).exp()
+
+
+def minibatch(learner: StackedLearner) -> dict:
+    """Member 0's whole rollout as one minibatch, with its GAE advantages (standardised) and targets."""
+    c, d = learner.mcfg, learner.rollout.data
+    with torch.no_grad():
+        adv, ret = learner.rollout.advantages(learner.nets["value"](d["next_observation"]).squeeze(-1),
+                                              c.gamma, c.gae_lambda)
+    adv = (adv - adv.mean(-1, keepdim=True)) / (adv.std(-1, keepdim=True) + 1e-8)
+    return {"features": learner.policy_input(d["observation"]), "observation": d["observation"],
+            "action": d["action"], "log_prob": d["log_prob"], "advantage": adv, "value_target": ret}
+
+
+def ppo_reference(cfg, learner):
+    discrete = cfg.algorithm == "ppo"
+    n_out = N_ACTIONS if discrete else 2
+    actor_build = lambda: models.mlp(N_OBS, n_out, cfg.actor_hidden, cfg.activation)  # noqa: E731
+    value_build = lambda: models.mlp(N_OBS, 1, cfg.hidden, cfg.activation)  # noqa: E731
+    actor_net = plain(learner.nets["actor"], build=actor_build)
+    if discrete:
+        actor = ProbabilisticActor(TensorDictModule(actor_net, in_keys=["observation"], out_keys=["logits"]),
+                                   in_keys=["logits"], distribution_class=torch.distributions.Categorical)
+    else:
+        actor = ProbabilisticActor(
+            TensorDictModule(LocScale(actor_net), in_keys=["observation"], out_keys=["loc", "scale"]),
+            in_keys=["loc", "scale"], distribution_class=GaussianEntropyTanhNormal)
+    value = TensorDictModule(plain(learner.nets["value"], build=value_build), in_keys=["observation"],
+                             out_keys=["state_value"])
+    loss = ClipPPOLoss(actor, value, clip_epsilon=cfg.clip_epsilon, entropy_bonus=True,
+                       entropy_coeff=cfg.entropy_coef, critic_coeff=cfg.value_coef, loss_critic_type="l2",
+                       normalize_advantage=False)
+    return loss, actor_build, value_build
+
+
+@pytest.mark.parametrize("name", ["ppo", "ppo_continuous"])
+def test_the_ppo_losses_and_their_gradients_are_torchrls(name):
+    cfg = _cfg(name, entropy_coef=0.05, clip_epsilon=0.1)  # an entropy bonus in both; a tight clip, that acts
+    learner = StackedLearner(cfg, n_actions(cfg), [3])
+    play([(learner, slice(0, 1))], M=1)
+    g = torch.Generator().manual_seed(5)  # the policy moved on since it acted: ratios off 1, some clipped
+    learner.nets["actor"].flat = learner.nets["actor"].flat + 0.1 * torch.randn(learner.nets["actor"].flat.shape,
+                                                                                  generator=g)
+    batch = minibatch(learner)
+    loss, actor_build, value_build = ppo_reference(cfg, learner)
+    b = {k: v[0] for k, v in batch.items()}
+    td = TensorDict({"observation": b["observation"],
+                     "action": b["action"].squeeze(-1).long() if name == "ppo" else b["action"],
+                     loss.tensor_keys.sample_log_prob: b["log_prob"], "advantage": b["advantage"][:, None],
+                     "value_target": b["value_target"][:, None]}, batch_size=[T])
+    theirs = loss(td)
+    assert 0 < float(theirs["clip_fraction"]) < 1  # the clip acts on some of the batch, not all
+    (theirs["loss_objective"] + theirs["loss_critic"] + theirs["loss_entropy"]).backward()
+    weights = {k: learner.nets[k].leaf() for k in learner.nets}
+    ours = ppo_loss(learner.nets, weights, batch, cfg, name == "ppo")
+    sum(v.sum() for k, v in ours.items() if k.startswith("loss")).backward()
+    for k in ("loss_objective", "loss_critic", "loss_entropy"):
+        torch.testing.assert_close(ours[k][0], theirs[k].detach(), rtol=1e-5, atol=1e-6, msg=lambda e: f"{k}: {e}")
+    torch.testing.assert_close(ours["clip_fraction"][0], theirs["clip_fraction"])
+    for k, params, build in (("actor", loss.actor_network_params, actor_build),
+                             ("value", loss.critic_network_params, value_build)):
+        for g_ours, g_theirs in zip(grads_of(learner.nets[k], weights[k], build),
+                                    [p.grad for p in params.values(True, True)], strict=True):
+            torch.testing.assert_close(g_ours, g_theirs, rtol=1e-4, atol=1e-6, msg=lambda e: f"{k}: {e}")
+
+
+# -- GAE -----------------------------------------------------------------------------------------
+def test_the_rollouts_advantages_are_torchrls_gae_per_member_and_the_recursion():
+    """The stacked ``[M, T]`` rollout's GAE is TorchRL's functional GAE of each member's
+    trajectory alone, and the docstring's recursion (a time-out bootstraps, a terminal step
+    does not, an ended step cuts the trace)."""
+    M, gamma, lmbda = 3, 0.9, 0.8
+    g = torch.Generator().manual_seed(0)
+    r = RolloutStorage(M, T, N_OBS)
+    for _ in range(T):
+        ended = torch.rand(M, generator=g) < 0.25
+        r.add(observation=torch.rand(M, N_OBS, generator=g), next_observation=torch.rand(M, N_OBS, generator=g),
+              action=torch.rand(M, 1, generator=g), log_prob=torch.randn(M, generator=g),
+              value=torch.randn(M, generator=g), reward=torch.randn(M, generator=g),
+              terminated=(ended & (torch.rand(M, generator=g) < 0.5)).float(), ended=ended.float())
+    assert bool(r.full().all())
+    d = r.data
+    assert (d["ended"].bool() & ~d["terminated"].bool()).any() and d["terminated"].bool().any()
+    next_value = torch.randn(M, T, generator=g)
+    adv, target = r.advantages(next_value, gamma, lmbda)
+    for m in range(M):
+        a, t = generalized_advantage_estimate(gamma, lmbda, d["value"][m, :, None], next_value[m, :, None],
+                                              d["reward"][m, :, None], d["ended"][m, :, None].bool(),
+                                              d["terminated"][m, :, None].bool())
+        torch.testing.assert_close(adv[m], a.squeeze(-1))
+        torch.testing.assert_close(target[m], t.squeeze(-1))
+        running = 0.0
+        for s in reversed(range(T)):
+            delta = (d["reward"][m, s] + gamma * (1 - d["terminated"][m, s]) * next_value[m, s] - d["value"][m, s])
+            running = delta + gamma * lmbda * (1 - d["ended"][m, s]) * running
+            torch.testing.assert_close(adv[m, s], running, rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(target[m], adv[m] + d["value"][m])
+
+
+# -- the population ------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", ["ppo", "ppo_continuous"])
+def test_a_ppo_population_of_three_holds_the_weights_of_three_standalone_runs(name):
+    cfg = _cfg(name, max_grad_norm=0.5)  # a tight clip, so that it acts, per member
+    pop, singles = population(cfg)
+    g = torch.Generator().manual_seed(1)
+    for it in range(2):  # two rollouts, each a whole update (epochs × minibatches)
+        play([(pop, slice(None))] + [(s, slice(m, m + 1)) for m, s in enumerate(singles)], seed=it)
+        assert bool(pop.ready().all()) and all(bool(s.ready().all()) for s in singles)
+        for m, single in enumerate(singles):  # stored under each one's own weights, alike
+            torch.testing.assert_close(pop.rollout.data["log_prob"][m], single.rollout.data["log_prob"][0])
+        order = torch.stack([torch.rand(3, T, generator=g).argsort(-1) for _ in range(cfg.epochs)])
+        out = pop.update(g, batch={"order": order})
+        for m, single in enumerate(singles):
+            theirs = single.update(g, batch={"order": order[:, m : m + 1]})
+            torch.testing.assert_close(out["loss_objective"][m], theirs["loss_objective"][0], rtol=1e-4, atol=1e-6)
+        assert not bool(pop.ready().any())  # the rollouts were cleared
+    assert_members_equal(pop, singles)
+    assert pop.updates == 2 * cfg.epochs * (T // cfg.batch_size)
+    assert not torch.equal(pop.net.flat, StackedLearner(cfg, pop.n_actions, [3, 4, 5]).net.flat)  # it learned
+
+
+def test_a_ppo_member_left_out_changes_in_nothing_and_keeps_its_rollout():
+    cfg = _cfg("ppo")
+    pop, _ = population(cfg)
+    play([(pop, slice(None))])
+    before = {k: n.flat.clone() for k, n in pop.nets.items()}
+    rows = torch.tensor([True, False, True])
+    pop.update(torch.Generator().manual_seed(0), rows)
+    for k, n in pop.nets.items():
+        assert torch.equal(n.flat[1], before[k][1]) and not torch.equal(n.flat[0], before[k][0])
+    assert pop.ready().tolist() == [False, True, False]
+
+
+# -- the checkpoint, the state ---------------------------------------------------------------------
+@pytest.mark.parametrize("name", ["ppo", "ppo_continuous"])
+def test_a_ppo_checkpoint_acts_as_the_learner_greedily(name):
+    cfg = _cfg(name)
+    learner = StackedLearner(cfg, n_actions(cfg), [3, 4])
+    obs = torch.rand(2, 5, N_OBS, generator=torch.Generator().manual_seed(0))
+    greedy = learner.greedy(obs)
+    for m in range(2):
+        net = learner.export(m)
+        assert torch.equal(models.greedy_action(learner.architecture, net, obs[m]), greedy[m]) or \
+            torch.allclose(models.greedy_action(learner.architecture, net, obs[m]), greedy[m])
+        torch.testing.assert_close(models.greedy_action(learner.architecture,
+                                                        learner.export(0, flatten(learner.net.params)[m : m + 1]),
+                                                        obs[m]), greedy[m])
+    a = learner.act(obs, learner.level(torch.zeros(2)), torch.Generator().manual_seed(1))
+    assert a.shape == greedy.shape and not torch.equal(a, greedy)
+
+
+def test_a_ppo_learner_saved_and_loaded_continues_identically_and_keeps_members():
+    cfg = _cfg("ppo_continuous")
+    a, _ = population(cfg)
+    play([(a, slice(None))], steps=T // 2)  # half a rollout, saved with it
+    b = StackedLearner(cfg, 1, [7, 8, 9])
+    b.load_state_dict(a.state_dict())
+    play([(a, slice(None))], steps=T // 2, seed=1)
+    play([(b, slice(None))], steps=T // 2, seed=1)
+    a.update(torch.Generator().manual_seed(3))
+    b.update(torch.Generator().manual_seed(3))
+    for k in a.nets:
+        torch.testing.assert_close(a.nets[k].flat, b.nets[k].flat)
+        torch.testing.assert_close(a.optimisers[k].exp_avg_sq, b.optimisers[k].exp_avg_sq)
+    flat = a.net.flat.clone()
+    a.keep(torch.tensor([0, 2]))
+    torch.testing.assert_close(a.net.flat, flat[[0, 2]])
+    play([(a, slice(None))], M=2)
+    a.update(torch.Generator().manual_seed(4))  # and it still learns
+
+
+# -- the config --------------------------------------------------------------------------------
+def run_cfg(run_dir, model, *extra):
+    with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
+        return compose(config_name="ddpg" if model == "ppo_continuous" else "dqn",
+                       overrides=[f"run_dir={run_dir}", f"model={model}", "logger=none",
+                                  "logger.progress_bar=false", "budget.resolution_error=false", *extra])
+
+
+@pytest.mark.parametrize("key,value,message", [
+    ("rollout_steps", 100, "model.rollout_steps=100"), ("updates_per_frame", 2.0, "model.updates_per_frame=2.0"),
+    ("clip_epsilon", 0.0, "model.clip_epsilon=0.0"), ("gae_lambda", 1.5, "model.gae_lambda=1.5"),
+    ("epochs", 0, "model.epochs=0"), ("entropy_coef", -0.1, "model.entropy_coef=-0.1"),
+    ("n_step", 3, "model.n_step=3"),
+])
+def test_a_bad_ppo_value_is_refused_naming_its_key(tmp_path, key, value, message):
+    with pytest.raises(ConfigError, match=message.replace(".", r"\.")):
+        resolve_config(run_cfg(tmp_path, "ppo", f"model.{key}={value}"))
+
+
+def test_each_ppo_acts_only_in_its_set(tmp_path):
+    resolve_config(run_cfg(tmp_path / "a", "ppo"))
+    resolve_config(run_cfg(tmp_path / "b", "ppo_continuous"))
+    with pytest.raises(ConfigError, match="env.sheep_action"):
+        resolve_config(run_cfg(tmp_path / "c", "ppo", "env.sheep_action=continuous"))
+    with pytest.raises(ConfigError, match="env.sheep_action"):
+        resolve_config(run_cfg(tmp_path / "d", "ppo_continuous", "env.sheep_action=attenuated"))
