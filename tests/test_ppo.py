@@ -36,9 +36,11 @@ from torchrl.modules import ProbabilisticActor, TanhNormal
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value.functional import generalized_advantage_estimate
 
+from dogsheep_marl import evaluation
 from dogsheep_marl.errors import ConfigError
+from dogsheep_marl.policies import ScriptedDog
 from dogsheep_marl.rules import N_OBS
-from dogsheep_marl.training import models
+from dogsheep_marl.training import load_policy, models
 from dogsheep_marl.training.config import resolve_config
 from dogsheep_marl.training.learner import StackedLearner
 from dogsheep_marl.training.networks import flatten
@@ -301,3 +303,29 @@ def test_each_ppo_acts_only_in_its_set(tmp_path):
         resolve_config(run_cfg(tmp_path / "c", "ppo", "env.sheep_action=continuous"))
     with pytest.raises(ConfigError, match="env.sheep_action"):
         resolve_config(run_cfg(tmp_path / "d", "ppo_continuous", "env.sheep_action=attenuated"))
+
+
+TINY = ["seed=0", "budget.eval_every=0", "budget.select_best=false", "budget.eval_episodes=500",
+        "budget.checkpoint_every=0", "budget.log_every=10", "model.hidden=[32,32]", "model.actor_hidden=[32,32]",
+        "model.actor_lr=1e-3", "model.critic_lr=1e-3", "model.epochs=10"]
+
+
+@pytest.mark.parametrize("name", ["ppo", "ppo_continuous"])
+def test_a_tiny_ppo_run_beats_the_straight_sheep_and_its_untrained_self(tmp_path, name):
+    """One member, 400 episodes against the scripted dog (speed ratio 2), rollouts of 512 frames:
+    its greedy sheep escapes more often than the straight-running sheep from the same starts
+    (the grade's baseline) and than its own untrained network (the same seed, a rollout never
+    full: no update), and its checkpoint, loaded as a policy, escapes from the same starts as often."""
+    start = time.perf_counter()
+    (r,) = train_population([run_cfg(tmp_path / "m0", name, *TINY, "budget.train_episodes=400",
+                                     "model.rollout_steps=512")], str(tmp_path / "state"))
+    assert time.perf_counter() - start < 60
+    (untrained,) = train_population([run_cfg(tmp_path / "u0", name, *TINY, "budget.train_episodes=2",
+                                             "model.rollout_steps=65536")], str(tmp_path / "ustate"))
+    grade = r["grade"]
+    assert grade["escape_rate"] > grade["baselines"]["straight"], grade
+    assert grade["escape_rate"] > untrained["grade"]["escape_rate"] + 0.05, (grade, untrained["grade"])
+    sheep = load_policy(str(tmp_path / "m0" / "checkpoint.pt"))
+    assert sheep.architecture["algorithm"] == name
+    again = evaluation.evaluate(sheep, ScriptedDog(sheep.params), sheep.params, 500, 0)
+    assert again["escape_rate"] == grade["escape_rate"]
