@@ -37,6 +37,9 @@ def config(primary, run_dir, *extra):
 @pytest.mark.parametrize("primary,extra", [
     ("dqn", []), ("dqn", ["model.double_dqn=true", "model.dueling=true"]),
     ("ddpg", ["model.actor_hidden=[16,16]"]), ("ddpg", ["model=td3", "model.actor_hidden=[16,16]", "model.n_step=3"]),
+    # PPO: a 16-frame rollout, then 6 epochs of one minibatch (an update is a whole PPO iteration)
+    ("dqn", ["model=ppo", "model.actor_hidden=[16,16]", "model.rollout_steps=16", "model.epochs=6"]),
+    ("ddpg", ["model=ppo_continuous", "model.actor_hidden=[16,16]", "model.rollout_steps=16", "model.epochs=6"]),
 ])
 def test_the_same_transitions_give_the_same_weights_through_either_driver(tmp_path, primary, extra):
     run = TrainingRun(config(primary, tmp_path / "run", *extra))
@@ -54,7 +57,7 @@ def test_the_same_transitions_give_the_same_weights_through_either_driver(tmp_pa
                 f = data[t]
                 action = f["sheep", "action"].reshape(1, -1)
                 twin.store(f["sheep", "observation"].reshape(1, N_OBS), f["next", "sheep", "observation"].reshape(1, N_OBS),
-                           action.squeeze(-1) if twin.algorithm == "dqn" else action,
+                           action.squeeze(-1) if twin.algo.discrete else action,
                            f["next", "sheep", "reward"].reshape(1).float(),
                            f["next", "sheep", "terminated"].reshape(1).float(), ended=f["next", "done"].reshape(1))
                 if bool(twin.ready()):

@@ -102,7 +102,8 @@ class LearnerActor(TensorDictModuleBase):
 
 def store_frames(learner: StackedLearner, data: TensorDictBase, group: str, frozen: bool = False) -> None:
     """Every frame of a time-major batch into the learner's memory, in order (through its
-    n-step window, where it has one), with the group's own reward; nothing if ``frozen``."""
+    n-step window, where it has one), with the group's own reward; nothing if ``frozen``. An
+    n-step window and a PPO rollout read the games that ended (``ended``, the time-out included)."""
     if frozen:
         return
     obs = data[group, "observation"].reshape(-1, N_OBS)
@@ -114,7 +115,7 @@ def store_frames(learner: StackedLearner, data: TensorDictBase, group: str, froz
     for t in range(obs.shape[0]):
         s = slice(t, t + 1)
         learner.store(obs[s], next_obs[s], action[s].squeeze(-1) if learner.algo.discrete else action[s],
-                      reward[s], terminated[s], ended=ended[s] if learner.window is not None else None)
+                      reward[s], terminated[s], ended=ended[s] if learner.window is not None or learner.rollout is not None else None)
 
 
 class CollectorLearning:

@@ -271,10 +271,16 @@ class StackedLearner:
         """An on-policy learner's update (:mod:`.ppo`): each member's GAE on its full rollout,
         ``model.epochs`` passes over it in minibatches of ``model.batch_size`` (each a gradient
         step, :meth:`_update`), then the rollout of the members ``rows`` (default all) is
-        cleared. ``order`` ``[epochs, M, T]``: each pass's order of each member's frames
+        cleared; a member whose rollout is not full takes no step (none full: no step at all,
+        ``{}``). ``order`` ``[epochs, M, T]``: each pass's order of each member's frames
         (default: drawn from ``generator``, a random permutation per member and epoch). Returns
         the means over the steps of the loss's ``[M]`` values."""
         c, r = self.mcfg, self.rollout
+        full = r.full()
+        if not bool(full.all()):  # only full rollouts learn (the collector may owe more than one update)
+            rows = full if rows is None else rows & full
+            if not bool(rows.any()):
+                return {}
         d, (M, T), B = r.data, r.data["reward"].shape, c.batch_size
         with torch.no_grad():
             next_value = self.nets["value"](d["next_observation"]).squeeze(-1)
