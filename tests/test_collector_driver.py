@@ -37,9 +37,10 @@ def config(primary, run_dir, *extra):
 @pytest.mark.parametrize("primary,extra", [
     ("dqn", []), ("dqn", ["model.double_dqn=true", "model.dueling=true"]),
     ("ddpg", ["model.actor_hidden=[16,16]"]), ("ddpg", ["model=td3", "model.actor_hidden=[16,16]", "model.n_step=3"]),
-    # PPO: a 16-frame rollout, then 6 epochs of one minibatch (an update is a whole PPO iteration)
-    ("dqn", ["model=ppo", "model.actor_hidden=[16,16]", "model.rollout_steps=16", "model.epochs=6"]),
-    ("ddpg", ["model=ppo_continuous", "model.actor_hidden=[16,16]", "model.rollout_steps=16", "model.epochs=6"]),
+    # PPO: a 16-frame rollout, then 6 epochs of one minibatch (an update is a whole PPO iteration);
+    # games of 5 frames, so that time-outs (ended, not terminated) cut its GAE traces
+    ("dqn", ["model=ppo", "model.actor_hidden=[16,16]", "model.rollout_steps=16", "model.epochs=6", "env.max_cycles=5"]),
+    ("ddpg", ["model=ppo_continuous", "model.actor_hidden=[16,16]", "model.rollout_steps=16", "model.epochs=6", "env.max_cycles=5"]),
 ])
 def test_the_same_transitions_give_the_same_weights_through_either_driver(tmp_path, primary, extra):
     run = TrainingRun(config(primary, tmp_path / "run", *extra))
