@@ -125,8 +125,9 @@ def test_missing_keys_and_the_algorithm_are_named(dqn):
         resolve_config(changed(changed(dqn, "model.lr", delete=True), "env.radius", delete=True))
     with pytest.raises(ConfigError, match=r"missing config key\(s\) \['model\.algorithm'\]"):
         resolve_config(changed(dqn, "model.algorithm", delete=True))
-    with pytest.raises(ConfigError, match=r"model\.algorithm='ppo': must be one of \['dqn', 'ddpg', 'sac'\]"):
-        resolve_config(changed(dqn, "model.algorithm", "ppo"))
+    with pytest.raises(ConfigError, match=r"model\.algorithm='a2c': must be one of "
+                                          r"\['dqn', 'ddpg', 'sac', 'ppo', 'ppo_continuous'\]"):
+        resolve_config(changed(dqn, "model.algorithm", "a2c"))
 
 
 def test_the_self_play_sections_are_checked_by_their_schemas():
