@@ -23,6 +23,12 @@ The algorithm's own part (:data:`ALGORITHMS`; :class:`.dqn.DQN`, :class:`.ddpg.D
 which networks step at an update (and, optionally, ``export_member``: how its policy
 network's member becomes the checkpoint's plain network, by default
 :meth:`.networks.StackedMLP.export_member`); everything else here is every algorithm's.
+
+An on-policy algorithm (``on_policy``: :class:`.ppo.PPO`, :class:`.ppo.PPOContinuous`) learns
+from a :class:`~.rollout.RolloutStorage` instead of the replay: :meth:`StackedLearner.store`
+adds each step with its log-probability and value, :meth:`StackedLearner.ready` is each
+member's rollout being full, and one :meth:`StackedLearner.update` is a whole PPO iteration
+(GAE, ``model.epochs`` passes of minibatches, each the gradient step above, then the clear).
 """
 
 from __future__ import annotations
