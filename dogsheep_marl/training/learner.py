@@ -266,7 +266,9 @@ class StackedLearner:
     def update(self, generator: torch.Generator, rows: torch.Tensor | None = None, batch: dict | None = None) -> dict:
         """One gradient step of every member, or with ``rows`` (``[M]`` booleans) of those
         members only (module docstring), on ``batch`` (default: :meth:`sample`'s); returns
-        the loss's dict (per-member ``[M]`` losses, the TD errors)."""
+        the loss's dict (per-member ``[M]`` losses, the TD errors). On-policy (PPO) it is the
+        whole iteration of :meth:`_update_rollout`, ``batch`` optionally ``{"order": ...}``, the
+        minibatches' order."""
         with torch.inference_mode(False), torch.enable_grad():  # a loop in inference mode: autograd here only
             if self.rollout is not None:
                 return self._update_rollout(generator, rows, None if batch is None else batch["order"])
