@@ -305,7 +305,7 @@ class StackedLearner:
             for start in range(0, T - B + 1, B):
                 idx = order[epoch, :, start : start + B]
                 batch = {k: v.gather(1, idx) if v.dim() == 2 else v.gather(1, idx[..., None].expand(-1, -1, v.shape[-1]))
-                         for k, v in fields.items() if k != "advantage"} | {"advantage": fields["advantage"][:, :B]}
+                         for k, v in fields.items()}
                 if c.normalize_advantage:
                     a = batch["advantage"]
                     batch["advantage"] = (a - a.mean(-1, keepdim=True)) / (a.std(-1, keepdim=True) + 1e-8)
