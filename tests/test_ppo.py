@@ -227,6 +227,32 @@ def test_a_ppo_population_of_three_holds_the_weights_of_three_standalone_runs(na
     assert not torch.equal(pop.net.flat, StackedLearner(cfg, pop.n_actions, [3, 4, 5]).net.flat)  # it learned
 
 
+@pytest.mark.parametrize("name", ["ppo", "ppo_continuous"])
+def test_each_minibatch_of_an_update_is_its_frames_of_the_rollout_with_their_advantages(name, monkeypatch):
+    """An update's minibatches are the rollout's frames in the drawn order, each field (the
+    advantage, standardised over the minibatch, and the value target included) of the same frames."""
+    cfg = _cfg(name, epochs=2)
+    pop, _ = population(cfg)
+    play([(pop, slice(None))])
+    c, d = pop.mcfg, pop.rollout.data
+    with torch.no_grad():
+        adv, ret = pop.rollout.advantages(pop.nets["value"](d["next_observation"]).squeeze(-1), c.gamma, c.gae_lambda)
+    seen = []
+    update = pop._update
+    monkeypatch.setattr(pop, "_update", lambda g, rows, batch: seen.append(batch) or update(g, rows, batch))
+    order = torch.stack([torch.rand(3, T, generator=torch.Generator().manual_seed(e)).argsort(-1) for e in range(2)])
+    pop.update(torch.Generator(), batch={"order": order})
+    assert len(seen) == 2 * T // cfg.batch_size
+    for i, batch in enumerate(seen):
+        idx = order[i // (T // cfg.batch_size), :, (i % (T // cfg.batch_size)) * cfg.batch_size:][:, : cfg.batch_size]
+        rows = torch.arange(3)[:, None]
+        a = adv[rows, idx]
+        torch.testing.assert_close(batch["advantage"], (a - a.mean(-1, keepdim=True)) / (a.std(-1, keepdim=True) + 1e-8))
+        torch.testing.assert_close(batch["value_target"], ret[rows, idx])
+        for k in ("observation", "action", "log_prob"):
+            torch.testing.assert_close(batch[k], d[k][rows, idx])
+
+
 def test_a_ppo_member_left_out_changes_in_nothing_and_keeps_its_rollout():
     cfg = _cfg("ppo")
     pop, _ = population(cfg)
