@@ -55,9 +55,6 @@ CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
 T = 32  # the tests' rollout
 
 
-
-
-
 def _cfg(name: str, **over):
     cfg = model_cfg(name, **over)
     cfg.rollout_steps, cfg.batch_size = over.get("rollout_steps", T), over.get("batch_size", 8)

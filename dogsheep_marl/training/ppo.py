@@ -58,7 +58,6 @@ import math
 
 import torch
 import torch.nn.functional as F
-from torch import nn
 
 from ..rules import N_OBS
 from . import models
