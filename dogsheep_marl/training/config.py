@@ -52,6 +52,7 @@ from ..errors import ConfigError
 from ..params import PARAM_NAMES, GameParams
 from ..policies import DOG_POLICIES
 from .dog import CHECKPOINT_PREFIX
+from .init_actor import check_init_actor
 from .schema import (
     MODEL_SCHEMAS,
     BudgetSchema,
@@ -227,6 +228,7 @@ def _check_learner_values(model, where: str) -> None:
         _check_real(model, m, "target_noise_clip", 0.0)
         _check_int(model, m, "policy_delay", 1)
         _check_int(model, m, "noise_annealing_episodes", 1)
+        check_init_actor(model["init_actor"], where)
 
 
 def _check_ppo_values(model, m: str) -> None:

@@ -33,6 +33,7 @@ from ..rules import N_OBS
 from . import models
 from .dqn import discount
 from .exploration import gaussian_noise, linear_schedule
+from .init_actor import initial_actor
 from .networks import StackedMLP
 
 
@@ -95,12 +96,15 @@ class DDPG:
 
     def init_member(self, m: int, architecture: dict) -> None:
         """Member ``m``'s initial weights: the plain actor's, then the plain critics' the seed
-        gives (``critic2`` drawn after the others, which stay a plain DDPG's)."""
+        gives (``critic2`` drawn after the others, which stay a plain DDPG's); with
+        ``model.init_actor`` the actor's are then a saved sheep's (:mod:`.init_actor`)."""
         c = self.c
         self.nets["actor"].load_member(m, models.policy_network(architecture))
         for k in ("critic", "critic2"):
             if k in self.nets:
                 self.nets[k].load_member(m, models.critic_network(N_OBS, 1, c.hidden, c.activation))
+        if c.init_actor is not None:
+            self.nets["actor"].load_member(m, initial_actor(c.init_actor, architecture))
 
     def level(self, episodes: torch.Tensor) -> torch.Tensor:
         c = self.c

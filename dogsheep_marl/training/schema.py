@@ -126,6 +126,7 @@ class DDPGModelSchema(ModelSchema):
     target_noise: float = later(0.0)
     target_noise_clip: float = later(0.5)
     policy_delay: int = later(1)
+    init_actor: Optional[str] = later(None)  # checkpoint:PATH: the actor starts from that sheep's network (init_actor.py)
 
 
 @dataclass

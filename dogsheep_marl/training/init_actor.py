@@ -1,0 +1,55 @@
+"""A DDPG (or TD3) actor that starts from a saved sheep: ``model.init_actor=checkpoint:PATH``.
+
+By default (``model.init_actor`` null) every member's actor starts from the weights its
+seed draws, as the paper's DDPG does. With ``checkpoint:PATH`` each member's actor (and
+its target) starts instead from the policy network of that sheep checkpoint: an
+imitation of the oracle (``train/imitation.py``, behaviour cloning or DAgger: RL
+fine-tuning of a network first told the answer) or an RL sheep trained at another speed
+ratio (a curriculum over η: the observation's last feature is ``1/η``, so one network
+reads every game). The checkpoint's architecture must be the learner's actor's
+(``model.actor_hidden``, ``model.activation``, a continuous sheep); its game may differ.
+
+The seed's draws are unchanged: the plain actor and the critics are drawn as without
+the option and the actor's weights are then replaced, so a run with it differs from the
+run without it in the actor's starting weights alone (the critics, the exploration and
+the replay sampling are the same draws). Only the network is taken, never an optimiser's
+moments or a replay. docs/training.md, *η = 4.5*.
+"""
+
+from __future__ import annotations
+
+from torch import nn
+
+from ..errors import ConfigError
+
+PREFIX = "checkpoint:"
+
+
+def check_init_actor(value, where: str = "model") -> None:
+    """``model.init_actor``: null or ``checkpoint:PATH`` with a non-empty path (a
+    :class:`ConfigError` naming the key otherwise; the file is read when the learner is built)."""
+    if value is None:
+        return
+    if not isinstance(value, str) or not value.startswith(PREFIX) or not value[len(PREFIX):]:
+        raise ConfigError(f"invalid config {where}.init_actor={value!r}: must be null or 'checkpoint:PATH' "
+                          "(a sheep checkpoint whose actor starts the learner's)")
+
+
+def initial_actor(value: str, architecture: dict) -> nn.Module:
+    """The plain actor network (:func:`.models.policy_network`) of the checkpoint that
+    ``value`` (``checkpoint:PATH``) names, refused with a :class:`ConfigError` naming
+    ``model.init_actor`` where it is no sheep's or its architecture is not ``architecture``."""
+    from .checkpoint import CheckpointError, load_policy  # checkpoint imports the learner, which imports ddpg
+
+    check_init_actor(value)
+    path = value[len(PREFIX):]
+    try:
+        policy = load_policy(path)
+    except CheckpointError as err:
+        raise ConfigError(f"invalid config model.init_actor={value!r}: {err}") from None
+    if policy.agent != "sheep":
+        raise ConfigError(f"invalid config model.init_actor={value!r}: it holds a {policy.agent}, not a sheep")
+    if policy.architecture != architecture:
+        raise ConfigError(f"invalid config model.init_actor={value!r}: its network is {policy.architecture}, "
+                          f"the learner's actor is {architecture} (model.actor_hidden, model.activation)")
+    return policy.network
