@@ -121,8 +121,6 @@ def test_checkpoint_loads_and_grades_as_the_in_process_policy(tmp_path):
     ("env.speed_ratio=-2", "env"),
     ("num_threads=0", "num_threads"),
     ("+imitation.epoch=3", "imitation.epoch"),
-    ("imitation.loss=huber", "imitation.loss"),
-    ("imitation.loss=preactivation", "imitation.loss"),  # the attenuated set: no pre-activation
 ])
 def test_bad_config_refused_by_key(tmp_path, override, key):
     """A bad value is refused before anything runs, naming its key (break: dropping a
@@ -137,23 +135,3 @@ def test_existing_run_needs_overwrite(tmp_path):
     (tmp_path / "r" / "results.json").write_text("{}")
     with pytest.raises(ConfigError, match="overwrite"):
         imitation.imitate(cfg(tmp_path / "r"))
-
-
-def test_the_preactivation_loss_fits_the_pre_tanh_output_to_atanh_of_the_clipped_label():
-    """``imitation.loss=preactivation``: the squared error between the actor's pre-tanh output
-    and ``atanh`` of the oracle's action clipped to ``PREACTIVATION_BOUND`` (a full turn, 1,
-    becomes atanh 0.999 = 3.8, finite), its gradient by autograd (break: the tanh output in
-    place of z, or no clip, fails it)."""
-    params = GAME.replace(sheep_action="continuous")
-    arch = imitation.network_architecture(params, [8])
-    torch.manual_seed(0)
-    net = models.policy_network(arch)
-    obs = torch.randn(5, 7)
-    labels = torch.tensor([[-1.0], [1.0], [0.5], [0.0], [-0.999]])
-    z = net[0](obs).reshape(-1)
-    want = (z - torch.atanh(labels.reshape(-1).clamp(-0.999, 0.999))).square().mean()
-    got = imitation.loss_of(arch, net, obs, labels, "preactivation")
-    torch.testing.assert_close(got, want)
-    assert torch.isfinite(got) and imitation.PREACTIVATION_BOUND == 0.999
-    plain = imitation.loss_of(arch, net, obs, labels)  # the default: the action's squared error
-    torch.testing.assert_close(plain, (torch.tanh(z) - labels.reshape(-1)).square().mean())

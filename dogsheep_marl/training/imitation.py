@@ -83,8 +83,6 @@ from .learned import LearnedSheep
 from .schema import EnvSchema, defaults
 
 METHODS = ("bc", "dagger")
-LOSSES = ("action", "preactivation")  # the continuous actor's: squared error of a, or of its pre-tanh z
-PREACTIVATION_BOUND = 0.999  # loss=preactivation: labels clipped to |a| <= this before atanh (z up to 3.8)
 DEFAULT_HIDDEN = {"dqn": [64, 64], "ddpg": [128, 128]}  # DQNModelSchema.hidden, DDPGModelSchema.actor_hidden
 CHECKPOINT, RESULTS = "checkpoint.pt", "results.json"
 
@@ -103,7 +101,6 @@ class ImitationSchema:
     epochs: int = 30                # passes over the dataset per fit
     batch_size: int = 512
     lr: float = 1.0e-3
-    loss: str = "action"            # continuous: action (squared error of a) or preactivation (of z = atanh a*)
     eval_episodes: int = 10000      # the grade's starts
     resolution_error: bool = True   # the grade also solves the oracle at the fine resolution
 
@@ -162,10 +159,6 @@ def check_config(cfg) -> tuple[dict, GameParams]:
     if hidden is not None and (not isinstance(hidden, list) or not hidden or not all(
             isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in hidden)):
         _fail("imitation.hidden", hidden, "must be null or a non-empty list of integers >= 1")
-    if im["loss"] not in LOSSES:
-        _fail("imitation.loss", im["loss"], f"must be one of {list(LOSSES)}")
-    if im["loss"] != "action" and plain["env"]["sheep_action"] != "continuous":
-        _fail("imitation.loss", im["loss"], "the pre-activation loss is the continuous actor's (env.sheep_action=continuous)")
     if im["activation"] not in models.ACTIVATIONS:
         _fail("imitation.activation", im["activation"], f"must be one of {sorted(models.ACTIVATIONS)}")
     for key, low in (("episodes", 1), ("dagger_iterations", 0), ("dagger_episodes", 1), ("epochs", 1),
@@ -212,18 +205,13 @@ def network_architecture(params: GameParams, hidden=None, activation: str = "rel
             "activation": activation}
 
 
-def loss_of(arch: dict, net: torch.nn.Module, obs: torch.Tensor, labels: torch.Tensor,
-            loss: str = "action") -> torch.Tensor:
+def loss_of(arch: dict, net: torch.nn.Module, obs: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
     """Cross-entropy on the oracle's index (discrete), squared error on its action in
-    ``[−1, 1]`` units (continuous, ``loss="action"``) or on the actor's pre-tanh output
-    against ``atanh`` of the oracle's action clipped to :data:`PREACTIVATION_BOUND`
-    (``loss="preactivation"``: a full turn, ``|a*| = 1``, is fitted where the tanh is flat)."""
+    ``[−1, 1]`` units (continuous)."""
+    out = net(obs)
     if models.is_discrete(arch["algorithm"]):
-        return F.cross_entropy(net(obs), labels)
-    if loss == "preactivation":
-        z = models.actor_preactivation(net, obs)
-        return F.mse_loss(z.reshape(-1), torch.atanh(labels.reshape(-1).clamp(-PREACTIVATION_BOUND, PREACTIVATION_BOUND)))
-    return F.mse_loss(net(obs).reshape(-1), labels.reshape(-1))
+        return F.cross_entropy(out, labels)
+    return F.mse_loss(out.reshape(-1), labels.reshape(-1))
 
 
 def agreement(arch: dict, net: torch.nn.Module, obs: torch.Tensor, labels: torch.Tensor) -> float:
@@ -237,7 +225,7 @@ def agreement(arch: dict, net: torch.nn.Module, obs: torch.Tensor, labels: torch
 
 
 def fit(arch: dict, net: torch.nn.Module, obs: torch.Tensor, labels: torch.Tensor, epochs: int, batch_size: int,
-        optimiser: torch.optim.Optimizer, generator: torch.Generator, loss_kind: str = "action") -> float:
+        optimiser: torch.optim.Optimizer, generator: torch.Generator) -> float:
     """``epochs`` passes of minibatch Adam over the dataset; the last epoch's mean loss."""
     net.train()
     n, mean = obs.shape[0], math.nan
@@ -246,7 +234,7 @@ def fit(arch: dict, net: torch.nn.Module, obs: torch.Tensor, labels: torch.Tenso
         total = 0.0
         for start in range(0, n, batch_size):
             idx = order[start:start + batch_size]
-            loss = loss_of(arch, net, obs[idx], labels[idx], loss_kind)
+            loss = loss_of(arch, net, obs[idx], labels[idx])
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
@@ -329,7 +317,7 @@ def imitate(cfg) -> dict:
 
     obs, labels, _ = collect(params, oracle, sheep, im["episodes"], generator, beta=1.0)
     fits = [{"kind": "bc", "dataset": int(obs.shape[0]), "added": int(obs.shape[0]), "added_by_network": 0,
-             "loss": fit(arch, net, obs, labels, im["epochs"], im["batch_size"], optimiser, generator, im["loss"])}]
+             "loss": fit(arch, net, obs, labels, im["epochs"], im["batch_size"], optimiser, generator)}]
     fits[-1]["agreement"] = agreement(arch, net, obs, labels)
     if im["method"] == "dagger":
         for i in range(im["dagger_iterations"]):
@@ -338,8 +326,7 @@ def imitate(cfg) -> dict:
             obs, labels = torch.cat([obs, new_obs]), torch.cat([labels, new_labels])
             fits.append({"kind": f"dagger{i + 1}", "dataset": int(obs.shape[0]), "added": int(new_obs.shape[0]),
                          "added_by_network": int((~by_oracle).sum()),
-                         "loss": fit(arch, net, obs, labels, im["epochs"], im["batch_size"], optimiser, generator,
-                                     im["loss"])})
+                         "loss": fit(arch, net, obs, labels, im["epochs"], im["batch_size"], optimiser, generator)})
             fits[-1]["agreement"] = agreement(arch, net, obs, labels)
     train_seconds = time.perf_counter() - start
     save_checkpoint(os.path.join(run_dir, CHECKPOINT), {
