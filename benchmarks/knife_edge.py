@@ -41,6 +41,8 @@ def main(argv=None) -> None:
     parser.add_argument("--episodes", type=int, default=10_000)
     parser.add_argument("--sigmas", type=float, nargs="*", default=[0.003, 0.01, 0.03])
     parser.add_argument("--scales", type=float, nargs="*", default=[0.99, 0.97])
+    parser.add_argument("--hybrids", action=argparse.BooleanOptionalAction, default=True,
+                        help="also the two hybrids of each checkpoint with the oracle")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     params = GameParams(speed_ratio=args.eta, sheep_action="continuous")
@@ -80,6 +82,8 @@ def main(argv=None) -> None:
             return np.where(inside, np.asarray(net(obs)), np.asarray(oracle(obs))).astype(np.float32)
 
         row(path, net)
+        if not args.hybrids:
+            continue
         row(f"{path} inside R/η, oracle outside", hybrid)
         row(f"oracle inside R/η, {path} outside", lambda obs, h=hybrid: h(obs, net_inside=False))
 
