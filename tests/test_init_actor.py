@@ -108,3 +108,16 @@ def test_the_default_is_no_init_actor_and_the_plain_draws(tmp_path):
     plain = models.policy_network(built.architecture)
     for k, v in built.export(0).state_dict().items():
         assert torch.equal(v, plain.state_dict()[k]), k
+
+
+def test_a_self_play_dog_refuses_a_sheeps_actor(tmp_path):
+    """The self-play dog starts from ``selfplay.dog_init``; ``dog_model.init_actor`` (a sheep's
+    network) is refused by its name (break: dropping the check lets a sheep's actor start the dog)."""
+    from dogsheep_marl.training.selfplay_config import resolve_selfplay_config
+
+    saved_sheep(tmp_path / "sheep.pt")
+    with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
+        cfg = compose(config_name="selfplay", overrides=[f"run_dir={tmp_path / 'sp'}", "dog_model=ddpg", "model=ddpg",
+                                                         f"+dog_model.init_actor=checkpoint:{tmp_path / 'sheep.pt'}"])
+    with pytest.raises(ConfigError, match=r"dog_model\.init_actor"):
+        resolve_selfplay_config(cfg)

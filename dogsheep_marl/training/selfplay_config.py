@@ -69,6 +69,8 @@ def _resolve_selfplay(section: Mapping) -> dict:
 def _resolve_dog_model(model: Mapping, params: GameParams) -> dict:
     model = resolve_learner(model, "dog_model", DOG_MODEL_SCHEMAS)
     _check_choice(model, "dog_model.", "observation", OBSERVATION_FEATURES)
+    if model.get("init_actor") is not None:  # a sheep's network: the dog starts from selfplay.dog_init
+        _fail("dog_model.init_actor", model["init_actor"], "a dog's learner starts from selfplay.dog_init, not a sheep")
     want = DOG_ACTIONS[model["algorithm"]]
     if params.dog_action != want:
         _fail("env.dog_action", params.dog_action, f"dog_model.algorithm={model['algorithm']!r} needs {want!r}")
