@@ -22,7 +22,9 @@ Not in the paper, each optional:
   (``model.twin_critics``: both regress to ``y`` with ``min(Q1', Q2')`` in it, the
   actor follows ``Q1``), target policy smoothing (``model.target_noise``: ``μ'(s')``
   plus clipped Gaussian noise) and the delayed actor (``model.policy_delay``: on the
-  other steps there is no actor loss, :func:`ddpg_loss`'s ``actor_step``).
+  other steps there is no actor loss, :func:`ddpg_loss`'s ``actor_step``);
+* ``model.init_actor`` (``checkpoint:PATH``): the actor starts from a saved sheep's network
+  (:mod:`.init_actor`: an imitation of the oracle, or a sheep of another speed ratio).
 """
 
 from __future__ import annotations
