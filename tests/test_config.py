@@ -20,6 +20,9 @@ from dogsheep_marl.training.schema import (
     DDPGDogModelSchema, DDPGModelSchema, DQNDogModelSchema, DQNModelSchema, RunSchema, defaults,
 )
 from dogsheep_marl.training.selfplay_config import resolve_selfplay_config
+from dogsheep_marl.training import schema
+from dogsheep_marl.training.schema_check import check_values
+from dogsheep_marl.training.schema_rules import AtLeast, Interval, OneOf, rules
 
 CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
 
@@ -223,3 +226,40 @@ def test_a_bad_value_names_its_key_and_what_is_allowed(dqn, key, value, allowed)
         resolve_config(changed(dqn, key, value))
     with pytest.raises(ConfigError, match="^" + re.escape(f"invalid config {key}={value!r}: {allowed}") + "$"):
         resolve_config(changed(changed(dqn, "model.n_step", delete=True), key, value))  # a key left to its default
+
+
+RULED = [schema.DQNModelSchema, schema.DDPGModelSchema, schema.SACModelSchema, schema.PPOModelSchema,
+         schema.PPOContinuousModelSchema, schema.DQNDogModelSchema, schema.DDPGDogModelSchema, schema.EnvSchema,
+         schema.CollectorSchema, schema.BudgetSchema, schema.LoggerSchema, schema.SelfPlaySchema]
+
+
+@pytest.mark.parametrize("section", RULED, ids=lambda s: s.__name__)
+def test_every_rule_is_of_a_key_of_its_schema_and_every_default_keeps_its_rule(section):
+    """The ranges and choices sit beside the keys (schema_rules): a rule names a key its schema has,
+    and each schema's defaults are allowed by its own rules and relations."""
+    ruled = rules(section)
+    assert ruled and set(ruled) <= set(schema.keys(section))
+    check_values(schema.defaults(section), section, "x")
+    if hasattr(section, "relations"):
+        assert section.relations(schema.defaults(section), "x") == []
+    assert set(rules(schema.RunSchema)) <= set(schema.keys(schema.RunSchema))
+
+
+def test_a_rule_says_what_it_allows_and_an_interval_may_end_at_another_key():
+    gamma = Interval("(0, 1]")
+    assert gamma.problem(1.0, {}) is None and gamma.problem(0.5, {}) is None
+    for bad in (0.0, 1.5, float("nan"), float("inf"), True):
+        assert gamma.problem(bad, {}) == "must be a number in (0.0, 1.0]"
+    assert Interval("[0, inf)").problem(0, {}) is None and Interval("[0, inf)").problem(float("inf"), {})
+    eps_end = Interval("[0, eps_init]")
+    assert eps_end.problem(0.5, {"eps_init": 0.9}) is None
+    assert eps_end.problem(0.95, {"eps_init": 0.9}) == "must be a number in [0.0, 0.9]"
+    assert OneOf(("a", "b")).problem("c", {}) == "must be one of ['a', 'b']"
+    assert AtLeast(1).problem(0, {}) == "must be an integer >= 1" and AtLeast(1).problem(1, {}) is None
+
+
+def test_a_learner_key_breaking_a_relation_is_refused_naming_both_keys(dqn):
+    with pytest.raises(ConfigError, match=re.escape("invalid config model.buffer_size=32: must be >= model.batch_size=64")):
+        resolve_config(changed(dqn, "model.buffer_size", 32))
+    with pytest.raises(ConfigError, match=re.escape("invalid config model.eps_end=0.95: must be a number in [0.0, 0.9]")):
+        resolve_config(changed(dqn, "model.eps_end", 0.95))

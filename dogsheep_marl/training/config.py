@@ -13,12 +13,12 @@ under ``configs/`` build on them through Hydra's ConfigStore. Checking has two s
 The schemas, through OmegaConf, refuse unknown and missing keys and wrong types (an int
 is accepted for a float; a bool is not an int; ``null`` only where allowed); an optional
 key the config lacks (``trainer``, ``init`` and those added since configs were first
-saved, ``model.n_step``, TD3's, ``budget.select_best``, ...) gets its default. The checks
-written here (and :mod:`.selfplay_config`'s for self-play's sections: the only range
-checks) then check values: ranges (``model.lr > 0``, counts >= 1, finite
-numbers), choices (``activation``, ``env.backend``, ``trainer``, ...),
-consistency (:data:`PAPER_MODELS`, the algorithm's action sets, ``buffer_size >=
-batch_size``, ``frames_per_batch``, ``resume`` with ``overwrite``) and the game's
+saved, ``model.n_step``, TD3's, ``budget.select_best``, ...) gets its default. Each value is
+then held to the rule its schema names beside the key (:mod:`.schema_rules`: ranges such as
+``model.lr > 0``, counts >= 1, finite numbers; choices such as ``activation``, ``env.backend``,
+``trainer``), and the checks written here (and :mod:`.selfplay_config`'s) check consistency:
+:data:`PAPER_MODELS`, the algorithm's action sets, its schema's ``relations`` (``buffer_size >=
+batch_size``), ``frames_per_batch``, ``resume`` with ``overwrite``, and the game's
 (:class:`GameParams`). The config keeps its own keys and values.
 
 Sections:
@@ -26,7 +26,7 @@ Sections:
 * ``env``: every :class:`GameParams` field, plus ``backend`` (``pettingzoo`` or
   ``batched``), ``num_envs`` and ``dog`` (the dog's policy: a name from
   :data:`dogsheep_marl.policies.DOG_POLICIES` or ``checkpoint:PATH``).
-* ``model``: ``name`` and ``algorithm`` (``dqn``, ``ddpg`` or ``sac``) and the learner's
+* ``model``: ``name`` and ``algorithm`` (a key of :data:`~.schema.MODEL_SCHEMAS`) and the learner's
   hyper-parameters (:data:`COMMON_KEYS` plus those of its algorithm).
 * ``collector``: ``kind`` (``single``: TorchRL's ``Collector`` in this process) and
   ``frames_per_batch``.
@@ -43,7 +43,6 @@ Sections:
 from __future__ import annotations
 
 import importlib.util
-import math
 from collections.abc import Mapping
 
 from omegaconf import DictConfig, OmegaConf
@@ -69,7 +68,8 @@ from .schema import (
     keys,
     with_defaults,
 )
-from .schema_check import check_schema
+from .schema_rules import rules
+from .schema_check import check_schema, check_values
 
 # The paper's five models (§5–6, Table 1): the algorithm and the environment
 # settings that define each. A run named after one of them must use them.
@@ -81,18 +81,9 @@ PAPER_MODELS = {
     "ddpg_t": {"algorithm": "ddpg", "sheep_action": "continuous", "timeout_reward": False},
 }
 # The action sets each algorithm can act in.
-ALGORITHM_ACTIONS = {"dqn": ("attenuated", "fixed", "discrete"), "ddpg": ("continuous",), "sac": ("continuous",),
-                     "ppo": ("attenuated", "fixed", "discrete"), "ppo_continuous": ("continuous",)}
-PPO_ALGORITHMS = ("ppo", "ppo_continuous")  # on-policy (training/ppo.py): a rollout, no replay
-ACTIVATIONS = ("relu", "tanh", "elu")
-BACKENDS = ("pettingzoo", "batched")
-COLLECTORS = ("single",)  # torchrl.collectors.Collector in this process (it drives the learner there)
-LOGGERS = ("csv", "tensorboard", "none")
-# Two drivers of the same learner (training/learner.py): population, the batched env
-# stepped by the project's loop (training/population.py, a run is a one-member
-# population); collector, TorchRL's Collector over the PettingZoo or batched backend
-# (training/loop.py, training/collector.py). The default is RunSchema's.
-TRAINERS = ("population", "collector")
+# The action sets each algorithm can act in (its schema's SHEEP_ACTIONS).
+ALGORITHM_ACTIONS = {a: schema.SHEEP_ACTIONS for a, schema in MODEL_SCHEMAS.items()}
+TRAINERS = rules(RunSchema)["trainer"].allowed
 
 
 def trainer_of(cfg) -> str:
@@ -120,36 +111,6 @@ def _fail(key: str, value, allowed: str):
     raise ConfigError(f"invalid config {key}={value!r}: {allowed}")
 
 
-# The checks below are of values only: the schema has checked the keys and types.
-def _is_real(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _check_int(cfg, section: str, key: str, lowest: int):
-    if cfg[key] < lowest:
-        _fail(f"{section}{key}", cfg[key], f"must be an integer >= {lowest}")
-
-
-def _check_real(cfg, section: str, key: str, low: float, high: float = math.inf, low_open=False, high_open=False):
-    v = cfg[key]
-    ok = _is_real(v) and (v > low if low_open else v >= low) and (v < high if high_open else v <= high)
-    if not ok:
-        lo = f"({low}" if low_open else f"[{low}"
-        hi = f"{high})" if high_open or high == math.inf else f"{high}]"
-        _fail(f"{section}{key}", v, f"must be a number in {lo}, {hi}")
-
-
-def _check_choice(cfg, section: str, key: str, allowed):
-    if cfg[key] not in allowed:
-        _fail(f"{section}{key}", cfg[key], f"must be one of {list(allowed)}")
-
-
-def _check_hidden(cfg, section: str, key: str):
-    v = cfg[key]
-    if not v or not all(n >= 1 for n in v):
-        _fail(f"{section}{key}", v, "must be a non-empty list of layer widths (integers >= 1)")
-
-
 def game_params(env_cfg: Mapping) -> GameParams:
     """The :class:`GameParams` of a config's ``env`` section."""
     try:
@@ -159,8 +120,7 @@ def game_params(env_cfg: Mapping) -> GameParams:
 
 
 def _check_env(env) -> GameParams:
-    _check_choice(env, "env.", "backend", BACKENDS)
-    _check_int(env, "env.", "num_envs", 1)
+    check_values(env, EnvSchema, "env")
     if env["backend"] == "pettingzoo" and env["num_envs"] != 1:
         _fail("env.num_envs", env["num_envs"],
               "must be 1 with env.backend=pettingzoo (use env.backend=batched for several games)")
@@ -177,78 +137,17 @@ def learner_algorithm(model, where: str = "model") -> str:
         _fail(where, model, "must be a mapping")
     if "algorithm" not in model:
         raise ConfigError(f"missing config key(s) ['{where}.algorithm']")
-    _check_choice(model, f"{where}.", "algorithm", MODEL_SCHEMAS)
+    if model["algorithm"] not in MODEL_SCHEMAS:
+        _fail(f"{where}.algorithm", model["algorithm"], f"must be one of {list(MODEL_SCHEMAS)}")
     return model["algorithm"]
 
 
-def _check_learner_values(model, where: str) -> None:
-    m = f"{where}."
-    name = model["name"]
-    if not name or "/" in name:
-        _fail(f"{where}.name", name, "must be a non-empty name without '/'")
-    _check_hidden(model, m, "hidden")
-    _check_choice(model, m, "activation", ACTIVATIONS)
-    _check_int(model, m, "batch_size", 1)
-    _check_real(model, m, "gamma", 0.0, 1.0, low_open=True)
-    _check_real(model, m, "tau", 0.0, 1.0, low_open=True)
-    _check_int(model, m, "buffer_size", 1)
-    if model["algorithm"] not in PPO_ALGORITHMS and model["buffer_size"] < model["batch_size"]:
-        _fail(f"{where}.buffer_size", model["buffer_size"], f"must be >= {where}.batch_size={model['batch_size']}")
-    _check_real(model, m, "updates_per_frame", 0.0, low_open=True)
-    _check_int(model, m, "learning_starts", 0)
-    if model["max_grad_norm"] is not None:
-        _check_real(model, m, "max_grad_norm", 0.0, low_open=True)
-    _check_real(model, m, "reward_scale", 0.0, low_open=True)
-    _check_int(model, m, "n_step", 1)
-    if model["algorithm"] == "dqn":
-        _check_real(model, m, "lr", 0.0, low_open=True)
-        _check_choice(model, m, "loss", ("l2", "smooth_l1", "l1"))
-        _check_real(model, m, "eps_init", 0.0, 1.0)
-        _check_real(model, m, "eps_end", 0.0, model["eps_init"])
-        _check_int(model, m, "eps_annealing_episodes", 1)
-    elif model["algorithm"] in PPO_ALGORITHMS:
-        _check_ppo_values(model, m)
-    elif model["algorithm"] == "sac":
-        _check_real(model, m, "actor_lr", 0.0, low_open=True)
-        _check_real(model, m, "critic_lr", 0.0, low_open=True)
-        _check_real(model, m, "alpha_lr", 0.0, low_open=True)
-        _check_hidden(model, m, "actor_hidden")
-        _check_real(model, m, "alpha_init", 0.0, low_open=True)
-        _check_real(model, m, "target_entropy", -math.inf)  # any real number
-    else:
-        _check_real(model, m, "actor_lr", 0.0, low_open=True)
-        _check_real(model, m, "critic_lr", 0.0, low_open=True)
-        _check_hidden(model, m, "actor_hidden")
-        _check_real(model, m, "sigma_init", 0.0)
-        _check_real(model, m, "sigma_end", 0.0, model["sigma_init"])
-        _check_real(model, m, "preactivation_penalty", 0.0)
-        _check_real(model, m, "preactivation_threshold", 0.0)
-        _check_real(model, m, "target_noise", 0.0)
-        _check_real(model, m, "target_noise_clip", 0.0)
-        _check_int(model, m, "policy_delay", 1)
-        _check_int(model, m, "noise_annealing_episodes", 1)
-
-
-def _check_ppo_values(model, m: str) -> None:
-    """PPO's keys (training/ppo.py): its rates, sizes and coefficients, the rollout a whole
-    number of minibatches, one update per frame (a whole PPO iteration when a rollout fills)."""
-    _check_real(model, m, "actor_lr", 0.0, low_open=True)
-    _check_real(model, m, "critic_lr", 0.0, low_open=True)
-    _check_hidden(model, m, "actor_hidden")
-    _check_int(model, m, "rollout_steps", 1)
-    _check_int(model, m, "epochs", 1)
-    if model["rollout_steps"] % model["batch_size"]:
-        _fail(f"{m}rollout_steps", model["rollout_steps"],
-              f"must be a multiple of {m}batch_size={model['batch_size']} (whole minibatches)")
-    _check_real(model, m, "gae_lambda", 0.0, 1.0)
-    _check_real(model, m, "clip_epsilon", 0.0, 1.0, low_open=True, high_open=True)
-    _check_real(model, m, "value_coef", 0.0)
-    _check_real(model, m, "entropy_coef", 0.0)
-    if model["updates_per_frame"] != 1:
-        _fail(f"{m}updates_per_frame", model["updates_per_frame"],
-              "must be 1 for PPO (one update, a whole PPO iteration, when a rollout fills)")
-    if model["n_step"] != 1:
-        _fail(f"{m}n_step", model["n_step"], "must be 1 for PPO (GAE gives its returns)")
+def _check_learner_values(model, where: str, schema) -> None:
+    """A learner section's values, each held to its rule and its relations to the others
+    (``schema``: its algorithm's, e.g. :data:`~.schema.MODEL_SCHEMAS`' ``DQNModelSchema``)."""
+    check_values(model, schema, where)
+    for key, allowed in schema.relations(model, where):
+        _fail(f"{where}.{key}", model[key], allowed)
 
 
 def population_learner(model) -> dict:
@@ -274,12 +173,12 @@ def resolve_learner(model, where: str = "model", schemas=MODEL_SCHEMAS) -> dict:
     schema = schemas[learner_algorithm(model, where)]
     check_schema(model, schema, where)
     model = with_defaults(model, schema)
-    _check_learner_values(model, where)
+    _check_learner_values(model, where, schema)
     return model
 
 
 def _check_model(model, params: GameParams):
-    _check_learner_values(model, "model")
+    _check_learner_values(model, "model", MODEL_SCHEMAS[model["algorithm"]])
     algorithm, name = model["algorithm"], model["name"]
     if name in PAPER_MODELS:
         for key, want in PAPER_MODELS[name].items():
@@ -295,22 +194,17 @@ def _check_model(model, params: GameParams):
 
 def _check_sections(cfg):
     col = cfg["collector"]
-    _check_choice(col, "collector.", "kind", COLLECTORS)
-    _check_int(col, "collector.", "frames_per_batch", 1)
+    check_values(col, CollectorSchema, "collector")
     games = cfg["env"]["num_envs"]
     if col["frames_per_batch"] % games:
         _fail("collector.frames_per_batch", col["frames_per_batch"],
               f"must be a multiple of the number of games stepped at once ({games}: env.num_envs)")
     budget = cfg["budget"]
-    for key in ("train_episodes", "eval_episodes", "periodic_eval_episodes", "log_every"):
-        _check_int(budget, "budget.", key, 1)
-    for key in ("eval_every", "checkpoint_every"):  # 0 turns them off
-        _check_int(budget, "budget.", key, 0)
-    _check_real(budget, "budget.", "select_max_truncation", 0.0, 1.0)
+    check_values(budget, BudgetSchema, "budget")
     if budget["select_best"] and budget["eval_every"] == 0:
         _fail("budget.select_best", True, "needs periodic evaluations to select from (budget.eval_every >= 1)")
     log = cfg["logger"]
-    _check_choice(log, "logger.", "backend", LOGGERS)
+    check_values(log, LoggerSchema, "logger")
     if log["backend"] == "tensorboard" and importlib.util.find_spec("tensorboard") is None:
         _fail("logger.backend", "tensorboard", "needs the tensorboard package (pip install tensorboard); or use csv")
 
@@ -349,22 +243,15 @@ def resolve_config(cfg) -> tuple[DictConfig, GameParams]:
         schema.model = MODEL_SCHEMAS[learner_algorithm(plain["model"])]()
     check_schema(plain, schema)
     plain = with_defaults(plain, schema)
+    check_values(plain, RunSchema)
     init = plain.pop("init")
-    for key in ("seed", "eval_seed"):
-        _check_int(plain, "", key, 0)
-    _check_int(plain, "", "num_threads", 1)
     if plain["resume"] and plain["overwrite"]:
         _fail("overwrite", True, "cannot be combined with resume=true")
-    if not plain["run_dir"]:
-        _fail("run_dir", plain["run_dir"], "must be a non-empty path")
     params = _check_env(plain["env"])
     _check_model(plain["model"], params)
     _check_sections(plain)
     if init is not None:  # null is no init: the resolved config has none
-        if not init:
-            _fail("init", init, "must be a checkpoint's path (or null)")
         plain["init"] = init
-    _check_choice(plain, "", "trainer", TRAINERS)
     if plain["trainer"] == "collector":
         check_collector_learner(plain["model"], plain["env"], "model")
     resolved = OmegaConf.create(plain)

@@ -19,12 +19,13 @@ import dataclasses
 import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import ClassVar, Optional
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
 from ..params import GameParams
+from .schema_rules import POSITIVE, AtLeast, Interval, NotEmpty, OneOf, RunName, Widths
 
 
 # -- the sections -------------------------------------------------------------------------------
@@ -45,6 +46,9 @@ def widths(*w):
     return field(default_factory=lambda: list(w))
 
 
+ACTIVATIONS = ("relu", "tanh", "elu")
+
+
 def _game_fields() -> list:
     """Every :class:`~dogsheep_marl.params.GameParams` field a game is made with, with its
     type and its default (written once, there)."""
@@ -58,7 +62,7 @@ EnvSchema = dataclasses.make_dataclass("EnvSchema", [
     ("num_envs", int, field(default=1)),            # games stepped at once (batched backend only)
     ("dog", str, field(default="scripted")),        # the dog's policy: scripted (eq. 11) or checkpoint:PATH
     *_game_fields(),
-])
+], namespace={"RULES": {"backend": OneOf(("pettingzoo", "batched")), "num_envs": AtLeast(1)}})
 EnvSchema.__module__ = __name__
 EnvSchema.__doc__ = """``env``: how the games run (``backend``, ``num_envs``, ``dog``), and every
 :class:`~dogsheep_marl.params.GameParams` field with its default."""
@@ -82,6 +86,19 @@ class ModelSchema:
     max_grad_norm: Optional[float] = 10.0
     reward_scale: float = 1.0       # rewards are multiplied by this before storage
     n_step: int = later(1)          # n-step returns (1: TD(0), the paper's); the population trainer's
+    RULES: ClassVar[dict] = {
+        "name": RunName(), "hidden": Widths(), "activation": OneOf(ACTIVATIONS), "batch_size": AtLeast(1),
+        "gamma": Interval("(0, 1]"), "tau": Interval("(0, 1]"), "buffer_size": AtLeast(1),
+        "updates_per_frame": POSITIVE, "learning_starts": AtLeast(0), "max_grad_norm": POSITIVE,
+        "reward_scale": POSITIVE, "n_step": AtLeast(1)}
+
+    @staticmethod
+    def relations(m: Mapping, where: str) -> list[tuple[str, str]]:
+        """Each key of the learner ``m`` whose value breaks a relation to another key, with
+        what is allowed (``where``: the section's key): a replay holds a batch."""
+        if m["buffer_size"] < m["batch_size"]:
+            return [("buffer_size", f"must be >= {where}.batch_size={m['batch_size']}")]
+        return []
 
 
 @dataclass
@@ -101,6 +118,9 @@ class DQNModelSchema(ModelSchema):
     eps_init: float = 0.9
     eps_end: float = 0.01
     eps_annealing_episodes: int = 1000
+    SHEEP_ACTIONS: ClassVar[tuple] = ("attenuated", "fixed", "discrete")  # the action sets it acts in
+    RULES: ClassVar[dict] = {"lr": POSITIVE, "loss": OneOf(("l2", "smooth_l1", "l1")), "eps_init": Interval("[0, 1]"),
+                             "eps_end": Interval("[0, eps_init]"), "eps_annealing_episodes": AtLeast(1)}
 
 
 @dataclass
@@ -126,6 +146,12 @@ class DDPGModelSchema(ModelSchema):
     target_noise: float = later(0.0)
     target_noise_clip: float = later(0.5)
     policy_delay: int = later(1)
+    SHEEP_ACTIONS: ClassVar[tuple] = ("continuous",)
+    RULES: ClassVar[dict] = {
+        "actor_lr": POSITIVE, "critic_lr": POSITIVE, "actor_hidden": Widths(), "sigma_init": Interval("[0, inf)"),
+        "sigma_end": Interval("[0, sigma_init]"), "preactivation_penalty": Interval("[0, inf)"),
+        "preactivation_threshold": Interval("[0, inf)"), "target_noise": Interval("[0, inf)"),
+        "target_noise_clip": Interval("[0, inf)"), "policy_delay": AtLeast(1), "noise_annealing_episodes": AtLeast(1)}
 
 
 @dataclass
@@ -147,6 +173,9 @@ class SACModelSchema(ModelSchema):
     actor_hidden: list[int] = widths(128, 128)  # the actor's (two outputs: the mean and the log-std)
     alpha_init: float = 1.0         # alpha at the start (TorchRL's SACLoss default)
     target_entropy: float = -1.0    # the policy entropy alpha is tuned toward: minus the action's dimension
+    SHEEP_ACTIONS: ClassVar[tuple] = ("continuous",)
+    RULES: ClassVar[dict] = {"actor_lr": POSITIVE, "critic_lr": POSITIVE, "alpha_lr": POSITIVE, "actor_hidden": Widths(),
+                             "alpha_init": POSITIVE, "target_entropy": Interval("[-inf, inf)")}
 
 
 @dataclass
@@ -177,6 +206,24 @@ class PPOModelSchema(ModelSchema):
     value_coef: float = 0.5                   # c_V of the value loss (TorchRL's critic_coeff)
     entropy_coef: float = 0.01                # c_H of the entropy bonus (TorchRL's entropy_coeff)
     normalize_advantage: bool = True          # standardise the advantages over each minibatch
+    SHEEP_ACTIONS: ClassVar[tuple] = ("attenuated", "fixed", "discrete")
+    RULES: ClassVar[dict] = {
+        "actor_lr": POSITIVE, "critic_lr": POSITIVE, "actor_hidden": Widths(), "rollout_steps": AtLeast(1),
+        "epochs": AtLeast(1), "gae_lambda": Interval("[0, 1]"), "clip_epsilon": Interval("(0, 1)"),
+        "value_coef": Interval("[0, inf)"), "entropy_coef": Interval("[0, inf)")}
+
+    @staticmethod
+    def relations(m: Mapping, where: str) -> list[tuple[str, str]]:
+        """A rollout of whole minibatches, one update (a whole PPO iteration) when it fills,
+        GAE's returns (no n-step window); no replay."""
+        out = []
+        if m["rollout_steps"] % m["batch_size"]:
+            out.append(("rollout_steps", f"must be a multiple of {where}.batch_size={m['batch_size']} (whole minibatches)"))
+        if m["updates_per_frame"] != 1:
+            out.append(("updates_per_frame", "must be 1 for PPO (one update, a whole PPO iteration, when a rollout fills)"))
+        if m["n_step"] != 1:
+            out.append(("n_step", "must be 1 for PPO (GAE gives its returns)"))
+        return out
 
 
 @dataclass
@@ -187,12 +234,14 @@ class PPOContinuousModelSchema(PPOModelSchema):
     name: str = "ppo_continuous"
     algorithm: str = "ppo_continuous"
     entropy_coef: float = 0.0                 # the Gaussian's entropy bonus off (CleanRL's continuous default)
+    SHEEP_ACTIONS: ClassVar[tuple] = ("continuous",)
 
 
 @dataclass
 class CollectorSchema:
-    kind: str = "single"            # torchrl.collectors.Collector in this process
+    kind: str = "single"            # torchrl.collectors.Collector in this process (it drives the learner there)
     frames_per_batch: int = 10
+    RULES: ClassVar[dict] = {"kind": OneOf(("single",)), "frames_per_batch": AtLeast(1)}
 
 
 @dataclass
@@ -208,12 +257,17 @@ class BudgetSchema:
     resolution_error: bool = True   # the final grade also solves the oracle at the fine resolution
     select_best: bool = later(False)  # the final policy is the best periodic evaluation's (false: the last)
     select_max_truncation: float = later(1.0)  # select_best prefers policies timing out on at most this share
+    RULES: ClassVar[dict] = {**{k: AtLeast(1) for k in ("train_episodes", "eval_episodes", "periodic_eval_episodes",
+                                                         "log_every")},
+                             "eval_every": AtLeast(0), "checkpoint_every": AtLeast(0),  # 0 turns them off
+                             "select_max_truncation": Interval("[0, 1]")}
 
 
 @dataclass
 class LoggerSchema:
     backend: str = "csv"            # csv, tensorboard or none
     progress_bar: bool = True
+    RULES: ClassVar[dict] = {"backend": OneOf(("csv", "tensorboard", "none"))}
 
 
 @dataclass
@@ -221,7 +275,7 @@ class RunSchema:
     """A whole run. ``model`` is a :class:`ModelSchema`: the caller sets the
     algorithm's own (``RunSchema(model=DQNModelSchema())``). ``init: null`` is no ``init``."""
 
-    trainer: str = optional("population")  # population: the stacked trainer; collector: TorchRL's Collector (config.TRAINERS)
+    trainer: str = optional("population")  # population: the stacked trainer; collector: TorchRL's Collector
     seed: int = 0                   # torch, NumPy, Python and (derived) env seeds
     eval_seed: int = 0              # the canonical evaluation's start states
     num_threads: int = 1            # torch.set_num_threads
@@ -234,6 +288,9 @@ class RunSchema:
     budget: BudgetSchema = field(default_factory=BudgetSchema)
     logger: LoggerSchema = field(default_factory=LoggerSchema)
     init: Optional[str] = optional(None)  # a checkpoint the sheep's learner starts from (``+init=PATH``)
+    RULES: ClassVar[dict] = {"seed": AtLeast(0), "eval_seed": AtLeast(0), "num_threads": AtLeast(1),
+                             "run_dir": NotEmpty("a non-empty path"), "init": NotEmpty("a checkpoint's path (or null)"),
+                             "trainer": OneOf(("population", "collector"))}
 
 
 # Self-play's own sections (:mod:`.selfplay_config`): the dog's learners, the sheep's machinery.
@@ -241,6 +298,7 @@ class RunSchema:
 class DQNDogModelSchema(DQNModelSchema):
     name: str = "dqn_dog"
     observation: str = "relative"   # relative: the policy reads only (rs, dtheta); full: all 7 features
+    RULES: ClassVar[dict] = {"observation": OneOf(("full", "relative"))}
 
 
 @dataclass
@@ -252,6 +310,7 @@ class DDPGDogModelSchema(DDPGModelSchema):
     updates_per_frame: float = 1.0
     actor_hidden: list[int] = widths(64, 64)
     observation: str = "relative"   # relative: the actor reads only (rs, dtheta); full: all 7 features
+    RULES: ClassVar[dict] = {"observation": OneOf(("full", "relative"))}
 
 
 @dataclass
@@ -270,6 +329,12 @@ class SelfPlaySchema:
     best_response_episodes: int = 1500  # training episodes of the sheep trained against a dog that reads more than (rs, Δθ)
     # last: the final sheep; least_exploitable: the graded sheep that keeps most against its best dog
     sheep_selection: str = later("last")
+    RULES: ClassVar[dict] = {
+        "schedule": OneOf(("simultaneous", "alternating")), "phase_episodes": AtLeast(1), "first": OneOf(("dog", "sheep")),
+        "pool_size": AtLeast(0), "pool_every": AtLeast(1), "pool_probability": Interval("[0, 1]"),
+        "opponent_every": AtLeast(1), "dog_init": NotEmpty("a checkpoint's path or null"),
+        "sheep_init": NotEmpty("a checkpoint's path or null"), "best_response_episodes": AtLeast(1),
+        "sheep_selection": OneOf(("last", "least_exploitable"))}
 
 
 MODEL_SCHEMAS = {"dqn": DQNModelSchema, "ddpg": DDPGModelSchema, "sac": SACModelSchema, "ppo": PPOModelSchema,

@@ -7,8 +7,11 @@ missing keys (all but the optional ones) and types. OmegaConf converts what it c
 the values it accepts are then held to their declared type exactly, with one
 allowance: an integer where a float is expected. ``bool`` is not an integer.
 Its errors become one-line :class:`~dogsheep_marl.errors.ConfigError` naming
-the dotted key, the value and what is allowed. Ranges, choices and the keys'
-consistency are :mod:`.config`'s (and :mod:`.selfplay_config`'s) to check.
+the dotted key, the value and what is allowed.
+
+:func:`check_values` then holds each value to its schema's rule (:func:`.schema_rules.rules`: the
+ranges and choices, written beside the keys); what relates keys to each other is
+:mod:`.config`'s (and :mod:`.selfplay_config`'s) to check.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 
 from ..errors import ConfigError
 from .schema import keys
+from .schema_rules import rules
 
 
 def _describe(hint) -> str:
@@ -165,3 +169,14 @@ def check_schema(value: Mapping, schema, where: str = "") -> None:
     misfit = _misfit(value, schema, "")  # what OmegaConf accepted by converting it
     if misfit:
         _type_error(prefix, *misfit)
+
+
+def check_values(section: Mapping, schema, where: str = "") -> None:
+    """Each value of ``section`` (checked by :func:`check_schema`) held to its rule in ``schema``
+    (:func:`.schema_rules.rules`; ``null``, where the schema allows it, has none); the first that
+    breaks its rule raises a :class:`ConfigError` naming the key (``where``: the section's
+    dotted key, ``""`` at the top level), the value and what is allowed."""
+    for key, rule in rules(schema).items():
+        value = section.get(key)
+        if value is not None and (problem := rule.problem(value, section)):
+            raise ConfigError(f"invalid config {where + '.' if where else ''}{key}={value!r}: {problem}")

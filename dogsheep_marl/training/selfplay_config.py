@@ -10,7 +10,7 @@ the same way, plus:
   ``observation``: ``full`` or ``relative`` (the policy reads only the
   ``(rs, Δθ)`` features, :data:`.models.OBSERVATION_FEATURES`);
 * ``selfplay``: the schedule, the opponent pool and which sheep the run ends
-  with (``sheep_selection``, :data:`SHEEP_SELECTIONS`) (:data:`SELFPLAY_KEYS`).
+  with (``sheep_selection``; the rules of every key: :class:`.schema.SelfPlaySchema`) (:data:`SELFPLAY_KEYS`).
 
 ``env.dog`` names the *reference* dog the learned one is graded beside (the
 scripted dog of eq. 11 by default). Self-play runs in one process
@@ -27,48 +27,27 @@ from omegaconf import DictConfig, OmegaConf
 
 from ..errors import ConfigError
 from ..params import GameParams
-from .config import (
-    _check_choice, _check_int, _check_real, _fail, plain_config, resolve_config, resolve_learner, trainer_of,
-)
-from .models import OBSERVATION_FEATURES
+from .config import _fail, plain_config, resolve_config, resolve_learner, trainer_of
 from .schema import DOG_MODEL_SCHEMAS, SelfPlaySchema, keys, with_defaults
-from .schema_check import check_schema
+from .schema_rules import rules
+from .schema_check import check_schema, check_values
 
-SIDES = ("dog", "sheep")
-SCHEDULES = ("simultaneous", "alternating")
-# Which of the sheep's policies a self-play run ends with (selfplay.SheepSelection).
-SHEEP_SELECTIONS = ("last", "least_exploitable")
+SIDES = rules(SelfPlaySchema)["first"].allowed  # ("dog", "sheep")
 # The dog's action set each algorithm can act in.
 DOG_ACTIONS = {"dqn": "discrete", "ddpg": "continuous"}
 # The schedule and the opponent pool: their meanings and types are schema.SelfPlaySchema's.
 SELFPLAY_KEYS = keys(SelfPlaySchema)
 
 
-def _check_init(section: Mapping, key: str):
-    if section[key] == "":  # the schema has checked it is a string or null
-        _fail(f"selfplay.{key}", section[key], "must be a checkpoint's path or null")
-
-
 def _resolve_selfplay(section: Mapping) -> dict:
     check_schema(section, SelfPlaySchema, "selfplay")
-    section, s = with_defaults(section, SelfPlaySchema), "selfplay."
-    _check_choice(section, s, "schedule", SCHEDULES)
-    _check_int(section, s, "phase_episodes", 1)
-    _check_choice(section, s, "first", SIDES)
-    _check_int(section, s, "pool_size", 0)
-    _check_int(section, s, "pool_every", 1)
-    _check_real(section, s, "pool_probability", 0.0, 1.0)
-    _check_int(section, s, "opponent_every", 1)
-    _check_init(section, "dog_init")
-    _check_init(section, "sheep_init")
-    _check_int(section, s, "best_response_episodes", 1)
-    _check_choice(section, s, "sheep_selection", SHEEP_SELECTIONS)
+    section = with_defaults(section, SelfPlaySchema)
+    check_values(section, SelfPlaySchema, "selfplay")
     return section
 
 
 def _resolve_dog_model(model: Mapping, params: GameParams) -> dict:
     model = resolve_learner(model, "dog_model", DOG_MODEL_SCHEMAS)
-    _check_choice(model, "dog_model.", "observation", OBSERVATION_FEATURES)
     want = DOG_ACTIONS[model["algorithm"]]
     if params.dog_action != want:
         _fail("env.dog_action", params.dog_action, f"dog_model.algorithm={model['algorithm']!r} needs {want!r}")
