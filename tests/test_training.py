@@ -85,7 +85,7 @@ def test_each_paper_model_has_a_config_with_the_papers_defaults(model):
         (["model.lr=-0.001"], "model.lr"),
         (["model.gamma=1.5"], "model.gamma"),
         (["model.hidden=[]"], "model.hidden"),
-        (["model.algorithm=ppo"], "model.algorithm"),
+        (["model.algorithm=a2c"], "model.algorithm"),  # no such algorithm (ppo is one since PPO joined)
         (["budget.train_episodes=-5"], "budget.train_episodes"),
         (["env.speed_ratio=0"], "speed_ratio"),
         (["env.radius=-1"], "radius"),
