@@ -171,13 +171,13 @@ def _check_env(env) -> GameParams:
     return game_params(env)
 
 
-def learner_algorithm(model, where: str = "model") -> str:
-    """A learner section's algorithm (which picks its schema), checked."""
+def learner_algorithm(model, where: str = "model", schemas=MODEL_SCHEMAS) -> str:
+    """A learner section's algorithm (which picks its schema among ``schemas``), checked."""
     if not isinstance(model, Mapping):
         _fail(where, model, "must be a mapping")
     if "algorithm" not in model:
         raise ConfigError(f"missing config key(s) ['{where}.algorithm']")
-    _check_choice(model, f"{where}.", "algorithm", MODEL_SCHEMAS)
+    _check_choice(model, f"{where}.", "algorithm", schemas)
     return model["algorithm"]
 
 
@@ -271,7 +271,7 @@ def resolve_learner(model, where: str = "model", schemas=MODEL_SCHEMAS) -> dict:
     """A learner's section (``where``: its key, e.g. ``model``) checked (its algorithm,
     its keys and types against ``schemas[algorithm]``, e.g. :data:`~.schema.MODEL_SCHEMAS`,
     and its hyper-parameters' values), with the default of every optional key it lacks."""
-    schema = schemas[learner_algorithm(model, where)]
+    schema = schemas[learner_algorithm(model, where, schemas)]
     check_schema(model, schema, where)
     model = with_defaults(model, schema)
     _check_learner_values(model, where)
