@@ -118,6 +118,25 @@ def test_results_json_grades_both_sides_beside_the_scripted_dog(tiny_run):
     assert "self-play" in summary(results)
 
 
+def test_both_exploitabilities_and_their_sum_are_in_results_json_and_in_every_grading(tiny_run):
+    run, _, results = tiny_run
+    saved = json.loads((Path(run.run_dir) / "results.json").read_text())
+    value, e = saved["game_value"], saved["exploitability"]
+    assert e["dog"] == pytest.approx(100 * (saved["dog"]["best_response"]["escape_probability"] - value))
+    assert e["sheep"] == pytest.approx(100 * (value - saved["sheep"]["worst_case"]["escape_rate"]))
+    assert e["sheep_episodes"] == saved["sheep"]["grade"]["episodes"]  # on the final grade's starts
+    assert e["nash_conv"] == pytest.approx(e["dog"] + e["sheep"]) and e["negative_beyond_error"] == []
+    rows = saved["learning_curve"]["eval"]
+    assert [r["frames"] for r in rows] == sorted(r["frames"] for r in rows) and rows[-1]["frames"] == saved["train_frames"]
+    for r in rows:  # on the validation starts
+        assert r["dog_exploitability"] == pytest.approx(100 * (r["dog_best_response"] - value))
+        assert r["sheep_exploitability"] == pytest.approx(100 * (value - r["sheep_worst_case"]))
+        assert r["nash_conv"] == pytest.approx(r["dog_exploitability"] + r["sheep_exploitability"])
+        low, high = r["sheep_exploitability_ci"]
+        assert low <= r["sheep_exploitability"] <= high
+    assert summary(results).splitlines()[-1].strip().startswith(f"NashConv {e['nash_conv']:+.2f} escape points")
+
+
 def check_least_exploitable_choice(results: dict, run_dir: str, params, eval_seed: int) -> None:
     """The run ended with the graded sheep that kept most against its best dog on the
     validation starts: its checkpoint re-plays that number exactly, and it is the sheep
@@ -149,8 +168,7 @@ def test_the_sheep_selection_keeps_the_first_best_worst_case_and_a_copy_of_its_w
     assert selection.selected() == {"episodes": 200, "validation_worst_case": 0.5, "validation_episodes": 50}
     assert torch.equal(selection.final({"state_dict": {"w": weights}})["state_dict"]["w"], torch.full((3,), 2.0))
     last = SheepSelection("last", 50, 0)
-    assert last.worst_case(None, None) is None  # nothing is solved
-    last.offer({"episodes": 100, "sheep_worst_case": None}, {"architecture": {}, "state_dict": {"w": weights}})
+    last.offer({"episodes": 100, "sheep_worst_case": 0.9}, {"architecture": {}, "state_dict": {"w": weights}})
     assert last.selected() is None and last.final({"state_dict": {"w": 7}}) == {"state_dict": {"w": 7}}
 
 

@@ -19,6 +19,7 @@ from ..runfiles import DOG_CHECKPOINT, POPULATION_STATE, SELFPLAY_CURVE, SHEEP_C
 from . import loop as training
 from .dog import CHECKPOINT_PREFIX, make_dog_policy
 from .run_base import RESULTS, crossed, log_scalars
+from .selfplay_exploitability import ROW_KEYS, exploitability, format_exploitability, game_value, row_exploitability
 from .selfplay_plot import selfplay_curve
 from .selfplay_roles import SheepSelection
 
@@ -35,19 +36,6 @@ def reference_grade(cfg, params, n_episodes: int, cache: dict) -> dict:
     return cache[n_episodes]
 
 
-def game_value(params) -> float | None:
-    """The game's value: what the min-max dog (:func:`~dogsheep_marl.analysis.oracle.solve_best_dog`)
-    concedes to a best-responding sheep, the floor of every dog's exploitability
-    (``None`` where the cost guard refuses the solve). Solved once, cached on disk."""
-    from ..analysis.oracle import solve_best_dog
-    from ..errors import OracleTooLarge
-
-    try:
-        return float(solve_best_dog(params).escape_probability())
-    except OracleTooLarge:
-        return None
-
-
 def scripted_oracle(params) -> float:
     """The oracle's escape probability against the scripted dog (the sheep panel's ceiling line)."""
     from ..analysis.oracle import solve
@@ -55,20 +43,24 @@ def scripted_oracle(params) -> float:
     return float(solve(params).escape_probability())
 
 
-EVAL_SCALARS = ("dog_best_response", "sheep_escape_rate", "sheep_worst_case")  # the periodic gradings' logged scalars
+# The periodic gradings' logged scalars (the exploitabilities in escape points).
+EVAL_SCALARS = ("dog_best_response", "sheep_escape_rate", "sheep_worst_case", *ROW_KEYS)
 
 
-def grade_row(dog, sheep, params, n_episodes: int, seed: int, episodes: int, selection: SheepSelection) -> dict:
-    """A periodic grading: what the greedy dog concedes to its best response and to the
-    named sheep, the greedy sheep's escape rate against the scripted dog and, where
-    ``selection`` chooses by it, what the sheep keeps against its best dog
-    (``sheep_worst_case``, on the validation starts; else ``None``)."""
+def grade_row(dog, sheep, params, n_episodes: int, seed: int, progress, selection: SheepSelection) -> dict:
+    """A periodic grading at ``progress``'s episodes and frames: what the greedy dog concedes
+    to its best response and to the named sheep, the greedy sheep's escape rate against the
+    scripted dog, what the sheep keeps against its strongest dog (``sheep_worst_case``, on
+    the validation starts) and both sides' exploitability with their sum
+    (:func:`.selfplay_exploitability.row_exploitability`, escape points)."""
     graded_dog = grading.grade_dog(dog, params, n_episodes, seed)
     ev = evaluation.evaluate(sheep, ScriptedDog(params), params, n_episodes, seed)
-    return {"episodes": episodes, "dog_best_response": grading.conceded(graded_dog),
-            "dog_against_named_sheep": graded_dog["against_named_sheep"],
-            **{f"sheep_{k}": ev[k] for k in ("escape_rate", "ci_low", "ci_high")},
-            "sheep_worst_case": selection.worst_case(sheep, params)}
+    worst = selection.worst_case(sheep, params)
+    row = {"episodes": progress.episodes, "frames": progress.frames, "dog_best_response": grading.conceded(graded_dog),
+           "dog_against_named_sheep": graded_dog["against_named_sheep"],
+           **{f"sheep_{k}": ev[k] for k in ("escape_rate", "ci_low", "ci_high")},
+           "sheep_worst_case": worst["escape_rate"], "sheep_worst_case_dog": worst["dog"]}
+    return {**row, **row_exploitability(row, worst, game_value(params))}
 
 
 def curve_so_far(run_dir: str, cfg, params, progress, reference_cache: dict) -> None:
@@ -91,7 +83,7 @@ def selfplay_schedule(p, cfg, before: int, run_dir: str, params, greedy, selecti
     budget = cfg.budget
     if crossed(before, p.episodes, budget.eval_every):
         dog, sheep = greedy("dog"), greedy("sheep")
-        row = grade_row(dog, sheep, params, budget.periodic_eval_episodes, cfg.eval_seed, p.episodes, selection)
+        row = grade_row(dog, sheep, params, budget.periodic_eval_episodes, cfg.eval_seed, p, selection)
         selection.offer(row, {"architecture": sheep.architecture, "state_dict": sheep.network.state_dict()})
         p.history["eval"].append(row)
         curve_so_far(run_dir, cfg, params, p, reference_cache)
@@ -139,17 +131,19 @@ def grade_selfplay(run_dir: str, cfg, plain_cfg: dict, params, greedy: dict, pro
     """Grade a self-play run's final greedy dog and sheep (``greedy``: side → policy;
     the sheep the one ``selection`` chose) beside the reference dog; write
     ``results.json`` and the curve. ``stats``: side → its ``updates`` and
-    ``trained_episodes``; ``extra`` adds trainer-specific entries. With
-    ``least_exploitable`` the sheep's worst case (:func:`grading.worst_case`) is
-    also graded, on the final grade's starts."""
+    ``trained_episodes``; ``extra`` adds trainer-specific entries. The sheep's worst
+    case (:func:`grading.worst_case`) is graded on the final grade's starts too, and
+    with the dog's best response gives both sides' exploitability and their sum
+    (``exploitability``, :mod:`.selfplay_exploitability`)."""
     start = time.perf_counter()
     n, seed = cfg.budget.eval_episodes, cfg.eval_seed
     dog = grading.grade_dog(greedy["dog"], params, n, seed)
     if dog["best_response"] is None:
         dog["best_response"] = trained_best_response(run_dir, plain_cfg)
     sheep = grading.grade(greedy["sheep"], params, None, n, seed, resolution_error=cfg.budget.resolution_error)
-    worst = grading.worst_case(greedy["sheep"], params, n, seed) if selection.on else None
+    worst = grading.worst_case(greedy["sheep"], params, n, seed)
     reference = reference_grade(cfg, params, n, reference_cache)
+    value = game_value(params)
     p = progress
     results = {
         "kind": "selfplay",
@@ -168,8 +162,10 @@ def grade_selfplay(run_dir: str, cfg, plain_cfg: dict, params, greedy: dict, pro
                   "checkpoint": CHECKPOINTS["sheep"], "selection": selection.rule, "selected": selection.selected(),
                   "worst_case": worst, "grade": sheep},
         "reference_dog": {"dog": cfg.env.dog, **reference},
-        "targets": value_targets(grading.selfplay_targets(dog, reference, sheep), dog, game_value(params)),
-        "game_value": game_value(params),
+        "targets": value_targets(grading.selfplay_targets(dog, reference, sheep), dog, value),
+        "game_value": value,
+        "exploitability": exploitability(grading.conceded(dog), worst, value,
+                                         dog_exact=dog["best_response"]["method"] == "oracle"),
         "learning_curve": p.history,
         "params": params.as_dict(),
         "config": plain_cfg,
@@ -223,4 +219,6 @@ def summary(results: dict) -> str:
                      + ("" if value is None else f"; the game value, the most any sheep keeps in probability: {value:.3f}"))
     lines.append(f"  sheep {sheep['model']} ({sheep['algorithm']}) against the scripted dog:")
     lines += grading.format_grade(sheep["grade"], indent="    ")
+    if results.get("exploitability") is not None:  # the headline, last
+        lines.append(f"  {format_exploitability(results['exploitability'])}")
     return "\n".join(lines)

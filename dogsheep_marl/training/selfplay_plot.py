@@ -1,4 +1,5 @@
-"""The self-play curve: both learned policies' grades against training episodes."""
+"""The self-play curve: both learned policies' grades against training episodes, and both
+sides' exploitability (:mod:`.selfplay_exploitability`) against frames."""
 
 from __future__ import annotations
 
@@ -19,8 +20,9 @@ def selfplay_curve(path: str, history: dict, results: dict, title: str) -> None:
     what the sheep keeps against its best dog, with the game's value as its
     ceiling and the chosen grading marked. ``results`` may be a
     run's final results or, during training, only ``reference_dog`` and
-    ``game_value``: the panels then show what is known so far."""
-    fig, (ax_dog, ax_sheep) = plt.subplots(1, 2, figsize=(11, 4.2), dpi=120)
+    ``game_value``: the panels then show what is known so far. Third, both sides'
+    exploitability and their sum against frames (:func:`exploitability_panel`)."""
+    fig, (ax_dog, ax_sheep, ax_expl) = plt.subplots(1, 3, figsize=(16, 4.2), dpi=120)
     rows = history["eval"]
     x = [r["episodes"] for r in rows]
     reference = results["reference_dog"]
@@ -74,7 +76,36 @@ def selfplay_curve(path: str, history: dict, results: dict, title: str) -> None:
         ax.set_ylim(0, 1)
         ax.grid(alpha=0.3)
         ax.legend(loc="lower right", fontsize=7)
+    exploitability_panel(ax_expl, {"": rows})
     fig.suptitle(title)
     fig.tight_layout()
     atomic_write(path, lambda fh: fig.savefig(fh, format="png"))
     plt.close(fig)
+
+
+EXPLOITABILITY_LINES = (("dog_exploitability", "-", "dog"), ("sheep_exploitability", "--", "sheep"),
+                        ("nash_conv", ":", "NashConv (sum)"))
+
+
+def exploitability_panel(ax, curves: dict) -> None:
+    """Both sides' exploitability and their sum (escape points) at every periodic grading,
+    against training frames: one colour per curve (``curves``: label → a run's
+    ``learning_curve["eval"]`` rows), the dog solid, the sheep dashed (its 95% interval
+    shaded), NashConv dotted; zero, an equilibrium, as a line."""
+    for i, (label, rows) in enumerate(curves.items()):
+        colour = f"C{i}"
+        x = [r.get("frames", r["episodes"]) for r in rows]
+        for key, style, side in EXPLOITABILITY_LINES:
+            y = [r.get(key) for r in rows]
+            if rows and all(v is not None for v in y):
+                ax.plot(x, y, style, color=colour, marker="o", ms=2, label=f"{label} {side}".strip())
+        ci = [r.get("sheep_exploitability_ci") for r in rows]
+        if rows and all(c is not None for c in ci):
+            ax.fill_between(x, [c[0] for c in ci], [c[1] for c in ci], color=colour, alpha=0.12, lw=0)
+    ax.axhline(0, color="k", lw=1)
+    ax.set_title("exploitability (escape points): dog's, sheep's, their sum", fontsize=9)
+    ax.set_xlabel("training frames")
+    ax.set_ylabel("escape points")
+    ax.grid(alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="upper right", fontsize=7)

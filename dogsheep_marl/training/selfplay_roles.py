@@ -81,14 +81,17 @@ class SheepSelection:
     def on(self) -> bool:
         return self.rule == "least_exploitable"
 
-    def worst_case(self, sheep, params) -> float | None:
-        """The sheep's worst case (:func:`grading.worst_case`) on the validation starts (``None`` for ``last``)."""
-        return grading.worst_case(sheep, params, self.n_episodes, self.seed)["escape_rate"] if self.on else None
+    def worst_case(self, sheep, params) -> dict:
+        """The sheep's worst case (:func:`grading.worst_case`) on the validation starts, whichever
+        the rule: every periodic grading measures the sheep's exploitability by it
+        (:mod:`.selfplay_exploitability`); only ``least_exploitable`` chooses by it."""
+        return grading.worst_case(sheep, params, self.n_episodes, self.seed)
 
     def offer(self, row: dict, policy_state: dict) -> None:
-        """A periodic grading's row and the graded sheep's policy state: kept if it is the best so far."""
+        """A periodic grading's row and the graded sheep's policy state: kept if it is the best so
+        far (``least_exploitable``; ``last`` keeps nothing)."""
         worst = row.get("sheep_worst_case")
-        if worst is not None and (self.best is None or worst > self.best["worst_case"]):
+        if self.on and worst is not None and (self.best is None or worst > self.best["worst_case"]):
             self.best = {"episodes": row["episodes"], "worst_case": worst,
                          "policy": {"architecture": policy_state["architecture"],
                                     "state_dict": {k: v.detach().clone() for k, v in policy_state["state_dict"].items()}}}
