@@ -269,6 +269,12 @@ def build_parser() -> argparse.ArgumentParser:
     emap.add_argument("--sheep", default="straight", help="a named sheep, 'oracle', or 'checkpoint:PATH'")
     emap.add_argument("--out", default="escape_map.png", help="output PNG path")
     _add_game_options(emap, EVAL_DEFAULTS)
+    cross = sub.add_parser("crossplay", help="every finished self-play run's final dog against every run's final sheep "
+                           "on the same starts: a matrix of escape rates (CSV, JSON and a PNG heatmap; docs/training.md)")
+    cross.add_argument("runs", nargs="+", metavar="RUN_DIR", help="finished self-play run folders (of one game)")
+    cross.add_argument("--episodes", type=int, default=10_000)
+    cross.add_argument("--seed", type=int, default=0)
+    cross.add_argument("--out", default="crossplay", help="output folder (default crossplay)")
     # These two hand their arguments on unparsed (main() dispatches them first): to train/reproduce.py's
     # own parser and to Hydra's, so `dogsheep reproduce --help` and `dogsheep train dqn --help` are theirs.
     rep = sub.add_parser("reproduce", add_help=False,
@@ -417,6 +423,10 @@ def main(argv=None) -> int:
             print(run_record(args))
         elif args.command == "play":
             run_play(args)
+        elif args.command == "crossplay":
+            from .training.selfplay_crossplay import run_cross_play
+
+            print(run_cross_play(args.runs, args.episodes, args.seed, args.out))
         else:
             print(run_plot(args))
     except USER_ERRORS as err:  # bad input; any other error is a bug and keeps its traceback
