@@ -592,7 +592,7 @@ SELFPLAY_KILL_RUN = ["logger=none", "logger.progress_bar=false", "env.speed_rati
                      "model.updates_per_frame=0.2", "dog_model.updates_per_frame=0.5"]
 # The kills land after the first state write and 0.4 s after the next (every 8 episodes, by episode 24
 # here), before any grading; the resumed run then grades and chooses the final sheep at episode 60.
-SELFPLAY_DECIDED = ("train_episodes", "train_frames", "train_escape_rate", "dog", "sheep", "learning_curve")
+SELFPLAY_DECIDED = ("train_episodes", "train_frames", "train_escape_rate", "dog", "sheep", "learning_curve", "exploitability")
 
 
 def _selfplay_child(context, run_dir: Path, log: Path, *extra: str):
@@ -602,19 +602,26 @@ def _selfplay_child(context, run_dir: Path, log: Path, *extra: str):
     return forked.Child(context, forked.RUN_SCRIPT, argv, run_dir.parent, log, stdout=False)
 
 
-def test_a_selfplay_population_killed_twice_resumes_to_the_unkilled_result(tmp_path, fork_server):
+# The DQN pair, and a DDPG dog (its actor, critic, targets and noise stream) against the fixed
+# ±π/4 sheep, whose two-action DP keeps the gradings cheap.
+SELFPLAY_KILL_PAIRS = {"dqn pair": [], "ddpg dog": ["model=dqn_a", "dog_model=ddpg", "dog_model.actor_hidden=[16,16]"]}
+
+
+@pytest.mark.parametrize("pair", list(SELFPLAY_KILL_PAIRS))
+def test_a_selfplay_population_killed_twice_resumes_to_the_unkilled_result(tmp_path, fork_server, pair):
     """SIGKILLed twice, each time some time after a state write, and resumed with
-    ``resume=true``, a self-play run ends with the unkilled run's grades, counts and curve:
-    both learners, their memories and Adam states, the pools, the roles, every random
-    stream and the games in progress are in its ``population.pt``."""
+    ``resume=true``, a self-play run ends with the unkilled run's grades, counts, curve and
+    exploitabilities: both learners, their memories and Adam states, the pools, the roles,
+    every random stream and the games in progress are in its ``population.pt``."""
     import signal
 
     ref_dir, run_dir = tmp_path / "ref", tmp_path / "run"
-    unkilled = _selfplay_child(fork_server, ref_dir, tmp_path / "ref.log")
+    pair = SELFPLAY_KILL_PAIRS[pair]
+    unkilled = _selfplay_child(fork_server, ref_dir, tmp_path / "ref.log", *pair)
     assert unkilled.wait(timeout=600) == 0, (tmp_path / "ref.log").read_text()[-3000:]
     state = run_dir / "population.pt"
     for delay in (0.0, 0.4):
-        proc = _selfplay_child(fork_server, run_dir, tmp_path / "killed.log", "resume=true")
+        proc = _selfplay_child(fork_server, run_dir, tmp_path / "killed.log", "resume=true", *pair)
         before = state.stat().st_mtime_ns if state.exists() else None
         deadline = time.monotonic() + 300
         while time.monotonic() < deadline and proc.poll() is None:  # the next state write
@@ -625,7 +632,7 @@ def test_a_selfplay_population_killed_twice_resumes_to_the_unkilled_result(tmp_p
         proc.send_signal(signal.SIGKILL)
         assert proc.wait(timeout=60) == -signal.SIGKILL, "the run ended before its kill"
         assert state.exists()
-    final = _selfplay_child(fork_server, run_dir, tmp_path / "killed.log", "resume=true")
+    final = _selfplay_child(fork_server, run_dir, tmp_path / "killed.log", "resume=true", *pair)
     assert final.wait(timeout=600) == 0, (tmp_path / "killed.log").read_text()[-3000:]
     ref = json.loads((ref_dir / "results.json").read_text())
     got = json.loads((run_dir / "results.json").read_text())
