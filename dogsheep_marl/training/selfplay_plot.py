@@ -109,3 +109,15 @@ def exploitability_panel(ax, curves: dict) -> None:
     ax.grid(alpha=0.3)
     if ax.get_legend_handles_labels()[0]:
         ax.legend(loc="upper right", fontsize=7)
+
+
+def exploitability_figure(path: str, curves: dict, title: str) -> None:
+    """A PNG of :func:`exploitability_panel` alone: several runs' exploitability curves
+    (``curves``: label → the run's ``learning_curve["eval"]`` rows), one colour each, e.g. one
+    line per self-play scheme."""
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
+    exploitability_panel(ax, curves)
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    atomic_write(path, lambda fh: fig.savefig(fh, format="png"))
+    plt.close(fig)
