@@ -36,8 +36,10 @@ Either side may start from a checkpoint (``selfplay.dog_init``,
 as ``env.dog=checkpoint:PATH`` of the scripted-dog training and as its ``init``),
 ``results.json`` and ``selfplay_curve.png`` (:mod:`dogsheep_marl.grading`). Every
 ``eval_every`` episodes both greedy policies are graded on
-``periodic_eval_episodes`` starts, and the run ends with the sheep that
-:class:`SheepSelection` names (``selfplay.sheep_selection``).
+``periodic_eval_episodes`` starts, both sides' exploitability and their sum,
+NashConv (:mod:`.selfplay_exploitability`), among the grades, and the run ends
+with the sheep that :class:`SheepSelection` names (``selfplay.sheep_selection``).
+:mod:`.selfplay_crossplay` plays finished runs' dogs against each other's sheep.
 """
 
 
