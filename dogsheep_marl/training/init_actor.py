@@ -21,18 +21,9 @@ from __future__ import annotations
 from torch import nn
 
 from ..errors import ConfigError
+from .schema import DDPGModelSchema
 
-PREFIX = "checkpoint:"
-
-
-def check_init_actor(value, where: str = "model") -> None:
-    """``model.init_actor``: null or ``checkpoint:PATH`` with a non-empty path (a
-    :class:`ConfigError` naming the key otherwise; the file is read when the learner is built)."""
-    if value is None:
-        return
-    if not isinstance(value, str) or not value.startswith(PREFIX) or not value[len(PREFIX):]:
-        raise ConfigError(f"invalid config {where}.init_actor={value!r}: must be null or 'checkpoint:PATH' "
-                          "(a sheep checkpoint whose actor starts the learner's)")
+RULE = DDPGModelSchema.RULES["init_actor"]  # checkpoint:PATH (the config's check, schema_rules.Prefixed)
 
 
 def initial_actor(value: str, architecture: dict) -> nn.Module:
@@ -41,8 +32,10 @@ def initial_actor(value: str, architecture: dict) -> nn.Module:
     ``model.init_actor`` where it is no sheep's or its architecture is not ``architecture``."""
     from .checkpoint import CheckpointError, load_policy  # checkpoint imports the learner, which imports ddpg
 
-    check_init_actor(value)
-    path = value[len(PREFIX):]
+    problem = RULE.problem(value, {}) if isinstance(value, str) else "must be a string"
+    if problem:
+        raise ConfigError(f"invalid config model.init_actor={value!r}: {problem}")
+    path = value[len(RULE.prefix):]
     try:
         policy = load_policy(path)
     except CheckpointError as err:
