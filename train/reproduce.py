@@ -5,6 +5,7 @@
     python train/reproduce.py paper                 # the paper's budget (see docs/reproduce.md for its time)
     python train/reproduce.py paper n_jobs=8        # preset overrides: key=value (configs/reproduce/*.yaml)
     python train/reproduce.py paper --no-train      # the report from the runs finished so far
+    python train/reproduce.py algorithms            # the algorithm table: every learner at every η (docs/algorithms.md)
     dogsheep reproduce smoke                        # the same, installed (pip install .), from any folder
 
 Training runs go to ``runs/<preset>/<model>/eta<η>/seed<seed>`` (relative to
@@ -31,6 +32,7 @@ from pathlib import Path
 import torch
 
 from dogsheep_marl.atomic import write_json
+from dogsheep_marl.report import algorithm_preset, algorithms
 from dogsheep_marl.report import preset as presets
 from dogsheep_marl.report import report, sweep
 from dogsheep_marl.report.launch import Stopped
@@ -63,7 +65,10 @@ def main(argv=None, command: str = COMMAND) -> int:
                   "started": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "n_jobs": chosen["n_jobs"]}
     start = time.perf_counter()
     if not args.no_train:
-        print(f"training {len(sweep.planned_runs(chosen))} runs in {runs} (n_jobs={chosen['n_jobs']})", flush=True)
+        planned = len(sweep.planned_runs(chosen))
+        if algorithm_preset.is_algorithms(chosen):
+            planned += len(algorithm_preset.planned_imitation(chosen))
+        print(f"training {planned} runs in {runs} (n_jobs={chosen['n_jobs']})", flush=True)
         try:
             invocation["sweeps"] = sweep.run_sweeps(chosen, runs)
         except Stopped as stop:
@@ -73,7 +78,7 @@ def main(argv=None, command: str = COMMAND) -> int:
     timings_path = runs / report.TIMINGS
     history = json.loads(timings_path.read_text()) if timings_path.is_file() else []
     write_json(timings_path, history + [invocation])
-    path = report.build(chosen, runs, out)
+    path = (algorithms if algorithm_preset.is_algorithms(chosen) else report).build(chosen, runs, out)
     invocation["report_wall_seconds"] = time.perf_counter() - start - invocation["train_wall_seconds"]
     write_json(timings_path, history + [invocation])
     print(f"wrote {path} in {time.perf_counter() - start:.0f} s "

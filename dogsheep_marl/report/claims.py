@@ -190,3 +190,24 @@ def improvement_grows(speed_ratios, series: dict, ceilings: dict, timeouts: dict
         why += f" With {n} seed(s) per point no step is resolved (one needs {MIN_SEEDS})."
     return {"claim": "The improvement over the straight sheep grows with the speed ratio η.", "metric": "escape rate",
             "verdict": verdict, "evidence": lines, "why": why}
+
+
+# -- the algorithm table (issue #28) -------------------------------------------------------------
+def reaches(s: dict, level: float) -> str:
+    """"Every seed reaches ``level``" for a summary over seeds ``s`` (``low``, ``n``):
+    :data:`HOLDS` when its worst seed is at or above it, :data:`FAILS` when its worst seed
+    is below it, each with at least :data:`MIN_SEEDS` seeds; else :data:`UNRESOLVED`."""
+    if s["n"] < MIN_SEEDS:
+        return UNRESOLVED
+    return HOLDS if s["low"] >= level else FAILS
+
+
+def best_of(summaries: dict) -> tuple[str, str, list[str]]:
+    """Which of ``summaries`` (name -> summary over seeds) is the best, by its mean, and
+    whether it is so by every seed: :data:`HOLDS` when its worst seed is above every
+    other's best (:func:`compare`: each with :data:`MIN_SEEDS` seeds), else
+    :data:`UNRESOLVED`; with the names it is not resolved from. (Being the best by the
+    mean, it is never below all the others: "does not hold" does not arise.)"""
+    best = max(summaries, key=lambda k: summaries[k]["mean"])
+    ties = [k for k, s in summaries.items() if k != best and compare(summaries[best], s) != "above"]
+    return best, (HOLDS if not ties else UNRESOLVED), ties

@@ -1,7 +1,8 @@
 """The report's figures as PNGs (Matplotlib, Agg backend): Table 2 / Fig. 6 as
 bars, Fig. 7's trajectories, Fig. 8's improvement over the straight sheep with
-the oracle's ceiling, and Fig. 2 with the DP's escapable set
-(:func:`dogsheep_marl.analysis.plots.plot_fig2`)."""
+the oracle's ceiling, Fig. 2 with the DP's escapable set
+(:func:`dogsheep_marl.analysis.plots.plot_fig2`), and the algorithm table's
+learning curves in fractions of the oracle (:func:`learning_curves`)."""
 
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ KIND_COLOURS = {"model": "#4c72b0", "baseline": "#999999", "oracle": "#dd8452"}
 SERIES_COLOURS = ("#4c72b0", "#55a868", "#c44e52", "#8172b2")
 DOG_START = math.pi / 2  # trajectories are rotated so that the dog starts at the top
 
-__all__ = ["fig2", "fig6", "fig7", "fig8", "figure7_starts", "trajectory"]
+__all__ = ["fig2", "fig6", "fig7", "fig8", "figure7_starts", "learning_curves", "trajectory"]
 
 
 def _pyplot():
@@ -166,3 +167,46 @@ def fig7(columns: dict, params: GameParams, title: str, path) -> str:
 def fig2(params: GameParams, path) -> str:
     """Fig. 2 with the DP's escapable set (the oracle against the scripted dog)."""
     return str(plot_fig2(params, path, pixels=400))
+
+
+def learning_curves(panels: dict, levels: dict, title: str, path) -> str:
+    """The algorithm table's learning curves: one panel per speed ratio (``panels``: η ->
+    row label -> one curve per seed, each a list of ``(frames, fraction of the oracle)``),
+    a line per seed in its row's colour; ``levels``: η -> label -> a level drawn across
+    the panel, dotted (the imitation rows' final fractions of the oracle). The oracle
+    (1) and the 95% and 99% marks are grey."""
+    plt = _pyplot()
+    etas = sorted(panels)
+    cols = min(4, max(1, len(etas)))
+    rows = math.ceil(len(etas) / cols) if etas else 1
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.4 * rows), dpi=100, squeeze=False)
+    names = list(dict.fromkeys(name for eta in etas for name in (*panels[eta], *levels.get(eta, {}))))
+    colours = {name: plt.get_cmap("tab10")(i % 10) for i, name in enumerate(names)}
+    for ax, eta in zip(axes.flat, etas):
+        for name, curves in panels[eta].items():
+            for i, curve in enumerate(curves):
+                if curve:
+                    x, y = zip(*curve)
+                    ax.plot(x, y, color=colours[name], linewidth=1, alpha=0.8, label=name if i == 0 else None)
+        for name, level in levels.get(eta, {}).items():
+            ax.axhline(level, color=colours[name], linestyle=":", linewidth=1.2, label=name)
+        for mark in (1.0, 0.99, 0.95):
+            ax.axhline(mark, color="grey", linewidth=0.6, linestyle="-" if mark == 1.0 else "--")
+        ax.set_title(f"η = {eta:g}", fontsize=9)
+        ax.set_xlabel("training frames", fontsize=8)
+        ax.set_ylabel("validation escapes ÷ oracle's", fontsize=8)
+        ax.set_ylim(0, 1.05)
+        ax.grid(alpha=0.3)
+        ax.tick_params(labelsize=7)
+    for ax in list(axes.flat)[len(etas):]:
+        ax.axis("off")
+    seen: dict = {}
+    for ax in axes.flat:
+        for handle, name in zip(*ax.get_legend_handles_labels()):
+            seen.setdefault(name, handle)
+    handles, labels = list(seen.values()), list(seen)
+    if handles:
+        fig.legend(handles, labels, fontsize=7, loc="lower center", ncol=min(6, len(labels)))
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    return _save(fig, path)

@@ -1,7 +1,9 @@
 """The reproduction presets: ``configs/reproduce/<name>.yaml``, checked once.
 
 A preset says which runs to train (the Table 2 models at one speed ratio, and
-the Fig. 8 models over several; a model is any config of ``configs/model/``),
+the Fig. 8 models over several; a model is any config of ``configs/model/``; a
+preset of ``kind: algorithms`` names the algorithm table's rows instead,
+:mod:`.algorithm_preset`),
 with which Hydra overrides, and how large the second evaluation is. ``key=value`` overrides (OmegaConf dot-list syntax, e.g.
 ``n_jobs=1`` or ``table.seeds=[0]``) change it for one invocation.
 """
@@ -54,7 +56,11 @@ def _fail(key: str, value, allowed: str):
 
 
 def _check_keys(mapping, section: str):
-    allowed = KEYS[section]
+    _check_keys_of(mapping, KEYS[section], section)
+
+
+def _check_keys_of(mapping, allowed, section: str):
+    """Refuse unknown and missing keys of ``mapping`` (the preset's ``section``), naming them."""
     prefix = f"{section}." if section else ""
     unknown = sorted(set(mapping) - set(allowed))
     missing = [k for k in allowed if k not in mapping]
@@ -118,6 +124,11 @@ def check(preset: dict) -> dict:
         _fail("evaluation.resolution_error", ev["resolution_error"], "must be true or false")
     if not _is_int(preset["trajectories"], 1):
         _fail("trajectories", preset["trajectories"], "must be an integer >= 1")
+    return check_run_keys(preset)
+
+
+def check_run_keys(preset: dict) -> dict:
+    """Check what every kind of preset has: ``ship_checkpoints``, ``n_jobs`` and ``launcher``."""
     if not isinstance(preset["ship_checkpoints"], bool):
         _fail("ship_checkpoints", preset["ship_checkpoints"], "must be true or false")
     if not _is_int(preset["n_jobs"], 1):
@@ -144,4 +155,7 @@ def load(name: str, overrides=()) -> dict:
         cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides)))
     except OmegaConfBaseException as err:
         raise ConfigError(f"invalid preset override {list(overrides)}: {err}") from None
-    return check(OmegaConf.to_container(cfg, resolve=True))
+    plain = OmegaConf.to_container(cfg, resolve=True)
+    from . import algorithm_preset
+
+    return algorithm_preset.check(plain) if algorithm_preset.is_algorithms(plain) else check(plain)

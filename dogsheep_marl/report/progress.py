@@ -32,8 +32,6 @@ from ..provenance import code_hash
 from ..runfiles import RESULTS
 from .sweep import PopulationPlan
 
-COST_EPISODES = 1_500  # the episodes the cost model's constants were measured at (the paper's budget)
-
 
 @dataclass(frozen=True)
 class Member:
@@ -65,12 +63,18 @@ def read_jobs(specs) -> list[Job]:
         pops = []
         for pop in json.loads(Path(spec).read_text())["populations"]:
             cfgs = pop["members"]
-            members = [Member(c["model"]["name"], float(c["env"]["speed_ratio"]), int(c["seed"]), Path(c["run_dir"]))
-                       for c in cfgs]
-            plan = PopulationPlan(pop["name"], cfgs[0]["model"]["algorithm"],
-                                  [(m.model, m.speed_ratio, m.seed) for m in members])
-            episodes = max(c["budget"]["train_episodes"] for c in cfgs)
-            pops.append((pop["name"], plan.cost * episodes / COST_EPISODES, members))
+            if pop.get("kind") == "imitation":  # a run named by its folder: <runs>/<row>/eta<η>/seed<s>
+                members = [Member(Path(c["run_dir"]).parts[-3], float(c["env"]["speed_ratio"]), int(c["seed"]),
+                                  Path(c["run_dir"])) for c in cfgs]
+                plan = PopulationPlan(pop["name"], cfgs[0]["imitation"]["method"],
+                                      [(m.model, m.speed_ratio, m.seed) for m in members], kind="imitation")
+            else:
+                members = [Member(c["model"]["name"], float(c["env"]["speed_ratio"]), int(c["seed"]),
+                                  Path(c["run_dir"])) for c in cfgs]
+                plan = PopulationPlan(pop["name"], cfgs[0]["model"]["algorithm"],
+                                      [(m.model, m.speed_ratio, m.seed) for m in members],
+                                      max(c["budget"]["train_episodes"] for c in cfgs))
+            pops.append((pop["name"], plan.cost, members))
         jobs.append(Job(pops))
     return jobs
 
@@ -87,11 +91,12 @@ def duration(seconds: float) -> str:
 
 def run_line(member: Member, results: dict) -> str:
     """One finished run: its model, η, seed, escape rate, fraction of the oracle and wall time."""
-    g = results.get("grade") or {}
+    g = results.get("grade") or results  # an imitation run's results hold its grade's keys, and its times
+    seconds = results.get("train_wall_seconds", 0.0) + results.get("grade_wall_seconds", 0.0)
     escape = "—" if g.get("escape_rate") is None else f"{g['escape_rate']:.4f}"
     fraction = "—" if g.get("fraction_of_oracle") is None else f"{g['fraction_of_oracle']:.1%}"
     return (f"finished {member.model} η={member.speed_ratio:g} seed {member.seed}: escape {escape}, "
-            f"{fraction} of the oracle, {duration(results.get('wall_seconds', 0.0))}")
+            f"{fraction} of the oracle, {duration(results.get('wall_seconds', seconds))}")
 
 
 def _signature(path: Path):

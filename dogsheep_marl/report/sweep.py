@@ -29,12 +29,13 @@ import json
 import re
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from pathlib import Path
 
 from ..resources import config_dir, train_script
 from ..training.config import population_learner
+from . import algorithm_preset
 
 SAFE_PATH = re.compile(r"[\w/.\-]+")  # characters Hydra's override grammar takes unquoted
 
@@ -52,32 +53,40 @@ class Sweep:
         return [(m, eta, s) for s in self.seeds for m in self.models for eta in self.speed_ratios]
 
 
-# Frames per unit of η for 1,500 episodes, and seconds per step per member, by
-# algorithm; seconds per step of any population ("step"). Measured: DQN about
-# 10,700 η frames, DDPG about 17,000 η; a step 1.45 ms plus 0.1 ms (DQN) or
-# 0.23 ms (DDPG) per member. Only the ratios matter (they balance the processes).
-COST_MODEL = {"dqn": (10_700, 0.10e-3), "ddpg": (17_000, 0.23e-3), "step": 1.45e-3}
+COST_EPISODES = 1_500  # the episodes the cost model's frames are counted at (the paper's budget)
+# By algorithm: frames per unit of η for 1,500 episodes, seconds per step of a population,
+# and seconds per step per member. PROVISIONAL: being measured (docs/algorithms.md).
+COST_MODEL = {"dqn": (10_700, 1.45e-3, 0.28e-3), "ddpg": (17_000, 3.4e-3, 0.62e-3), "sac": (17_000, 3.4e-3, 0.9e-3),
+              "ppo": (10_700, 1.45e-3, 0.2e-3), "ppo_continuous": (17_000, 1.45e-3, 0.2e-3)}
+IMITATION_COST = {"bc": 20.0, "dagger": 60.0}  # seconds per imitation run (dataset, fits and grade)
 
 
 @dataclass
 class PopulationPlan:
-    """The runs one population trains: one algorithm and action set."""
+    """The runs one population trains: one algorithm and action set (``kind`` ``population``),
+    or imitation runs of one row (``kind`` ``imitation``, :mod:`.algorithm_preset`: each
+    a run of its own, trained one after another in the population's process)."""
 
     name: str
     algorithm: str
     runs: list  # (model, speed ratio, seed)
+    episodes: int = COST_EPISODES  # its members' training episodes (the longest's)
+    kind: str = "population"
 
     @property
     def cost(self) -> float:
-        """An estimate of its training seconds on one core at the paper's budget: its
-        members step together until the slowest is done (episodes lengthen with η),
-        and a step costs a fixed part plus a part per member (DDPG updates two
-        networks). The constants were measured on this project's 2-core machine."""
+        """An estimate of its training seconds on one core: its members step together
+        until the slowest is done (episodes lengthen with η), and a step costs a fixed
+        part plus a part per member (DDPG updates two networks); the frames scale with
+        the episodes. An imitation run costs its method's seconds. The constants were
+        measured on this project's 2-core machine (:data:`COST_MODEL`)."""
         if not self.runs:
             return 0.0
-        frames, per_member = COST_MODEL[self.algorithm]
-        steps = frames * max(eta for _, eta, _ in self.runs)
-        return steps * (COST_MODEL["step"] + per_member * len(self.runs))
+        if self.kind == "imitation":
+            return len(self.runs) * IMITATION_COST[self.algorithm]
+        frames, step, per_member = COST_MODEL[self.algorithm]
+        steps = frames * max(eta for _, eta, _ in self.runs) * self.episodes / COST_EPISODES
+        return steps * (step + per_member * len(self.runs))
 
 
 def run_dir(runs: Path, model: str, speed_ratio: float, seed: int) -> Path:
@@ -106,7 +115,11 @@ def _by_algorithm(models) -> dict[str, tuple[str, ...]]:
 
 
 def planned_sweeps(preset: dict) -> list[Sweep]:
-    """The sweeps of a preset, in launch order, each run in exactly one of them."""
+    """The sweeps of a preset, in launch order, each run in exactly one of them
+    (an algorithm table's: one per learner row, :mod:`.algorithm_preset`)."""
+    if algorithm_preset.is_algorithms(preset):
+        return [Sweep(model_algorithm(algorithm_preset.learner(preset, name)[0]), (name,), tuple(preset["seeds"]),
+                      tuple(preset["speed_ratios"])) for name in preset["learners"]]
     table, fig8 = preset["table"], preset["improvement"]
     sweeps = [Sweep(alg, models, (seed,), (table["speed_ratio"],))
               for seed in table["seeds"] for alg, models in _by_algorithm(table["models"]).items()]
@@ -132,7 +145,15 @@ def run_overrides(preset: dict, algorithm: str, runs: Path) -> list[str]:
     if not SAFE_PATH.fullmatch(str(runs)):
         raise ValueError(f"invalid runs folder {str(runs)!r}: Hydra overrides need a path of letters, digits and _ . - /")
     return [f"run_dir={runs}/${{model.name}}/eta${{env.speed_ratio}}/seed${{seed}}", "resume=true",
-            *preset["training"]["common"], *preset["training"][algorithm]]
+            *preset["training"]["common"], *preset["training"].get(algorithm, [])]
+
+
+def model_config(preset: dict, model: str) -> tuple[str, list[str]]:
+    """The model config a run of ``model`` composes (``configs/model/<config>.yaml``) and the
+    overrides of its own: the model itself, or an algorithm table's learner row's."""
+    if algorithm_preset.is_algorithms(preset):
+        return algorithm_preset.learner(preset, model)
+    return model, []
 
 
 def member_config(preset: dict, runs: Path, model: str, speed_ratio: float, seed: int) -> dict:
@@ -141,21 +162,27 @@ def member_config(preset: dict, runs: Path, model: str, speed_ratio: float, seed
 
     from ..training.config import plain_config
 
-    algorithm = model_algorithm(model)
-    overrides = [*run_overrides(preset, algorithm, runs), f"model={model}", f"seed={seed}",
+    config, own = model_config(preset, model)
+    algorithm = model_algorithm(config)
+    # A row's own overrides come first: the preset's (a reduced preset's budget) win over them.
+    overrides = [f"model={config}", *own, *run_overrides(preset, algorithm, runs), f"seed={seed}",
                  f"env.speed_ratio={speed_ratio}"]
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        return plain_config(compose(config_name=algorithm, overrides=overrides))
+        # dqn.yaml and ddpg.yaml differ only in their default model (which model= replaces); an
+        # algorithm without a script of its own (sac, ppo) composes dqn.yaml's.
+        primary = algorithm if (config_dir() / f"{algorithm}.yaml").is_file() else "dqn"
+        return plain_config(compose(config_name=primary, overrides=overrides))
 
 
-def _population_key(preset: dict, model: str) -> tuple[str, str, str]:
+def _population_key(preset: dict, model: str) -> tuple[tuple[str, str, str], int]:
     """What the runs of one population share, read from the config a run of ``model``
     composes: its algorithm, its action set (``env.sheep_action``) and its learner config
     (its ``model`` section, the name left out) as a key: models whose configs differ
-    (DDPG-T's pre-activation penalty, docs/training.md) train apart."""
+    (DDPG-T's pre-activation penalty, docs/training.md) train apart. And its training
+    episodes (``budget.train_episodes``)."""
     cfg = member_config(preset, Path("runs"), model, 2.0, 0)
-    return (cfg["model"]["algorithm"], cfg["env"]["sheep_action"],
-            json.dumps(population_learner(cfg["model"]), sort_keys=True))
+    return ((cfg["model"]["algorithm"], cfg["env"]["sheep_action"],
+             json.dumps(population_learner(cfg["model"]), sort_keys=True)), cfg["budget"]["train_episodes"])
 
 
 def planned_populations(preset: dict) -> list[PopulationPlan]:
@@ -163,19 +190,25 @@ def planned_populations(preset: dict) -> list[PopulationPlan]:
     learner config, in launch order. A population is named ``<algorithm>-<action set>``,
     and ``-<model>`` after it where an earlier one has that name."""
     pops: dict[tuple[str, str, str], PopulationPlan] = {}
-    keys: dict[str, tuple[str, str, str]] = {}
+    keys: dict[str, tuple[tuple[str, str, str], int]] = {}
     for model, eta, seed in planned_runs(preset):
         if model not in keys:
             keys[model] = _population_key(preset, model)
-        key = keys[model]
+        key, episodes = keys[model]
         algorithm, action_set, _ = key
         if key not in pops:
             name = f"{algorithm}-{action_set}"
             if any(pop.name == name for pop in pops.values()):
                 name = f"{name}-{model}"
-            pops[key] = PopulationPlan(name, algorithm, [])
+            pops[key] = PopulationPlan(name, algorithm, [], episodes)
         pops[key].runs.append((model, eta, seed))
-    return list(pops.values())
+        pops[key].episodes = max(pops[key].episodes, episodes)
+    plans = list(pops.values())
+    if algorithm_preset.is_algorithms(preset):  # each imitation row's runs, one after another
+        for name, row in preset["imitation"].items():
+            runs = [run for run in algorithm_preset.planned_imitation(preset) if run[0] == name]
+            plans.append(PopulationPlan(f"imitation-{name}", row["method"], runs, kind="imitation"))
+    return plans
 
 
 def packs(populations: list[PopulationPlan], n_jobs: int) -> list[list[PopulationPlan]]:
@@ -199,13 +232,13 @@ def packs(populations: list[PopulationPlan], n_jobs: int) -> list[list[Populatio
             mine = [run for _, run in sorted((x for game in job if game[0] is pop for x in game[1]), key=lambda x: x[0])]
             if mine:
                 name = pop.name if j is None or len(mine) == len(pop.runs) else f"{pop.name}.{j}"
-                out.append(PopulationPlan(name, pop.algorithm, mine))
+                out.append(replace(pop, name=name, runs=mine))
         return out
 
     def seconds(job):
         return sum(plan.cost for plan in plans(job))
 
-    single = lambda game: PopulationPlan("", game[0].algorithm, [r for _, r in game[1]]).cost  # noqa: E731
+    single = lambda game: replace(game[0], runs=[r for _, r in game[1]]).cost  # noqa: E731
     jobs: list[list] = [[] for _ in range(max(1, min(n_jobs, len(games))))]
     for game in sorted(games, key=lambda game: -single(game)):
         j = min(range(len(jobs)), key=lambda j: (seconds(jobs[j] + [game]), j))
@@ -220,11 +253,19 @@ def write_specs(preset: dict, runs: Path) -> list[Path]:
     folder = Path(runs).resolve() / "populations"
     paths = []
     for j, job in enumerate(packs(planned_populations(preset), preset["n_jobs"])):
-        spec = {"populations": [{"name": pop.name, "state_dir": str(folder / pop.name),
-                                 "members": [member_config(preset, runs, *run) for run in pop.runs]} for pop in job]}
+        spec = {"populations": [_spec_entry(preset, runs, folder, pop) for pop in job]}
         paths.append(folder / f"job{j}.json")
         write_json(paths[-1], spec)
     return paths
+
+
+def _spec_entry(preset: dict, runs: Path, folder: Path, pop: PopulationPlan) -> dict:
+    """A population of a spec file: its members' resolved configs (an imitation row's: ``kind: imitation``)."""
+    if pop.kind == "imitation":
+        return {"name": pop.name, "state_dir": str(folder / pop.name), "kind": "imitation",
+                "members": [algorithm_preset.imitation_config(preset, runs, *run) for run in pop.runs]}
+    return {"name": pop.name, "state_dir": str(folder / pop.name),
+            "members": [member_config(preset, runs, *run) for run in pop.runs]}
 
 
 def command(specs: list[Path], preset: dict, runs: Path) -> list[str]:
@@ -266,7 +307,7 @@ def run_sweeps(preset: dict, runs: Path, bar: bool | None = None) -> list[dict]:
         raise RuntimeError(f"training failed (exit {returncode}): {' '.join(cmd)}")
     shown = ["python", "train/population.py", *cmd[2:]]  # the script as the checkout names it
     timing = {"command": " ".join(shown).replace(str(Path.cwd()) + "/", ""),
-              "runs": len(planned_runs(preset)), "processes": len(specs),
+              "runs": watch.total, "processes": len(specs),
               "populations": [pop.name for pop in planned_populations(preset)],
               "wall_seconds": time.perf_counter() - start}
     print(f"{timing['runs']} run(s) in {len(specs)} process(es) took {timing['wall_seconds']:.0f} s", flush=True)

@@ -354,6 +354,29 @@ def _plain(x):
     raise TypeError(f"not JSON: {type(x).__name__}")
 
 
+def train_or_skip(cfg) -> dict:
+    """:func:`imitate`, unless the run directory holds the results of the same config by the
+    same training code (then those, as a finished population member is skipped); a run of
+    another config or code is trained again (``overwrite``). A spec file's imitation
+    population (``train/population.py``) runs its members so."""
+    from ..provenance import code_hash
+
+    plain, _ = check_config(cfg)
+    path = os.path.join(plain["run_dir"], RESULTS)
+    if os.path.isfile(path):
+        with open(path) as fh:
+            saved = json.load(fh)
+        same = {**saved.get("config", {}), "overwrite": False} == {**plain, "overwrite": False}
+        if same and saved.get("provenance", {}).get("code_hash", {}).get("imitation") == code_hash("imitation"):
+            print(f"{plain['run_dir']}: already finished with this config and code (results.json); skipping it",
+                  flush=True)
+            return saved
+    results = imitate({**plain, "overwrite": True})
+    print(f"{plain['run_dir']}: {results['method']} escape {results['escape_rate']:.4f}, "
+          f"{results['fraction_of_oracle']:.1%} of the oracle", flush=True)
+    return results
+
+
 def main(cfg) -> dict:
     """The entry script's body (``train/imitation.py``): :func:`imitate` and a one-line summary."""
     results = imitate(cfg)

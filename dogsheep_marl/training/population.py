@@ -261,9 +261,11 @@ def read_spec(path: str) -> list[dict]:
     if not isinstance(pops, list) or not pops:
         raise ConfigError(f"invalid config spec={path!r}: must hold a non-empty list 'populations'")
     for i, pop in enumerate(pops):
-        if not isinstance(pop, dict) or set(pop) != {"name", "state_dir", "members"} or not pop["members"]:
+        if not isinstance(pop, dict) or set(pop) - {"kind"} != {"name", "state_dir", "members"} or not pop["members"] \
+                or pop.get("kind", "population") not in ("population", "imitation"):
             raise ConfigError(f"invalid config spec={path!r}: population {i} must have exactly 'name', "
-                              "'state_dir' and a non-empty list 'members'")
+                              "'state_dir' and a non-empty list 'members' (and optionally 'kind': population "
+                              "or imitation)")
     return pops
 
 
@@ -279,6 +281,12 @@ def main(cfg) -> list[dict]:
         for pop in read_spec(str(cfg.spec)):
             print(f"population {pop['name']}: {len(pop['members'])} member(s)", flush=True)
             start = time.perf_counter()
+            if pop.get("kind") == "imitation":  # imitation runs of the oracle (not RL), one after another
+                from .imitation import train_or_skip
+
+                results.extend(train_or_skip(member) for member in pop["members"])
+                print(f"population {pop['name']} took {time.perf_counter() - start:.0f} s", flush=True)
+                continue
             done = train_population(pop["members"], pop["state_dir"], device=str(cfg.device),
                                     progress_bar=bool(cfg.progress_bar))
             print(f"population {pop['name']} took {time.perf_counter() - start:.0f} s", flush=True)

@@ -1,0 +1,46 @@
+# The algorithm table (issue #28; docs/algorithms.md): every learner in its own action set at
+# every speed ratio, 5 seeds, graded against the oracle of that set on the same starts, with
+# imitation of the oracle (behaviour cloning, DAgger) for the same policy networks beside them.
+#   python train/reproduce.py algorithms                 # about 30 min on this 2-core machine (docs/algorithms.md)
+#   python train/reproduce.py algorithms seeds=[0] speed_ratios=[2.0,4.0]   # a reduced table
+# Budgets are per row (its overrides): the paper's 1,500 episodes where they fit the 30 minutes,
+# cut where they do not (the report says so in its budget table).
+name: algorithms
+kind: algorithms
+speed_ratios: [1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5]
+seeds: [0, 1, 2, 3, 4]
+learners:                    # row (its runs' model.name) -> model config (configs/model/) and its overrides
+  dqn:                       # the paper's DQN in the attenuated two-action set (eq. 19)
+    model: dqn
+    overrides: [budget.train_episodes=1500, budget.eval_every=150]
+  dqn_181:                   # the paper's DQN in the 181-deflection set
+    model: dqn
+    overrides: [env.sheep_action=discrete, env.n_deflections=181, budget.train_episodes=1500, budget.eval_every=150]
+  ddpg:
+    model: ddpg
+    overrides: [budget.train_episodes=300, budget.eval_every=30, model.noise_annealing_episodes=200]
+  td3:
+    model: td3
+    overrides: [budget.train_episodes=300, budget.eval_every=30, model.noise_annealing_episodes=200]
+  sac:
+    model: sac
+    overrides: [budget.train_episodes=300, budget.eval_every=30]
+  ppo_continuous:
+    model: ppo_continuous
+    overrides: [budget.train_episodes=1500, budget.eval_every=150]
+  ppo:                       # PPO's categorical policy in the attenuated set
+    model: ppo
+    overrides: [budget.train_episodes=1500, budget.eval_every=150]
+imitation:                   # row -> method (bc, dagger) and the action set whose RL policy network imitates
+  bc_dqn: {method: bc, sheep_action: attenuated, overrides: []}          # DQN's Q-network
+  dagger_dqn: {method: dagger, sheep_action: attenuated, overrides: []}
+  bc_ddpg: {method: bc, sheep_action: continuous, overrides: []}         # DDPG's actor
+  dagger_ddpg: {method: dagger, sheep_action: continuous, overrides: []}
+training:                    # after each row's overrides: a reduced preset's budget here wins over the rows'
+  # Every learner run: the final grade on 2,000 starts (no fine-resolution solve), validation on 1,000.
+  common: [budget=paper, budget.eval_episodes=2000, budget.periodic_eval_episodes=1000, budget.checkpoint_every=0,
+           budget.resolution_error=false, logger=none, logger.progress_bar=false]
+  imitation: [imitation.eval_episodes=2000, imitation.resolution_error=false]
+ship_checkpoints: true       # every row's seed-0 runs (policy only) into checkpoints/
+n_jobs: 2
+launcher: local

@@ -1,0 +1,124 @@
+"""The algorithm table's preset (``configs/reproduce/algorithms.yaml``, ``kind: algorithms``), checked once.
+
+Where the paper's presets name Table 2's and Fig. 8's models, this one names the
+*rows* of the algorithm table (issue #28): every learner row is a run name (its
+``model.name``, the folder its runs go to) with a model config of ``configs/model/``
+and the Hydra overrides that put it in its action set and give it its budget; every
+imitation row is a run name with a method (``bc``, ``dagger``) and the action set
+whose RL policy network it imitates with (``dogsheep_marl.training.imitation``).
+Every row is trained at every speed ratio of ``speed_ratios`` and every seed of
+``seeds``. A bad key or value is refused naming it and what is allowed.
+"""
+
+from __future__ import annotations
+
+import re
+
+from ..errors import ConfigError
+from ..params import SHEEP_ACTION_SETS
+from . import preset as presets
+
+KIND = "algorithms"
+KEYS = {
+    "": ("name", "kind", "speed_ratios", "seeds", "learners", "imitation", "training", "ship_checkpoints",
+         "n_jobs", "launcher"),
+    "training": ("common", "imitation"),
+}
+ROW_NAME = re.compile(r"[A-Za-z][\w\-]*")  # a run folder's name, and a Hydra override's value unquoted
+LEARNER_KEYS = ("model", "overrides")
+IMITATION_KEYS = ("method", "sheep_action", "overrides")
+
+
+def is_algorithms(preset: dict) -> bool:
+    """Whether ``preset`` is an algorithm table's (``kind: algorithms``)."""
+    return preset.get("kind") == KIND
+
+
+def _check_overrides(key: str, overrides):
+    if not isinstance(overrides, list) or not all(isinstance(o, str) and "=" in o for o in overrides):
+        presets._fail(key, overrides, "must be a list of Hydra overrides 'key=value'")
+
+
+def _check_row(section: str, name, row, keys):
+    if not isinstance(name, str) or not ROW_NAME.fullmatch(name):
+        presets._fail(f"{section}", name, "row names must be run names: a letter, then letters, digits, _ or -")
+    if not isinstance(row, dict):
+        presets._fail(f"{section}.{name}", row, f"must be a mapping with keys {list(keys)}")
+    unknown = sorted(set(row) - set(keys))
+    missing = [k for k in keys if k not in row]
+    if unknown or missing:
+        raise ConfigError(f"preset keys: unknown {[f'{section}.{name}.{k}' for k in unknown]}, missing "
+                          f"{[f'{section}.{name}.{k}' for k in missing]}; allowed: {[f'{section}.{name}.{k}' for k in keys]}")
+    _check_overrides(f"{section}.{name}.overrides", row["overrides"])
+
+
+def check(preset: dict) -> dict:
+    """Check an algorithm table's preset; returns it with speed ratios as floats."""
+    presets._check_keys_of(preset, KEYS[""], "")
+    if not isinstance(preset["training"], dict):
+        presets._fail("training", preset["training"], "must be a mapping")
+    presets._check_keys_of(preset["training"], KEYS["training"], "training")
+    if not isinstance(preset["name"], str) or not preset["name"] or "/" in preset["name"]:
+        presets._fail("name", preset["name"], "must be a non-empty name without '/'")
+    presets._check_list("speed_ratios", preset["speed_ratios"], presets._check_ratio)
+    preset["speed_ratios"] = [float(v) for v in preset["speed_ratios"]]
+    presets._check_list("seeds", preset["seeds"], presets._check_seed)
+    for section, keys in (("learners", LEARNER_KEYS), ("imitation", IMITATION_KEYS)):
+        rows = preset[section]
+        if not isinstance(rows, dict) or (section == "learners" and not rows):
+            presets._fail(section, rows, "must be a mapping of row name -> row" + (" (at least one)" if section ==
+                                                                                   "learners" else ""))
+        for name, row in rows.items():
+            _check_row(section, name, row, keys)
+    both = sorted(set(preset["learners"]) & set(preset["imitation"]))
+    if both:
+        presets._fail(f"imitation.{both[0]}", both[0], "is a learner's row name too: every row needs a name of its own")
+    for name, row in preset["learners"].items():
+        if row["model"] not in presets.models():
+            presets._fail(f"learners.{name}.model", row["model"],
+                          f"must name a model config of configs/model/, from {presets.models()}")
+    from ..training.imitation import METHODS
+
+    for name, row in preset["imitation"].items():
+        if row["method"] not in METHODS:
+            presets._fail(f"imitation.{name}.method", row["method"], f"must be one of {list(METHODS)}")
+        if row["sheep_action"] not in SHEEP_ACTION_SETS:
+            presets._fail(f"imitation.{name}.sheep_action", row["sheep_action"],
+                          f"must be one of {list(SHEEP_ACTION_SETS)}")
+    for key in KEYS["training"]:
+        _check_overrides(f"training.{key}", preset["training"][key])
+    presets.check_run_keys(preset)
+    return preset
+
+
+def learner(preset: dict, name: str) -> tuple[str, list[str]]:
+    """The model config a learner row trains (``configs/model/<config>.yaml``) and its overrides;
+    the row's name is its runs' ``model.name``."""
+    row = preset["learners"][name]
+    return row["model"], [f"model.name={name}", *row["overrides"]]
+
+
+def planned_runs(preset: dict) -> list[tuple[str, float, int]]:
+    """Every learner run ``(row, speed ratio, seed)``, in launch order."""
+    return [(name, eta, seed) for name in preset["learners"] for eta in preset["speed_ratios"] for seed in preset["seeds"]]
+
+
+def planned_imitation(preset: dict) -> list[tuple[str, float, int]]:
+    """Every imitation run ``(row, speed ratio, seed)``."""
+    return [(name, eta, seed) for name in preset["imitation"] for eta in preset["speed_ratios"] for seed in preset["seeds"]]
+
+
+def imitation_config(preset: dict, runs, name: str, speed_ratio: float, seed: int) -> dict:
+    """An imitation run's resolved config (``configs/imitation.yaml`` with the preset's overrides)."""
+    from hydra import compose, initialize_config_dir
+
+    from ..resources import config_dir
+    from ..training.config import plain_config
+    from .sweep import run_dir
+
+    row = preset["imitation"][name]
+    overrides = [*row["overrides"], *preset["training"]["imitation"], f"imitation.method={row['method']}",
+                 f"env.sheep_action={row['sheep_action']}", f"env.speed_ratio={speed_ratio}", f"seed={seed}",
+                 f"run_dir={run_dir(runs, name, speed_ratio, seed)}"]
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        return plain_config(compose(config_name="imitation", overrides=overrides))
