@@ -1,0 +1,138 @@
+"""The algorithm table (train/reproduce.py algorithms; dogsheep_marl.report.algorithms).
+
+A tiny variant of the preset (one η, one seed, a few episodes, tiny imitation) runs
+end to end once per module: every learner row and every imitation row trains, the
+report is written with every row, and the shipped checkpoints grade. The other tests
+read what it left, or check the preset's refusals and the report's reading of runs.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.util
+import io
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+import torch
+
+from dogsheep_marl import cli, grade
+from dogsheep_marl.report import algorithm_preset, algorithms, collect, preset, sweep
+from dogsheep_marl.report.report import label
+from dogsheep_marl.resources import train_script
+from dogsheep_marl.training import load_policy
+
+torch.set_num_threads(1)
+TINY = ["seeds=[0]", "speed_ratios=[2.0]", "n_jobs=1",
+        "training.common=[budget=smoke,budget.train_episodes=6,budget.eval_episodes=50,budget.eval_every=3,"
+        "budget.periodic_eval_episodes=50,budget.checkpoint_every=0,logger=none,logger.progress_bar=false,"
+        "budget.resolution_error=false]",
+        "training.imitation=[imitation.episodes=20,imitation.epochs=1,imitation.dagger_iterations=1,"
+        "imitation.dagger_episodes=10,imitation.eval_episodes=50,imitation.resolution_error=false]"]
+
+
+def _reproduce_main():
+    spec = importlib.util.spec_from_file_location("reproduce", train_script("reproduce"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.main
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    root = tmp_path_factory.mktemp("algorithms")
+    runs, out = root / "runs", root / "results"
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert _reproduce_main()(["algorithms", *TINY, "--runs", str(runs), "--out", str(out)]) == 0
+    return runs, out, preset.load("algorithms", TINY), printed.getvalue()
+
+
+def test_the_tiny_table_trains_every_row_and_reports_each(tiny):
+    runs, out, chosen, printed = tiny
+    text = (out / "report.md").read_text()
+    assert "Missing runs" not in text
+    rows = [*chosen["learners"], *chosen["imitation"]]
+    assert len(rows) == 11
+    for name in rows:
+        assert (sweep.run_dir(runs, name, 2.0, 0) / "results.json").is_file()
+        assert f"finished {name} η=2 seed 0" in printed  # a progress line per finished run
+        assert f"| {label(name)}" in text
+    table = collect.read_csv(out / "table.csv")
+    assert {r["row"] for r in table} == set(rows)
+    assert (out / "learning_curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for r in table:  # every fraction of the oracle inside its range
+        assert 0.0 <= float(r["fraction_low"]) <= float(r["fraction_high"]) <= 1.0
+    rl = {r["row"]: r for r in collect.read_csv(out / "runs.csv") if r["kind"] == "rl"}
+    assert rl["td3"]["algorithm"] == "ddpg" and rl["dqn_181"]["action_set"] == "discrete"
+    verdicts = json.loads((out / "claims.json").read_text())
+    assert all(v["verdict"] == "not resolved" for v in verdicts)  # one seed decides nothing
+
+
+def test_every_row_budget_is_stated_and_a_cut_one_says_so(tiny):
+    _, out, _, _ = tiny
+    text = (out / "report.md").read_text()
+    budgets = text.split("## Budgets")[1].split("##")[0]
+    assert budgets.count("**cut** from the paper's 1,500") == 7  # every learner row of the tiny table
+    assert "not RL" in budgets
+
+
+def test_each_kind_of_shipped_checkpoint_grades_through_grade_and_the_cli(tiny, tmp_path):
+    """A shipped checkpoint of each policy kind (Q-network, actor, PPO's and SAC's policies,
+    imitation networks) loads, and ``grade`` and ``dogsheep evaluate`` give its number."""
+    _, out, chosen, _ = tiny
+    for name in ("dqn", "dqn_181", "ddpg", "sac", "ppo", "ppo_continuous", "bc_dqn", "dagger_ddpg"):
+        path = out / "checkpoints" / f"{name}_eta2_seed0.pt"
+        policy = load_policy(str(path))
+        g = grade(policy, episodes=50, seed=0, resolution_error=False, **policy.params.as_dict())
+        assert 0.0 <= g["fraction_of_oracle"] <= 1.0
+        report = tmp_path / f"{name}.json"
+        assert cli.main(["evaluate", "--sheep", f"checkpoint:{path}", "--episodes", "50", "--quiet",
+                         "--json", str(report)]) == 0
+        row = next(iter(json.loads(report.read_text())["results"].values()))
+        assert row["escape_rate"] == g["escape_rate"]
+
+
+def test_the_report_reads_rows_from_the_runs_even_one_the_code_never_lists(tiny, tmp_path):
+    """A run of a row the preset does not have (TD3's run, renamed) is reported from its own files."""
+    runs, _, chosen, _ = tiny
+    mine = tmp_path / "runs"
+    shutil.copytree(runs, mine)
+    source, target = sweep.run_dir(mine, "td3", 2.0, 0), sweep.run_dir(mine, "twin_delayed", 2.0, 0)
+    shutil.copytree(source, target)
+    results = json.loads((target / "results.json").read_text())
+    results["model"] = "twin_delayed"
+    (target / "results.json").write_text(json.dumps(results))
+    path = algorithms.build(chosen, mine, tmp_path / "out")
+    assert "| TWIN-DELAYED | continuous |" in path.read_text()
+    assert "twin_delayed" in {r["row"] for r in collect.read_csv(tmp_path / "out" / "table.csv")}
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (["learners.cat={model: cat, overrides: []}"], r"learners\.cat\.model='cat'.*configs/model/.*'dqn'"),
+        (["speed_ratios=[2.0,0.5]"], r"speed_ratios=0\.5.*speed ratio > 1"),
+        (["seeds=[-1]"], r"seeds=-1.*integer >= 0"),
+        (["imitation.bc_dqn.method=copy"], r"imitation\.bc_dqn\.method='copy'.*\['bc', 'dagger'\]"),
+        (["imitation.bc_dqn.sheep_action=sideways"], r"imitation\.bc_dqn\.sheep_action='sideways'"),
+        (["learners.dqn.colour=blue"], r"unknown \['learners\.dqn\.colour'\]"),
+        (["table=1"], r"unknown \['table'\]"),
+    ],
+)
+def test_bad_algorithm_presets_are_refused_naming_the_key_and_what_is_allowed(overrides, message):
+    with pytest.raises(ValueError, match=message):
+        preset.load("algorithms", overrides)
+
+
+def test_the_full_preset_plans_every_row_at_every_eta_and_seed():
+    chosen = preset.load("algorithms")
+    runs = sweep.planned_runs(chosen) + algorithm_preset.planned_imitation(chosen)
+    assert len(runs) == 11 * 7 * 5 and len(set(runs)) == len(runs)
+    pops = sweep.planned_populations(chosen)
+    jobs = sweep.packs(pops, chosen["n_jobs"])
+    packed = sorted(run for job in jobs for pop in job for run in pop.runs)
+    assert packed == sorted(runs) and len(jobs) == 2
+    assert {pop.kind for pop in pops} == {"population", "imitation"}
