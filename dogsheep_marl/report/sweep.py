@@ -54,10 +54,14 @@ class Sweep:
 
 
 COST_EPISODES = 1_500  # the episodes the cost model's frames are counted at (the paper's budget)
-# By algorithm: frames per unit of η for 1,500 episodes, seconds per step of a population,
-# and seconds per step per member. PROVISIONAL: being measured (docs/algorithms.md).
-COST_MODEL = {"dqn": (10_700, 1.45e-3, 0.28e-3), "ddpg": (17_000, 3.4e-3, 0.62e-3), "sac": (17_000, 3.4e-3, 0.9e-3),
-              "ppo": (10_700, 1.45e-3, 0.2e-3), "ppo_continuous": (17_000, 1.45e-3, 0.2e-3)}
+# By algorithm: frames per unit of η for 1,500 episodes; CPU seconds per step of a population,
+# its fixed part and its part per member. Frames: DQN about 10,700 η, DDPG about 17,000 η
+# (paper-budget runs); SAC's and PPO's from the algorithm table's reduced run
+# (docs/algorithms.md). Seconds: benchmarks/algorithm_costs.py, CPU time of one process at
+# 7 and 21 members on this project's 2-core machine (docs/algorithms.md); DDPG's are TD3's,
+# the larger (twin critics): DDPG 3.4 ms + 0.62 ms per member, TD3 3.6 ms + 0.72 ms.
+COST_MODEL = {"dqn": (10_700, 2.2e-3, 0.04e-3), "ddpg": (17_000, 3.6e-3, 0.72e-3), "sac": (17_000, 0.8e-3, 1.36e-3),
+              "ppo": (10_700, 1.66e-3, 0.025e-3), "ppo_continuous": (17_000, 1.0e-3, 0.08e-3)}
 IMITATION_COST = {"bc": 20.0, "dagger": 60.0}  # seconds per imitation run (dataset, fits and grade)
 
 
