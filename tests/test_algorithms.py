@@ -9,20 +9,19 @@ read what it left, or check the preset's refusals and the report's reading of ru
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import io
 import json
 import shutil
-from pathlib import Path
 
 import pytest
 import torch
 
 from dogsheep_marl import cli, grade
+from dogsheep_marl.analysis import oracle_cache
 from dogsheep_marl.report import algorithm_preset, algorithms, collect, preset, sweep
 from dogsheep_marl.report.report import label
-from dogsheep_marl.resources import train_script
 from dogsheep_marl.training import load_policy
+from entry import reproduce_main
 
 torch.set_num_threads(1)
 TINY = ["seeds=[0]", "speed_ratios=[2.0]", "n_jobs=1",
@@ -33,20 +32,14 @@ TINY = ["seeds=[0]", "speed_ratios=[2.0]", "n_jobs=1",
         "imitation.dagger_episodes=10,imitation.eval_episodes=50,imitation.resolution_error=false]"]
 
 
-def _reproduce_main():
-    spec = importlib.util.spec_from_file_location("reproduce", train_script("reproduce"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.main
-
-
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
+def tiny(tmp_path_factory, session_cache_dir):
     root = tmp_path_factory.mktemp("algorithms")
     runs, out = root / "runs", root / "results"
     printed = io.StringIO()
-    with contextlib.redirect_stdout(printed):
-        assert _reproduce_main()(["algorithms", *TINY, "--runs", str(runs), "--out", str(out)]) == 0
+    with pytest.MonkeyPatch.context() as mp, contextlib.redirect_stdout(printed):
+        mp.setenv(oracle_cache.ENV_VAR, str(session_cache_dir / "oracle"))  # before the per-test fixture sets it
+        assert reproduce_main()(["algorithms", *TINY, "--runs", str(runs), "--out", str(out)]) == 0
     return runs, out, preset.load("algorithms", TINY), printed.getvalue()
 
 

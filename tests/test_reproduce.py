@@ -7,7 +7,6 @@ machinery works, not the paper's results); the other tests read what it left.
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import io
 import json
 import math
@@ -36,16 +35,14 @@ from dogsheep_marl.training import evaluate_checkpoint, load_policy, train
 from dogsheep_marl.training.loop import finished_results
 from dogsheep_marl.training.config import resolve_config
 
+from entry import reproduce_main
+
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[1]
 FIGURES = ("fig2_escape_set.png", "fig6_table2.png", "fig7_trajectories.png", "fig8_improvement.png")
 
 
-def _reproduce_main():
-    spec = importlib.util.spec_from_file_location("reproduce", train_script("reproduce"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.main
+_reproduce_main = reproduce_main
 
 
 @pytest.fixture(scope="module")
