@@ -211,7 +211,7 @@ def build(preset: dict, runs, out) -> Path:
     levels = {eta: {row_label(row): row.cells[eta].fraction["mean"] for row in table
                     if row.kind == "imitation" and eta in row.cells} for eta in etas}
     figures.learning_curves(panels, levels, f"{preset['name']} preset: validation escapes ÷ the oracle's on the same "
-                            "validation starts (a line per seed; dotted: imitation rows' grades)",
+                            "validation starts\n(a line per seed; dotted: the imitation rows' graded fractions)",
                             out / "learning_curves.png")
     found_verdicts = verdicts(table, etas)
     write_json(out / "claims.json", found_verdicts)

@@ -179,7 +179,7 @@ def learning_curves(panels: dict, levels: dict, title: str, path) -> str:
     etas = sorted(panels)
     cols = min(4, max(1, len(etas)))
     rows = math.ceil(len(etas) / cols) if etas else 1
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.4 * rows), dpi=100, squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(max(4.2 * cols, 10.0), 3.4 * rows + 1.2), dpi=100, squeeze=False)
     names = list(dict.fromkeys(name for eta in etas for name in (*panels[eta], *levels.get(eta, {}))))
     colours = {name: plt.get_cmap("tab10")(i % 10) for i, name in enumerate(names)}
     for ax, eta in zip(axes.flat, etas):
@@ -205,8 +205,12 @@ def learning_curves(panels: dict, levels: dict, title: str, path) -> str:
         for handle, name in zip(*ax.get_legend_handles_labels()):
             seen.setdefault(name, handle)
     handles, labels = list(seen.values()), list(seen)
-    if handles:
-        fig.legend(handles, labels, fontsize=7, loc="lower center", ncol=min(6, len(labels)))
+    free = list(axes.flat)[len(etas):]
+    if handles and free:  # in the grid's first free panel
+        free[0].legend(handles, labels, fontsize=7, loc="center")
+    elif handles:
+        fig.legend(handles, labels, fontsize=7, loc="lower center", ncol=min(5, len(labels)))
     fig.suptitle(title, fontsize=9)
-    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    below = 0.0 if free or not handles else 0.1 + 0.04 * math.ceil(len(labels) / 5) / rows
+    fig.tight_layout(rect=(0, below, 1, 1))
     return _save(fig, path)

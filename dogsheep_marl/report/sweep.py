@@ -54,15 +54,16 @@ class Sweep:
 
 
 COST_EPISODES = 1_500  # the episodes the cost model's frames are counted at (the paper's budget)
-# By algorithm: frames per unit of η for 1,500 episodes; CPU seconds per step of a population,
-# its fixed part and its part per member. Frames: DQN about 10,700 η, DDPG about 17,000 η
-# (paper-budget runs); SAC's and PPO's from the algorithm table's reduced run
-# (docs/algorithms.md). Seconds: benchmarks/algorithm_costs.py, CPU time of one process at
-# 7 and 21 members on this project's 2-core machine (docs/algorithms.md); DDPG's are TD3's,
-# the larger (twin critics): DDPG 3.4 ms + 0.62 ms per member, TD3 3.6 ms + 0.72 ms.
-COST_MODEL = {"dqn": (10_700, 2.2e-3, 0.04e-3), "ddpg": (17_000, 3.6e-3, 0.72e-3), "sac": (17_000, 0.8e-3, 1.36e-3),
+# By algorithm: frames per unit of η for 1,500 episodes; CPU seconds per step of a population
+# once it learns, its fixed part and its part per member. Frames: DQN about 10,700 η, DDPG about
+# 17,000 η (paper-budget runs); SAC's and PPO's from the algorithm table's reduced run
+# (docs/algorithms.md). Seconds: benchmarks/algorithm_costs.py, the CPU time of one process at 7
+# and 21 members on this project's 2-core machine, less the steps before learning_starts
+# (docs/algorithms.md); DDPG's are TD3's, the larger (twin critics; DDPG's: 4.0 ms + 0.79 ms).
+COST_MODEL = {"dqn": (10_700, 2.7e-3, 0.05e-3), "ddpg": (17_000, 4.2e-3, 0.93e-3), "sac": (17_000, 1.4e-3, 1.82e-3),
               "ppo": (10_700, 1.66e-3, 0.025e-3), "ppo_continuous": (17_000, 1.0e-3, 0.08e-3)}
-IMITATION_COST = {"bc": 20.0, "dagger": 60.0}  # seconds per imitation run (dataset, fits and grade)
+GRADE_SECONDS = 2.5  # CPU seconds per run for its periodic validations and final grade (the algorithm table's)
+IMITATION_COST = {"bc": 2.0, "dagger": 3.0}  # CPU seconds per imitation run (its plays, fits and grade)
 
 
 @dataclass
@@ -80,17 +81,19 @@ class PopulationPlan:
     @property
     def cost(self) -> float:
         """An estimate of its training seconds on one core: its members step together
-        until the slowest is done (episodes lengthen with η), and a step costs a fixed
-        part plus a part per member (DDPG updates two networks); the frames scale with
-        the episodes. An imitation run costs its method's seconds. The constants were
-        measured on this project's 2-core machine (:data:`COST_MODEL`)."""
+        until the slowest is done (episodes lengthen with η), a step costs a fixed part,
+        and each member's frames a part per member (DDPG updates two networks) until it
+        is done; the frames scale with the episodes; each run's grade adds its seconds.
+        An imitation run costs its method's seconds. The constants were measured on this
+        project's 2-core machine (:data:`COST_MODEL`)."""
         if not self.runs:
             return 0.0
         if self.kind == "imitation":
             return len(self.runs) * IMITATION_COST[self.algorithm]
         frames, step, per_member = COST_MODEL[self.algorithm]
-        steps = frames * max(eta for _, eta, _ in self.runs) * self.episodes / COST_EPISODES
-        return steps * (step + per_member * len(self.runs))
+        scale = frames * self.episodes / COST_EPISODES  # a member's frames per unit of η
+        etas = [eta for _, eta, _ in self.runs]  # a finished member stops costing (run_loop's compaction)
+        return scale * (max(etas) * step + sum(etas) * per_member) + GRADE_SECONDS * len(self.runs)
 
 
 def run_dir(runs: Path, model: str, speed_ratio: float, seed: int) -> Path:
