@@ -59,6 +59,7 @@ class Run:
     grade: dict
     curve: list = field(default_factory=list)  # (frames, episodes, fraction of the oracle) per validation
     run_dir: str = ""
+    hidden: tuple = ()  # the policy network's hidden widths (a checkpoint's network)
 
     def reached(self, level: float) -> int | None:
         """The frames at the first validation at or above ``level`` of the oracle, or ``None``."""
@@ -91,7 +92,7 @@ def read_run(path: Path, runs: Path, cache_dir) -> Run:
         env = results["config"]["env"]
         return Run(Path(rel).parts[0], "imitation", results["method"], results["architecture"]["algorithm"],
                    env["sheep_action"], float(env["speed_ratio"]), int(results["config"]["seed"]), None, None,
-                   float(results["train_wall_seconds"]), results, [], rel)
+                   float(results["train_wall_seconds"]), results, [], rel, tuple(results["architecture"]["hidden"]))
     params = GameParams(**results["params"])
     cfg = results["config"]
     curve = []
@@ -101,7 +102,8 @@ def read_run(path: Path, runs: Path, cache_dir) -> Run:
         curve = [(r["frames"], r["episodes"], r["escape_rate"] / ceiling if ceiling else None) for r in rows]
     return Run(results["model"], "rl", results["algorithm"], results["algorithm"], params.sheep_action,
                float(results["speed_ratio"]), int(results["seed"]), int(results["train_episodes"]),
-               int(results["train_frames"]), float(results["train_wall_seconds"]), results["grade"], curve, rel)
+               int(results["train_frames"]), float(results["train_wall_seconds"]), results["grade"], curve, rel,
+               tuple(cfg["model"].get("actor_hidden", cfg["model"]["hidden"])))  # the actor's, where it has one
 
 
 def read_runs(runs, cache_dir) -> list[Run]:
@@ -147,6 +149,7 @@ class Row:
     network: str
     action_set: str
     cells: dict  # speed ratio -> Cell
+    hidden: tuple = ()
 
     @property
     def runs(self) -> list[Run]:
@@ -173,7 +176,7 @@ def rows(runs: list[Run], order=()) -> list[Row]:
     grouped: dict[str, Row] = {}
     place = {name: i for i, name in enumerate(order)}
     for r in sorted(runs, key=lambda r: (r.kind != "rl", place.get(r.row, len(place)), r.row, r.speed_ratio, r.seed)):
-        row = grouped.setdefault(r.row, Row(r.row, r.kind, r.algorithm, r.network, r.action_set, {}))
+        row = grouped.setdefault(r.row, Row(r.row, r.kind, r.algorithm, r.network, r.action_set, {}, r.hidden))
         row.cells.setdefault(r.speed_ratio, Cell([])).runs.append(r)
     return list(grouped.values())
 

@@ -124,10 +124,16 @@ def _why(row: Row, eta: float, table: list[Row]) -> str:
     twins = [r for r in table if r.kind == "imitation" and r.action_set == row.action_set and eta in r.cells]
     for twin in twins:
         g = twin.cells[eta].fraction
-        if g["n"]:
-            holds = g["mean"] >= TARGET
-            reasons.append(f"{row_label(twin)} reaches {_pct(g)}: the network {'can' if holds else 'cannot'} hold it"
-                           + (" (the learner did not find it)" if holds else ""))
+        if not g["n"]:
+            continue
+        shape = f"{' × '.join(map(str, twin.hidden))} {twin.network.upper()} network"
+        if twin.hidden != row.hidden:  # another shape than the row's policy network: no conclusion
+            reasons.append(f"{row_label(twin)} (a {shape}) reaches {_pct(g)}")
+            continue
+        holds = g["mean"] >= TARGET
+        reasons.append(f"{row_label(twin)}, the same {' × '.join(map(str, twin.hidden))} shape, reaches {_pct(g)}: "
+                       + ("a network of this shape can hold it (the learner did not find it)" if holds
+                          else "a network of this shape cannot hold it"))
     return (f"{row_label(row)} at η = {eta:g}: {_pct(f)} — " + ("; ".join(reasons) or "no cause in its numbers")
             + ". Its curve: learning_curves.png.")
 
