@@ -27,7 +27,7 @@ from hydra import compose, initialize_config_dir
 from dogsheep_marl import evaluation
 from dogsheep_marl.params import GameParams
 from dogsheep_marl.policies import ScriptedDog, make_policy
-from dogsheep_marl.report import claims, collect, figures, preset, ship, sweep
+from dogsheep_marl.report import algorithm_preset, claims, collect, figures, preset, ship, sweep
 from dogsheep_marl.report.evaluations import REFERENCES
 from dogsheep_marl.resources import config_dir, train_script
 from dogsheep_marl.report.report import REFERENCE_LABELS, build, label
@@ -334,6 +334,8 @@ def test_every_planned_run_is_in_exactly_one_population_and_one_process():
     planned = {}  # preset -> its populations (planning composes a run config per model: once)
     for name in preset.available():
         chosen = preset.load(name)
+        if algorithm_preset.is_algorithms(chosen):
+            continue  # the algorithm table's plan: tests/test_algorithms.py
         runs = sweep.planned_runs(chosen)
         table, fig8 = chosen["table"], chosen["improvement"]
         wanted = {(m, table["speed_ratio"], s) for m in table["models"] for s in table["seeds"]}
