@@ -12,26 +12,26 @@ seeds: [0, 1, 2, 3, 4]
 learners:                    # row (its runs' model.name) -> model config (configs/model/) and its overrides
   dqn:                       # the paper's DQN in the attenuated two-action set (eq. 19)
     model: dqn
-    overrides: [budget.train_episodes=1000, budget.eval_every=100, model.eps_annealing_episodes=650]
+    overrides: [budget.train_episodes=700, budget.eval_every=70, model.eps_annealing_episodes=450]
   dqn_181:                   # the paper's DQN in the 181-deflection set
     model: dqn
-    overrides: [env.sheep_action=discrete, env.n_deflections=181, budget.train_episodes=1000, budget.eval_every=100,
-                model.eps_annealing_episodes=650]
+    overrides: [env.sheep_action=discrete, env.n_deflections=181, budget.train_episodes=700, budget.eval_every=70,
+                model.eps_annealing_episodes=450]
   ddpg:
     model: ddpg
-    overrides: [budget.train_episodes=250, budget.eval_every=25, model.noise_annealing_episodes=170]
+    overrides: [budget.train_episodes=180, budget.eval_every=18, model.noise_annealing_episodes=120]
   td3:
     model: td3
-    overrides: [budget.train_episodes=250, budget.eval_every=25, model.noise_annealing_episodes=170]
+    overrides: [budget.train_episodes=180, budget.eval_every=18, model.noise_annealing_episodes=120]
   sac:
     model: sac
-    overrides: [budget.train_episodes=150, budget.eval_every=15]
+    overrides: [budget.train_episodes=100, budget.eval_every=10]
   ppo_continuous:
     model: ppo_continuous
-    overrides: [budget.train_episodes=3000, budget.eval_every=300]
+    overrides: [budget.train_episodes=1500, budget.eval_every=150]
   ppo:                       # PPO's categorical policy in the attenuated set
     model: ppo
-    overrides: [budget.train_episodes=3000, budget.eval_every=300]
+    overrides: [budget.train_episodes=2000, budget.eval_every=200]
 imitation:                   # row -> method (bc, dagger) and the action set whose RL policy network imitates
   bc_dqn: {method: bc, sheep_action: attenuated, overrides: []}          # DQN's Q-network
   dagger_dqn: {method: dagger, sheep_action: attenuated, overrides: []}
@@ -42,7 +42,7 @@ training:                    # after each row's overrides: a reduced preset's bu
   common: [budget=paper, budget.eval_episodes=2000, budget.periodic_eval_episodes=500, budget.checkpoint_every=0,
            budget.resolution_error=false, logger=none, logger.progress_bar=false]
   imitation: [imitation.episodes=500, imitation.epochs=10, imitation.dagger_iterations=2, imitation.dagger_episodes=250,
-              imitation.eval_episodes=2000, imitation.resolution_error=false]
+              imitation.eval_episodes=1000, imitation.resolution_error=false]
 ship_checkpoints: true       # every row's seed-0 runs (policy only) into checkpoints/
 n_jobs: 2
 launcher: local

@@ -26,6 +26,7 @@ resumed by running the same command again.
 from __future__ import annotations
 
 import json
+import math
 import re
 import sys
 import time
@@ -60,10 +61,20 @@ COST_EPISODES = 1_500  # the episodes the cost model's frames are counted at (th
 # (docs/algorithms.md). Seconds: benchmarks/algorithm_costs.py, the CPU time of one process at 7
 # and 21 members on this project's 2-core machine, less the steps before learning_starts
 # (docs/algorithms.md); DDPG's are TD3's, the larger (twin critics; DDPG's: 4.0 ms + 0.79 ms).
-COST_MODEL = {"dqn": (10_700, 2.7e-3, 0.05e-3), "ddpg": (17_000, 4.2e-3, 0.93e-3), "sac": (17_000, 1.4e-3, 1.82e-3),
-              "ppo": (10_700, 1.66e-3, 0.025e-3), "ppo_continuous": (17_000, 1.0e-3, 0.08e-3)}
+COST_MODEL = {"dqn": (14_000, 2.7e-3, 0.05e-3), "ddpg": (17_000, 4.2e-3, 0.93e-3), "sac": (17_000, 1.4e-3, 1.82e-3),
+              "ppo": (10_600, 1.66e-3, 0.025e-3), "ppo_continuous": (16_000, 1.0e-3, 0.08e-3)}
 GRADE_SECONDS = 2.5  # CPU seconds per run for its periodic validations and final grade (the algorithm table's)
-IMITATION_COST = {"bc": 2.0, "dagger": 3.0}  # CPU seconds per imitation run (its plays, fits and grade)
+IMITATION_COST = {"bc": 3.0, "dagger": 4.5}  # CPU seconds per imitation run (its plays, fits and grade)
+# CPU seconds of a cold solve of the oracle of an action set (its first grade at a speed ratio pays it;
+# later ones read the cache), at η = 2 and 4.5, between and beyond them a power of η
+# (analysis.oracle.solve, this machine, docs/algorithms.md). The 181-deflection set's is the largest.
+ORACLE_SOLVE = {"attenuated": (0.4, 1.9), "fixed": (0.4, 1.9), "continuous": (5.5, 20.3), "discrete": (16.5, 76.4)}
+
+
+def solve_seconds(action_set: str, speed_ratio: float) -> float:
+    """The estimated CPU seconds of a cold oracle solve (:data:`ORACLE_SOLVE`)."""
+    at2, at45 = ORACLE_SOLVE[action_set]
+    return at2 * (speed_ratio / 2.0) ** (math.log(at45 / at2) / math.log(2.25))
 
 
 @dataclass
@@ -77,17 +88,23 @@ class PopulationPlan:
     runs: list  # (model, speed ratio, seed)
     episodes: int = COST_EPISODES  # its members' training episodes (the longest's)
     kind: str = "population"
+    action_set: str = ""  # with solves: its games pay the oracle's cold solves of this set
+    solves: bool = False  # the first population of its action set in the plan
 
     @property
     def cost(self) -> float:
         """An estimate of its training seconds on one core: its members step together
         until the slowest is done (episodes lengthen with η), a step costs a fixed part,
         and each member's frames a part per member (DDPG updates two networks) until it
-        is done; the frames scale with the episodes; each run's grade adds its seconds.
-        An imitation run costs its method's seconds. The constants were measured on this
+        is done; the frames scale with the episodes; each run's grade adds its seconds,
+        and the first population of an action set the oracle's cold solves at its speed
+        ratios. An imitation run costs its method's seconds. The constants were measured on this
         project's 2-core machine (:data:`COST_MODEL`)."""
         if not self.runs:
             return 0.0
+        if self.solves:
+            return replace(self, solves=False).cost + sum(solve_seconds(self.action_set, eta)
+                                                          for eta in {eta for _, eta, _ in self.runs})
         if self.kind == "imitation":
             return len(self.runs) * IMITATION_COST[self.algorithm]
         frames, step, per_member = COST_MODEL[self.algorithm]
@@ -207,7 +224,8 @@ def planned_populations(preset: dict) -> list[PopulationPlan]:
             name = f"{algorithm}-{action_set}"
             if any(pop.name == name for pop in pops.values()):
                 name = f"{name}-{model}"
-            pops[key] = PopulationPlan(name, algorithm, [], episodes)
+            first = not any(pop.action_set == action_set for pop in pops.values())
+            pops[key] = PopulationPlan(name, algorithm, [], episodes, action_set=action_set, solves=first)
         pops[key].runs.append((model, eta, seed))
         pops[key].episodes = max(pops[key].episodes, episodes)
     plans = list(pops.values())
