@@ -133,7 +133,8 @@ def _why(row: Row, eta: float, table: list[Row]) -> str:
         holds = g["mean"] >= TARGET
         reasons.append(f"{row_label(twin)}, the same {' × '.join(map(str, twin.hidden))} shape, reaches {_pct(g)}: "
                        + ("a network of this shape can hold it (the learner did not find it)" if holds
-                          else "a network of this shape cannot hold it"))
+                          else "told the oracle's answer, a network of this shape falls short too (at the imitation "
+                               "rows' budget), so the shortfall is not the learner's alone"))
     return (f"{row_label(row)} at η = {eta:g}: {_pct(f)} — " + ("; ".join(reasons) or "no cause in its numbers")
             + ". Its curve: learning_curves.png.")
 

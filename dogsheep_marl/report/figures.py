@@ -193,7 +193,8 @@ def learning_curves(panels: dict, levels: dict, title: str, path) -> str:
         for mark in (1.0, 0.99, 0.95):
             ax.axhline(mark, color="grey", linewidth=0.6, linestyle="-" if mark == 1.0 else "--")
         ax.set_title(f"η = {eta:g}", fontsize=9)
-        ax.set_xlabel("training frames", fontsize=8)
+        ax.set_xscale("log")  # the off-policy learners' few thousand frames beside PPO's hundred thousand
+        ax.set_xlabel("training frames (log scale)", fontsize=8)
         ax.set_ylabel("validation escapes ÷ oracle's", fontsize=8)
         ax.set_ylim(0, 1.05)
         ax.grid(alpha=0.3)
