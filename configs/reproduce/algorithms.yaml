@@ -19,13 +19,13 @@ learners:                    # row (its runs' model.name) -> model config (confi
                 model.eps_annealing_episodes=450]
   ddpg:
     model: ddpg
-    overrides: [budget.train_episodes=180, budget.eval_every=18, model.noise_annealing_episodes=120]
+    overrides: [budget.train_episodes=160, budget.eval_every=16, model.noise_annealing_episodes=110]
   td3:
     model: td3
-    overrides: [budget.train_episodes=180, budget.eval_every=18, model.noise_annealing_episodes=120]
+    overrides: [budget.train_episodes=160, budget.eval_every=16, model.noise_annealing_episodes=110]
   sac:
     model: sac
-    overrides: [budget.train_episodes=100, budget.eval_every=10]
+    overrides: [budget.train_episodes=80, budget.eval_every=8]
   ppo_continuous:
     model: ppo_continuous
     overrides: [budget.train_episodes=1500, budget.eval_every=150]

@@ -61,8 +61,8 @@ COST_EPISODES = 1_500  # the episodes the cost model's frames are counted at (th
 # (docs/algorithms.md). Seconds: benchmarks/algorithm_costs.py, the CPU time of one process at 7
 # and 21 members on this project's 2-core machine, less the steps before learning_starts
 # (docs/algorithms.md); DDPG's are TD3's, the larger (twin critics; DDPG's: 4.0 ms + 0.79 ms).
-COST_MODEL = {"dqn": (14_000, 2.7e-3, 0.05e-3), "ddpg": (17_000, 4.2e-3, 0.93e-3), "sac": (17_000, 1.4e-3, 1.82e-3),
-              "ppo": (10_600, 1.66e-3, 0.025e-3), "ppo_continuous": (16_000, 1.0e-3, 0.08e-3)}
+COST_MODEL = {"dqn": (14_800, 2.7e-3, 0.05e-3), "ddpg": (18_300, 4.2e-3, 0.93e-3), "sac": (15_500, 1.4e-3, 1.82e-3),
+              "ppo": (10_600, 1.66e-3, 0.025e-3), "ppo_continuous": (15_800, 1.0e-3, 0.08e-3)}
 GRADE_SECONDS = 2.5  # CPU seconds per run for its periodic validations and final grade (the algorithm table's)
 IMITATION_COST = {"bc": 3.0, "dagger": 4.5}  # CPU seconds per imitation run (its plays, fits and grade)
 # CPU seconds of a cold solve of the oracle of an action set (its first grade at a speed ratio pays it;
