@@ -5,7 +5,8 @@
     dogsheep train population spec=...   # the same, installed
 
 A spec is JSON, ``{"populations": [{"name", "state_dir", "members": [run config, ...]}]}``;
-``train/reproduce.py`` writes one per process. Each member writes its own
+``train/reproduce.py`` writes one per process. A population of ``"kind": "imitation"`` lists
+imitation runs' configs (``train/imitation.py``'s), trained one after another. Each member writes its own
 ``results.json``, ``checkpoint.pt`` and learning curve in its run directory, as a
 standalone run does (``docs/population.md``).
 """

@@ -21,6 +21,12 @@ without a cluster). The members' configs are composed here and written, with
 finished run is skipped (its saved results are printed) and a killed
 population continues from its last checkpoint, so a killed reproduction is
 resumed by running the same command again.
+
+An algorithm table's preset (:mod:`.algorithm_preset`) plans its learner rows the same way
+(a row's model config and overrides: :func:`model_config`), and its imitation rows as
+populations of ``kind: imitation`` (each run trained alone, one after another, by
+``train/population.py``: :func:`dogsheep_marl.training.imitation.train_or_skip`), packed
+with the others by their cost.
 """
 
 from __future__ import annotations
