@@ -1,10 +1,10 @@
 # The algorithm table (issue #28; docs/algorithms.md): every learner in its own action set at
 # every speed ratio, 5 seeds, graded against the oracle of that set on the same starts, with
 # imitation of the oracle (behaviour cloning, DAgger) for the same policy networks beside them.
-#   python train/reproduce.py algorithms                 # about 30 min on this 2-core machine (docs/algorithms.md)
+#   python train/reproduce.py algorithms                 # about 25 min predicted on this 2-core machine, cores free (docs/algorithms.md)
 #   python train/reproduce.py algorithms seeds=[0] speed_ratios=[2.0,4.0]   # a reduced table
-# Budgets are per row (its overrides): the paper's 1,500 episodes where they fit the 30 minutes,
-# cut where they do not (the report says so in its budget table).
+# Budgets are per row (its overrides), chosen from measured costs to fit 30 minutes with a cold oracle cache:
+# cut below the paper's 1,500 episodes where it does not fit (the report says so in its budget table).
 name: algorithms
 kind: algorithms
 speed_ratios: [1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5]
