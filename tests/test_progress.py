@@ -49,8 +49,9 @@ def _spec(tmp_path, name, populations):
 
 def _cost(members):
     plan = PopulationPlan("", members[0]["model"]["algorithm"],
-                          [(m["model"]["name"], m["env"]["speed_ratio"], m["seed"]) for m in members])
-    return plan.cost * members[0]["budget"]["train_episodes"] / 1500
+                          [(m["model"]["name"], m["env"]["speed_ratio"], m["seed"]) for m in members],
+                          members[0]["budget"]["train_episodes"])
+    return plan.cost
 
 
 def test_a_finished_run_is_one_line_with_its_model_eta_seed_grade_and_time(tmp_path):
