@@ -7,7 +7,6 @@ machinery works, not the paper's results); the other tests read what it left.
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import io
 import json
 import math
@@ -28,7 +27,7 @@ from hydra import compose, initialize_config_dir
 from dogsheep_marl import evaluation
 from dogsheep_marl.params import GameParams
 from dogsheep_marl.policies import ScriptedDog, make_policy
-from dogsheep_marl.report import claims, collect, figures, preset, ship, sweep
+from dogsheep_marl.report import algorithm_preset, claims, collect, figures, preset, ship, sweep
 from dogsheep_marl.report.evaluations import REFERENCES
 from dogsheep_marl.resources import config_dir, train_script
 from dogsheep_marl.report.report import REFERENCE_LABELS, build, label
@@ -36,16 +35,14 @@ from dogsheep_marl.training import evaluate_checkpoint, load_policy, train
 from dogsheep_marl.training.loop import finished_results
 from dogsheep_marl.training.config import resolve_config
 
+from entry import reproduce_main
+
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[1]
 FIGURES = ("fig2_escape_set.png", "fig6_table2.png", "fig7_trajectories.png", "fig8_improvement.png")
 
 
-def _reproduce_main():
-    spec = importlib.util.spec_from_file_location("reproduce", train_script("reproduce"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.main
+_reproduce_main = reproduce_main
 
 
 @pytest.fixture(scope="module")
@@ -314,7 +311,7 @@ def test_the_shipped_checkpoints_load_and_evaluate_as_reported(path):
 @pytest.mark.parametrize(
     ("name", "overrides", "message"),
     [
-        ("nope", [], r"unknown preset 'nope'; available: \['paper', 'quick', 'smoke'\]"),
+        ("nope", [], r"unknown preset 'nope'; available: \['algorithms', 'paper', 'quick', 'smoke'\]"),
         ("smoke", ["n_jobs=0"], r"n_jobs=0"),
         ("smoke", ["table.models=[dqn,cat]"], r"table\.models"),
         ("smoke", ["improvement.speed_ratios=[0.5]"], r"improvement\.speed_ratios"),
@@ -337,6 +334,8 @@ def test_every_planned_run_is_in_exactly_one_population_and_one_process():
     planned = {}  # preset -> its populations (planning composes a run config per model: once)
     for name in preset.available():
         chosen = preset.load(name)
+        if algorithm_preset.is_algorithms(chosen):
+            continue  # the algorithm table's plan: tests/test_algorithms.py
         runs = sweep.planned_runs(chosen)
         table, fig8 = chosen["table"], chosen["improvement"]
         wanted = {(m, table["speed_ratio"], s) for m in table["models"] for s in table["seeds"]}
