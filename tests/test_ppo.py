@@ -31,7 +31,6 @@ import torch
 from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
-from torch import nn
 from torchrl.modules import ProbabilisticActor, TanhNormal
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value.functional import generalized_advantage_estimate
@@ -47,9 +46,9 @@ from dogsheep_marl.training.networks import flatten
 from dogsheep_marl.training.population import train_population
 from dogsheep_marl.training.ppo import ppo_loss
 from dogsheep_marl.training.rollout import RolloutStorage
-from dogsheep_marl.training.sac import LOG_STD_MAX, LOG_STD_MIN
 from test_learning_core import N_ACTIONS, assert_members_equal, model_cfg
 from test_losses import grads_of, plain
+from test_sac import LocScale  # the actor's two outputs as TanhNormal's parameters
 
 CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
 T = 32  # the tests' rollout
@@ -94,16 +93,6 @@ class GaussianEntropyTanhNormal(TanhNormal):
 
     def entropy(self):
         return self.root_dist.entropy().sum(-1)
-
-
-class LocScale(nn.Module):
-    def __init__(self, net: nn.Module):
-        super().__init__()
-        self.net = net
-
-    def forward(self, obs):
-        out = self.net(obs)
-        return out[..., :1], out[..., 1:].clamp(LOG_STD_MIN, LOG_STD_MAX).exp()
 
 
 def minibatch(learner: StackedLearner) -> dict:
