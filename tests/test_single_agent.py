@@ -13,7 +13,6 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from dogsheep_marl import dogsheep_v0
-from dogsheep_marl.envs.dogsheep import DOG, SHEEP
 from dogsheep_marl.envs.single_agent import DogVsSheep, SheepVsDog
 from dogsheep_marl.params import DOG_ACTION_SETS, SHEEP_ACTION_SETS, GameParams
 from dogsheep_marl.policies import ScriptedDog, TangentSheep
