@@ -20,7 +20,7 @@ from dogsheep_marl.training.schema import (
     DDPGDogModelSchema, DDPGModelSchema, DQNDogModelSchema, DQNModelSchema, RunSchema, defaults,
 )
 from dogsheep_marl.training.selfplay_config import resolve_selfplay_config
-from dogsheep_marl.training import schema as schemas
+from dogsheep_marl.training import schema as training_schema
 from dogsheep_marl.training.schema_check import check_values
 from dogsheep_marl.training.schema_rules import AtLeast, Interval, OneOf, rules
 
@@ -228,9 +228,9 @@ def test_a_bad_value_names_its_key_and_what_is_allowed(dqn, key, value, allowed)
         resolve_config(changed(changed(dqn, "model.n_step", delete=True), key, value))  # a key left to its default
 
 
-RULED = [schemas.DQNModelSchema, schemas.DDPGModelSchema, schemas.SACModelSchema, schemas.PPOModelSchema,
-         schemas.PPOContinuousModelSchema, schemas.DQNDogModelSchema, schemas.DDPGDogModelSchema, schemas.EnvSchema,
-         schemas.CollectorSchema, schemas.BudgetSchema, schemas.LoggerSchema, schemas.SelfPlaySchema]
+RULED = [training_schema.DQNModelSchema, training_schema.DDPGModelSchema, training_schema.SACModelSchema, training_schema.PPOModelSchema,
+         training_schema.PPOContinuousModelSchema, training_schema.DQNDogModelSchema, training_schema.DDPGDogModelSchema, training_schema.EnvSchema,
+         training_schema.CollectorSchema, training_schema.BudgetSchema, training_schema.LoggerSchema, training_schema.SelfPlaySchema]
 
 
 @pytest.mark.parametrize("section", RULED, ids=lambda s: s.__name__)
@@ -238,11 +238,11 @@ def test_every_rule_is_of_a_key_of_its_schema_and_every_default_keeps_its_rule(s
     """The ranges and choices sit beside the keys (schema_rules): a rule names a key its schema has,
     and each schema's defaults are allowed by its own rules and relations."""
     ruled = rules(section)
-    assert ruled and set(ruled) <= set(schemas.keys(section))
-    check_values(schemas.defaults(section), section, "x")
+    assert ruled and set(ruled) <= set(training_schema.keys(section))
+    check_values(training_schema.defaults(section), section, "x")
     if hasattr(section, "relations"):
-        assert section.relations(schemas.defaults(section), "x") == []
-    assert set(rules(schemas.RunSchema)) <= set(schemas.keys(schemas.RunSchema))
+        assert section.relations(training_schema.defaults(section), "x") == []
+    assert set(rules(training_schema.RunSchema)) <= set(training_schema.keys(training_schema.RunSchema))
 
 
 def test_a_rule_says_what_it_allows_and_an_interval_may_end_at_another_key():
