@@ -12,6 +12,7 @@ import contextlib
 import io
 import json
 import shutil
+from pathlib import Path
 
 import pytest
 import torch
@@ -129,3 +130,21 @@ def test_the_full_preset_plans_every_row_at_every_eta_and_seed():
     packed = sorted(run for job in jobs for pop in job for run in pop.runs)
     assert packed == sorted(runs) and len(jobs) == 2
     assert {pop.kind for pop in pops} == {"population", "imitation"}
+
+
+REPO_RESULTS = Path(__file__).resolve().parents[1] / "results" / "algorithms"
+SHIPPED_ROWS = collect.read_csv(REPO_RESULTS / "runs.csv") if (REPO_RESULTS / "runs.csv").is_file() else []
+
+
+@pytest.mark.skipif(not SHIPPED_ROWS, reason="no results/algorithms (train/reproduce.py algorithms writes it)")
+@pytest.mark.parametrize("row", [r for r in SHIPPED_ROWS if r["speed_ratio"] == "2.0" and r["seed"] == "0"],
+                         ids=lambda r: r["row"])
+def test_each_shipped_row_at_eta_2_grades_as_its_report_says(row):
+    """``results/algorithms``: each row's shipped seed-0 checkpoint at η = 2 loads, and ``grade`` on
+    the report's starts gives the escape rate and fraction of the oracle its ``runs.csv`` records."""
+    path = REPO_RESULTS / "checkpoints" / f"{row['row']}_eta2_seed0.pt"
+    policy = load_policy(str(path))
+    assert policy.params.sheep_action == row["action_set"]
+    g = grade(policy, episodes=int(row["episodes"]), seed=0, resolution_error=False, **policy.params.as_dict())
+    assert g["escape_rate"] == pytest.approx(float(row["escape_rate"]), abs=1e-12)
+    assert g["fraction_of_oracle"] == pytest.approx(float(row["fraction_of_oracle"]), abs=1e-12)
