@@ -148,3 +148,15 @@ def test_each_shipped_row_at_eta_2_grades_as_its_report_says(row):
     g = grade(policy, episodes=int(row["episodes"]), seed=0, resolution_error=False, **policy.params.as_dict())
     assert g["escape_rate"] == pytest.approx(float(row["escape_rate"]), abs=1e-12)
     assert g["fraction_of_oracle"] == pytest.approx(float(row["fraction_of_oracle"]), abs=1e-12)
+
+
+def test_the_shipped_checkpoints_hold_no_path_of_the_machine(tiny):
+    """Every shipped checkpoint, an imitation run's too, names its run by its folder relative to the
+    runs folder, never by the trained machine's path."""
+    runs, out, _, _ = tiny
+    shipped = sorted((out / "checkpoints").glob("*.pt"))
+    assert any(p.name.startswith(("bc_", "dagger_")) for p in shipped)
+    for path in shipped:
+        config = torch.load(path, weights_only=True)["config"]
+        assert not Path(config["run_dir"]).is_absolute(), path.name
+        assert str(runs) not in json.dumps(config, default=str), path.name

@@ -20,7 +20,6 @@ imitation row of its network and action set (the network can hold it, or not).
 
 from __future__ import annotations
 
-import shutil
 import time
 from pathlib import Path
 
@@ -184,8 +183,7 @@ def _ship(table: list[Row], runs: Path, out: Path) -> list[str]:
             target.parent.mkdir(parents=True, exist_ok=True)
             folder = runs / r.run_dir
             if r.kind == "imitation":  # already policy only (training/imitation.py)
-                with atomic_path(target) as tmp:
-                    shutil.copyfile(folder / CHECKPOINT, tmp)
+                ship.relocate_checkpoint(folder / CHECKPOINT, target, r.run_dir)
             else:
                 ship.strip_checkpoint(folder / CHECKPOINT, target, collect.load_results(folder / RESULTS), r.run_dir)
             shipped.append(f"checkpoints/{name}")

@@ -37,6 +37,16 @@ def strip_checkpoint(source, target, results: dict, run_dir: str) -> None:
     save_checkpoint(str(target), kept)
 
 
+def relocate_checkpoint(source, target, run_dir: str) -> None:
+    """Write ``target``: the checkpoint ``source``, already policy only (an imitation run's),
+    atomically, with ``run_dir`` (the run's folder relative to its runs folder) in place of the
+    config's, so the file holds no path of the machine that trained it."""
+    ckpt = read_checkpoint(str(source))
+    kept = {k: v for k, v in ckpt.items() if k not in ("format", "version")}
+    kept["config"] = dict(kept["config"], run_dir=run_dir)
+    save_checkpoint(str(target), kept)
+
+
 def regrade_checkpoint(path, episodes: int) -> dict:
     """Grade the shipped checkpoint ``path`` again on ``episodes`` starts of its recorded
     evaluation seed (``trained["eval_seed"]``) against eq. 11's dog, and rewrite its
