@@ -99,7 +99,9 @@ class Null:
         return f"must be null: {self.why}"
 
 
-POSITIVE = Interval("(0, inf)")
+POSITIVE = Interval("(0, inf)")  # a rate, a scale, a clip: any positive number
+
+
 def rules(schema) -> dict:
     """``{key: rule}`` of a schema (a dataclass or an instance), its bases' first."""
     schema = schema if isinstance(schema, type) else type(schema)
