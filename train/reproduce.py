@@ -6,6 +6,7 @@
     python train/reproduce.py paper n_jobs=8        # preset overrides: key=value (configs/reproduce/*.yaml)
     python train/reproduce.py paper --no-train      # the report from the runs finished so far
     python train/reproduce.py algorithms            # the algorithm table: every learner at every η (docs/algorithms.md)
+    python train/reproduce.py selfplay              # self-play to the game's value at every η (docs/selfplay.md)
     dogsheep reproduce smoke                        # the same, installed (pip install .), from any folder
 
 Training runs go to ``runs/<preset>/<model>/eta<η>/seed<seed>`` (relative to
@@ -34,7 +35,7 @@ import torch
 from dogsheep_marl.atomic import write_json
 from dogsheep_marl.report import algorithm_preset, algorithms
 from dogsheep_marl.report import preset as presets
-from dogsheep_marl.report import report, sweep
+from dogsheep_marl.report import report, selfplay_preset, selfplay_report, sweep
 from dogsheep_marl.report.launch import Stopped
 
 COMMAND = "python train/reproduce.py"
@@ -78,7 +79,9 @@ def main(argv=None, command: str = COMMAND) -> int:
     timings_path = runs / report.TIMINGS
     history = json.loads(timings_path.read_text()) if timings_path.is_file() else []
     write_json(timings_path, history + [invocation])
-    path = (algorithms if algorithm_preset.is_algorithms(chosen) else report).build(chosen, runs, out)
+    builder = (selfplay_report if selfplay_preset.is_selfplay(chosen) else
+               algorithms if algorithm_preset.is_algorithms(chosen) else report)
+    path = builder.build(chosen, runs, out)
     invocation["report_wall_seconds"] = time.perf_counter() - start - invocation["train_wall_seconds"]
     write_json(timings_path, history + [invocation])
     print(f"wrote {path} in {time.perf_counter() - start:.0f} s "

@@ -156,6 +156,8 @@ def load(name: str, overrides=()) -> dict:
     except OmegaConfBaseException as err:
         raise ConfigError(f"invalid preset override {list(overrides)}: {err}") from None
     plain = OmegaConf.to_container(cfg, resolve=True)
-    from . import algorithm_preset
+    from . import algorithm_preset, selfplay_preset
 
+    if selfplay_preset.is_selfplay(plain):
+        return selfplay_preset.check(plain)
     return algorithm_preset.check(plain) if algorithm_preset.is_algorithms(plain) else check(plain)

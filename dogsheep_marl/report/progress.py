@@ -63,9 +63,14 @@ def read_jobs(specs) -> list[Job]:
         pops = []
         for pop in json.loads(Path(spec).read_text())["populations"]:
             cfgs = pop["members"]
-            if pop.get("kind") == "imitation":  # a run named by its folder: <runs>/<row>/eta<η>/seed<s>
+            if pop.get("kind") in ("imitation", "selfplay"):  # a run named by its folder: <runs>/<row>/eta<η>/seed<s>
                 members = [Member(Path(c["run_dir"]).parts[-3], float(c["env"]["speed_ratio"]), int(c["seed"]),
                                   Path(c["run_dir"])) for c in cfgs]
+            if pop.get("kind") == "selfplay":
+                from .selfplay_preset import SelfPlayPlan
+
+                plan = SelfPlayPlan.of(pop["name"], [(m.model, m.speed_ratio, m.seed) for m in members], cfgs)
+            elif pop.get("kind") == "imitation":
                 plan = PopulationPlan(pop["name"], cfgs[0]["imitation"]["method"],
                                       [(m.model, m.speed_ratio, m.seed) for m in members], kind="imitation")
             else:
@@ -90,7 +95,14 @@ def duration(seconds: float) -> str:
 
 
 def run_line(member: Member, results: dict) -> str:
-    """One finished run: its model, η, seed, escape rate, fraction of the oracle and wall time."""
+    """One finished run: its model, η, seed, escape rate, fraction of the oracle and wall time
+    (a self-play run's: both sides' exploitability and NashConv, in escape points)."""
+    if results.get("kind") == "selfplay":
+        e = results["exploitability"]
+        points = lambda x: "—" if x is None else f"{x:+.2f}"  # noqa: E731
+        return (f"finished {member.model} η={member.speed_ratio:g} seed {member.seed}: NashConv {points(e['nash_conv'])} "
+                f"= dog {points(e['dog'])} + sheep {points(e['sheep'])} escape points, "
+                f"{duration(results.get('wall_seconds', 0.0))}")
     g = results.get("grade") or results  # an imitation run's results hold its grade's keys, and its times
     seconds = results.get("train_wall_seconds", 0.0) + results.get("grade_wall_seconds", 0.0)
     escape = "—" if g.get("escape_rate") is None else f"{g['escape_rate']:.4f}"
@@ -150,13 +162,18 @@ class Watch:
         """Populations finished, and in all."""
         return sum(j.done for j in self.jobs), sum(len(j.populations) for j in self.jobs)
 
-    def _advance(self, job: Job, now: float, timed: bool = True) -> None:
-        """Move a job past its populations whose members are all done (timing those it trained)."""
+    def _advance(self, job: Job, now: float, timed: bool = True) -> list[str]:
+        """Move a job past its populations whose members are all done (timing those it trained);
+        returns a line for each population it trained to its end."""
+        lines = []
         while job.done < len(job.populations) and all(m in self.done for m in job.populations[job.done][2]):
             if timed:
                 self.scale[0] += now - job.since
                 self.scale[1] += job.populations[job.done][1]
+                name, _, members = job.populations[job.done]
+                lines.append(f"population {name} finished: {len(members)} run(s) in {duration(now - job.since)}")
             job.done, job.since = job.done + 1, now
+        return lines
 
     def poll(self) -> list[str]:
         """A line per run finished since the last poll, then the overall line if any did."""
@@ -173,7 +190,7 @@ class Watch:
             lines.append(run_line(m, results))
         if lines:
             for job in self.jobs:
-                self._advance(job, now)
+                lines += self._advance(job, now)
             lines.append(self.overall(now))
         return lines
 

@@ -10,7 +10,7 @@ read a shipped file like the original; it cannot be resumed.
 
 from __future__ import annotations
 
-from ..runfiles import DOG_CHECKPOINT, RESULTS
+from ..runfiles import DOG_CHECKPOINT, RESULTS, SHEEP_CHECKPOINT
 from ..training.checkpoint import REQUIRED_KEYS, read_checkpoint, save_checkpoint
 
 
@@ -95,8 +95,10 @@ def strip_dog(source, target, results: dict, run_dir: str) -> None:
 
 def ship_selfplay(runs, out, seeds=(0,)) -> list[str]:
     """From a folder of self-play runs (``<pair>/eta<η>/seed<s>/results.json``, as
-    ``train/selfplay.py`` names them): ``<out>/runs.csv`` (every run, one row) and
-    ``<out>/dogs/<pair>_eta<η>_seed<s>.pt`` (the learned dogs of ``seeds``, stripped).
+    ``train/selfplay.py`` names them): ``<out>/runs.csv`` (every run, one row),
+    ``<out>/dogs/<pair>_eta<η>_seed<s>.pt`` (the learned dogs of ``seeds``, stripped) and
+    ``<out>/sheep/<pair>_eta<η>_seed<s>.pt`` (their sheep, the ones the runs ended with,
+    stripped with their grade against the scripted dog, :func:`strip_checkpoint`).
     Returns the shipped files, relative to ``out``."""
     import csv
     import json
@@ -129,7 +131,10 @@ def ship_selfplay(runs, out, seeds=(0,)) -> list[str]:
             name = f"{pair}_eta{float(r['speed_ratio']):g}_seed{r['seed']}.pt"
             (out / "dogs").mkdir(parents=True, exist_ok=True)
             strip_dog(folder / DOG_CHECKPOINT, out / "dogs" / name, r, folder.relative_to(runs).as_posix())
-            shipped.append(f"dogs/{name}")
+            (out / "sheep").mkdir(parents=True, exist_ok=True)
+            strip_checkpoint(folder / SHEEP_CHECKPOINT, out / "sheep" / name, {**r, "grade": r["sheep"]["grade"]},
+                             folder.relative_to(runs).as_posix())
+            shipped += [f"dogs/{name}", f"sheep/{name}"]
 
     def write(fh):
         w = csv.DictWriter(fh, fieldnames=SELFPLAY_COLUMNS, lineterminator="\n")

@@ -164,7 +164,12 @@ def planned_sweeps(preset: dict) -> list[Sweep]:
 
 
 def planned_runs(preset: dict) -> list[tuple[str, float, int]]:
-    """Every ``(model, speed ratio, seed)`` the preset trains, in launch order."""
+    """Every ``(model, speed ratio, seed)`` the preset trains, in launch order (a self-play
+    preset's: ``(run folder, speed ratio, seed)``, :mod:`.selfplay_preset`)."""
+    from . import selfplay_preset
+
+    if selfplay_preset.is_selfplay(preset):
+        return selfplay_preset.planned_runs(preset)
     return [run for sweep in planned_sweeps(preset) for run in sweep.runs()]
 
 
@@ -218,7 +223,12 @@ def _population_key(preset: dict, model: str) -> tuple[tuple[str, str, str], int
 def planned_populations(preset: dict) -> list[PopulationPlan]:
     """The preset's runs grouped into populations, one per algorithm, action set and
     learner config, in launch order. A population is named ``<algorithm>-<action set>``,
-    and ``-<model>`` after it where an earlier one has that name."""
+    and ``-<model>`` after it where an earlier one has that name. A self-play preset's: one
+    population per run folder (:func:`.selfplay_preset.planned_populations`)."""
+    from . import selfplay_preset
+
+    if selfplay_preset.is_selfplay(preset):
+        return selfplay_preset.planned_populations(preset)
     pops: dict[tuple[str, str, str], PopulationPlan] = {}
     keys: dict[str, tuple[tuple[str, str, str], int]] = {}
     for model, eta, seed in planned_runs(preset):
@@ -292,6 +302,11 @@ def write_specs(preset: dict, runs: Path) -> list[Path]:
 
 def _spec_entry(preset: dict, runs: Path, folder: Path, pop: PopulationPlan) -> dict:
     """A population of a spec file: its members' resolved configs (an imitation row's: ``kind: imitation``)."""
+    if pop.kind == "selfplay":
+        from .selfplay_preset import member_config as selfplay_member
+
+        return {"name": pop.name, "state_dir": str(folder / pop.name), "kind": "selfplay",
+                "members": [selfplay_member(preset, runs, *run) for run in pop.runs]}
     if pop.kind == "imitation":
         return {"name": pop.name, "state_dir": str(folder / pop.name), "kind": "imitation",
                 "members": [algorithm_preset.imitation_config(preset, runs, *run) for run in pop.runs]}

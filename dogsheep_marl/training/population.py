@@ -262,10 +262,10 @@ def read_spec(path: str) -> list[dict]:
         raise ConfigError(f"invalid config spec={path!r}: must hold a non-empty list 'populations'")
     for i, pop in enumerate(pops):
         if not isinstance(pop, dict) or set(pop) - {"kind"} != {"name", "state_dir", "members"} or not pop["members"] \
-                or pop.get("kind", "population") not in ("population", "imitation"):
+                or pop.get("kind", "population") not in ("population", "imitation", "selfplay"):
             raise ConfigError(f"invalid config spec={path!r}: population {i} must have exactly 'name', "
-                              "'state_dir' and a non-empty list 'members' (and optionally 'kind': population "
-                              "or imitation)")
+                              "'state_dir' and a non-empty list 'members' (and optionally 'kind': population, "
+                              "imitation or selfplay)")
     return pops
 
 
@@ -286,6 +286,17 @@ def main(cfg) -> list[dict]:
 
                 results.extend(train_or_skip(member) for member in pop["members"])
                 print(f"population {pop['name']} took {time.perf_counter() - start:.0f} s", flush=True)
+                continue
+            if pop.get("kind") == "selfplay":  # self-play runs, both sides learning (training/selfplay.py)
+                from .selfplay import summary as selfplay_summary
+                from .selfplay import train_population as train_selfplay
+
+                done = train_selfplay(pop["members"], pop["state_dir"], device=str(cfg.device),
+                                      progress_bar=bool(cfg.progress_bar))
+                print(f"population {pop['name']} took {time.perf_counter() - start:.0f} s", flush=True)
+                for r in done:
+                    print(selfplay_summary(r).splitlines()[-1], flush=True)
+                results.extend(done)
                 continue
             done = train_population(pop["members"], pop["state_dir"], device=str(cfg.device),
                                     progress_bar=bool(cfg.progress_bar))

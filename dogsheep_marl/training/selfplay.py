@@ -53,18 +53,19 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
+from ..runfiles import POPULATION_STATE, RESULTS
 from .checkpoint import save_checkpoint
 from .config import trainer_of
 from .learned import LEARNED_POLICIES
 from .learner import StackedLearner, action_size
-from .run_base import crossed, derive_seed
+from .run_base import crossed, derive_seed, finished_results
 from .run_loop import RunLoop
 from .selfplay_collector import SelfPlayRun
 from .selfplay_config import SIDES, resolve_selfplay_config, selfplay_compatible
 from .selfplay_grading import CHECKPOINTS, OWNED, grade_selfplay, selfplay_schedule, summary
 from .selfplay_roles import SheepSelection, draw_roles, side_seed
 
-__all__ = ["SelfPlayPopulation", "SelfPlayRun", "SheepSelection", "main", "summary", "train"]
+__all__ = ["SelfPlayPopulation", "SelfPlayRun", "SheepSelection", "main", "summary", "train", "train_population"]
 SELFPLAY_STATE_FORMAT = "dogsheep-marl/selfplay-population-state/2"  # 2: the one run loop (run_loop.py)
 
 
@@ -98,7 +99,7 @@ class SelfPlayPopulation(RunLoop):
     MARKS = OWNED = OWNED
     name = "self-play population"
 
-    def __init__(self, cfgs, device="cpu", progress_bar: bool | None = None):
+    def __init__(self, cfgs, device="cpu", progress_bar: bool | None = None, state_dir: str | None = None):
         resolved = [resolve_selfplay_config(c) for c in cfgs]
         if resolved:
             selfplay_compatible([r[0] for r in resolved])
@@ -107,10 +108,11 @@ class SelfPlayPopulation(RunLoop):
         self.pools = {side: [[] for _ in cfgs] for side in SIDES}  # (episodes, policy row)
         self.opponents = {side: [None] * len(cfgs) for side in SIDES}  # when a past seat's snapshot was taken
         self.past = {side: None for side in SIDES}  # a policy network holding each slot's past snapshot
-        self.reference_grades = [{} for _ in cfgs]
+        shared: dict = {}  # the reference dog's grades, one cache per game: members of one game share it
+        self.reference_grades = [shared.setdefault((p, c.env.dog, c.eval_seed), {}) for p, c in zip(params, cfgs)]
         self.selections = [SheepSelection(c.selfplay.sheep_selection, c.budget.periodic_eval_episodes, c.eval_seed)
                            for c in cfgs]
-        super().__init__(cfgs, params, device=device, progress_bar=progress_bar)
+        super().__init__(cfgs, params, state_dir=state_dir, device=device, progress_bar=progress_bar)
 
     def _learners(self) -> dict[str, StackedLearner]:
         spec, first = self.env.full_action_spec_unbatched, self.cfgs[0]
@@ -240,6 +242,27 @@ class SelfPlayPopulation(RunLoop):
         return grade_selfplay(self.run_dirs[m], self.cfgs[m], self.plain[m], self.params[m], greedy, self.progress[m],
                               stats, self.reference_grades[m], self.selections[m], trainer="population",
                               population={"members": self.M, "wall_seconds": self.wall_seconds})
+
+
+def train_population(cfgs, state_dir: str, device="cpu", progress_bar: bool = False) -> list[dict]:
+    """Train self-play runs as one :class:`SelfPlayPopulation` whose state lives in ``state_dir``
+    (``train/population.py``'s ``kind: selfplay``), and return every member's results, in order.
+    A member already finished with the same config (its ``results.json``) is not trained again;
+    a killed population (its state file in ``state_dir``) resumes with the members it had."""
+    resolved = [resolve_selfplay_config(c)[0] for c in cfgs]
+    state_path = os.path.join(os.path.abspath(state_dir), POPULATION_STATE)
+    resuming = os.path.isfile(state_path)
+    results = [None if resuming or c.overwrite else finished_results(c) for c in resolved]
+    for cfg, r in zip(resolved, results):
+        if r is not None:
+            print(f"{cfg.run_dir}: already finished with this config (results.json); skipping it", flush=True)
+    todo = [i for i, r in enumerate(results) if r is None]
+    if todo:
+        members = [cfgs[i] if resuming or not os.path.isfile(os.path.join(resolved[i].run_dir, RESULTS))
+                   else OmegaConf.merge(cfgs[i], {"overwrite": True, "resume": False}) for i in todo]
+        for i, r in zip(todo, SelfPlayPopulation(members, device, progress_bar, state_dir=state_dir).run()):
+            results[i] = r
+    return results
 
 
 def train(cfg) -> dict:

@@ -1,0 +1,55 @@
+# Self-play to the game's value (issue #29; docs/selfplay.md): a learning dog against a learning
+# sheep at every speed ratio, the schedules compared, cross-play, and a learned dog against the
+# fixed +-pi/4 sheep, every run graded from the rules (both sides' exploitability, NashConv).
+#   python train/reproduce.py selfplay                       # about 30 min on this 2-core machine (docs/selfplay.md)
+#   python train/reproduce.py selfplay table.seeds=[0] table.speed_ratios=[2.0,3.0]   # a reduced table
+# Budgets are per pair (its overrides), chosen from measured costs to fit 30 minutes with a cold
+# oracle cache: cut far below self-play's 3,000 episodes (budget=selfplay); the report says so.
+name: selfplay
+kind: selfplay
+table:
+  speed_ratios: [1.5, 2.0, 2.5, 3.0, 3.5, 4.0]
+  seeds: [0, 1, 2]
+  scheme: simultaneous       # the table's runs train with this scheme (one of schemes.schemes)
+  pairs:                     # pair (its runs' folder) -> the sheep's model (configs/model/), the dog's (configs/dog_model/)
+    ddpg-vs-ddpg_dog:        # the continuous pair
+      model: ddpg
+      dog_model: ddpg
+      overrides: [budget.train_episodes=400, budget.eval_every=130, model.noise_annealing_episodes=300,
+                  dog_model.noise_annealing_episodes=300]
+      sheep_target: 2.0      # points below the value, at most (issue #29)
+    dqn-vs-dqn_dog:          # the DQN pair: the attenuated sheep against the discrete dog
+      model: dqn
+      dog_model: dqn
+      overrides: [budget.train_episodes=1000, budget.eval_every=330, model.eps_annealing_episodes=700,
+                  dog_model.eps_annealing_episodes=700]
+      sheep_target: 1.0
+  dog_target: 0.5            # points above the value, at most, for every pair
+schemes:                     # the schedules compared at one speed ratio, for one pair of the table
+  speed_ratio: 3.0
+  pair: ddpg-vs-ddpg_dog
+  seeds: [0, 1, 2]
+  schemes:                   # scheme -> its overrides (after the pair's)
+    simultaneous: [selfplay.schedule=simultaneous, selfplay.pool_probability=0.0]
+    alternating: [selfplay.schedule=alternating, selfplay.phase_episodes=50, selfplay.pool_probability=0.0]
+    fictitious: [selfplay.schedule=simultaneous, selfplay.pool_size=5, selfplay.pool_every=40,
+                 selfplay.pool_probability=0.5]
+crossplay:
+  speed_ratios: [2.0, 3.0]   # every table pair's seeds' final dogs against their final sheep
+  episodes: 10000
+  seed: 0
+fixed_deflection:            # a learned dog against a learning sheep of the fixed +-pi/4 set
+  speed_ratio: 4.0
+  seeds: [0, 1, 2]
+  model: dqn_a
+  dog_model: ddpg
+  overrides: [budget.train_episodes=400, budget.eval_every=130, model.eps_annealing_episodes=300,
+              dog_model.noise_annealing_episodes=300]
+  target: 0.364              # its exact best response escapes at most this (eq. 11's: 0.3694)
+training:
+  # Every run: the final grade on 10,000 starts (no fine-resolution solve), each grading on 1,000.
+  common: [budget.eval_episodes=10000, budget.periodic_eval_episodes=1000, budget.checkpoint_every=100,
+           budget.resolution_error=false, logger=none, logger.progress_bar=false]
+ship_checkpoints: true       # every seed-0 run's dog and sheep (policy only)
+n_jobs: 2
+launcher: local
