@@ -105,7 +105,12 @@ def separation(rs, theta_s, theta_d, p: GameParams, xp):
 def outcome(rs, theta_s, theta_d, t, p: GameParams, xp):
     """Step 4: the :class:`Outcome` code of a new state, tested in the order
     captured, escaped, truncated."""
-    captured = separation(rs, theta_s, theta_d, p, xp) <= p.capture_distance
+    return outcome_at(separation(rs, theta_s, theta_d, p, xp), rs, t, p, xp)
+
+
+def outcome_at(distance, rs, t, p: GameParams, xp):
+    """:func:`outcome` from the dog–sheep ``distance`` (:func:`separation`) already known."""
+    captured = distance <= p.capture_distance
     escaped = rs >= p.radius
     truncated = t >= p.max_cycles
     return xp.where(

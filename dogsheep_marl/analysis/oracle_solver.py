@@ -71,8 +71,9 @@ class _Solver:
         p = self.params
         shape = np.broadcast_shapes(rs1.shape, np.shape(s))
         theta_d1 = rules.move_dog(0.0, s, p, NUMPY)
-        gap = rules.separation(rs1, theta_s1, theta_d1, p, NUMPY) - p.capture_distance
-        running = rules.outcome(rs1, theta_s1, theta_d1, 0, self.uncatchable, NUMPY) == int(Outcome.RUNNING)
+        distance = rules.separation(rs1, theta_s1, theta_d1, p, NUMPY)  # computed once: half the DP's arithmetic
+        gap = distance - p.capture_distance
+        running = rules.outcome_at(distance, rs1, 0, self.uncatchable, NUMPY) == int(Outcome.RUNNING)
         stencil = self.grid.stencil(np.broadcast_to(rs1, shape), rules.relative_angle(theta_s1, theta_d1, NUMPY),
                                     lowest_layer)
         later_margin = self.grid.apply(self.margin, stencil).reshape(shape)
