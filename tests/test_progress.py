@@ -88,7 +88,8 @@ def test_the_watch_reports_runs_as_their_results_appear_and_estimates_what_is_le
     clock.now = 30.0
     _finish(a[1])  # the stale run rewritten: population A is done, in 30 s
     lines = watch.poll()
-    assert lines[0].startswith("finished dqn η=2 seed 1: ") and lines[1].startswith("3/4 runs done, 30 s elapsed")
+    assert lines[0].startswith("finished dqn η=2 seed 1: ") and lines[2].startswith("3/4 runs done, 30 s elapsed")
+    assert lines[1] == "population A finished: 2 run(s) in 30 s"  # a line per population trained to its end
     assert watch.populations == (2, 3)
     # Calibrated: B is estimated at what A took against what the model said of A.
     assert watch.left(30.0) == pytest.approx(30.0 / _cost(a) * _cost(b))
@@ -98,7 +99,8 @@ def test_the_watch_reports_runs_as_their_results_appear_and_estimates_what_is_le
     _finish(b[0])
     progress.Printer(watch, bar=False).update()
     out = capsys.readouterr().out.splitlines()
-    assert out == ["finished dqn η=3 seed 0: escape 0.8000, 99.0% of the oracle, 12 s", "4/4 runs done, 45 s elapsed"]
+    assert out == ["finished dqn η=3 seed 0: escape 0.8000, 99.0% of the oracle, 12 s",
+                   "population B finished: 1 run(s) in 15 s", "4/4 runs done, 45 s elapsed"]
     assert watch.populations == (3, 3) and watch.left(45.0) == 0.0
     assert watch.poll() == []  # each run is reported once
 
@@ -111,4 +113,4 @@ def test_a_results_file_that_cannot_be_read_yet_is_not_a_finished_run(tmp_path):
     (folder / "results.json").write_text('{"grade": ')
     assert watch.poll() == [] and not watch.done
     _finish(a[0])
-    assert len(watch.poll()) == 2 and watch.populations == (1, 1)
+    assert len(watch.poll()) == 3 and watch.populations == (1, 1)  # the run, its population, the overall line

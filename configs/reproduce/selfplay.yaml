@@ -15,14 +15,14 @@ table:
     ddpg-vs-ddpg_dog:        # the continuous pair
       model: ddpg
       dog_model: ddpg
-      overrides: [budget.train_episodes=300, budget.eval_every=110, model.noise_annealing_episodes=200,
+      overrides: [budget.train_episodes=300, budget.eval_every=150, model.noise_annealing_episodes=200,
                   dog_model.noise_annealing_episodes=200]
       sheep_target: 2.0      # points below the value, at most (issue #29)
     dqn-vs-dqn_dog:          # the DQN pair: the attenuated sheep against the discrete dog
       model: dqn
       dog_model: dqn
-      overrides: [budget.train_episodes=1000, budget.eval_every=330, model.eps_annealing_episodes=600,
-                  dog_model.eps_annealing_episodes=600]
+      overrides: [budget.train_episodes=800, budget.eval_every=400, model.eps_annealing_episodes=500,
+                  dog_model.eps_annealing_episodes=500]
       sheep_target: 1.0
   dog_target: 0.5            # points above the value, at most, for every pair
 schemes:                     # the schedules compared at one speed ratio, for one pair of the table
@@ -34,6 +34,7 @@ schemes:                     # the schedules compared at one speed ratio, for on
     alternating: [selfplay.schedule=alternating, selfplay.phase_episodes=50, selfplay.pool_probability=0.0]
     fictitious: [selfplay.schedule=simultaneous, selfplay.pool_size=5, selfplay.pool_every=30,
                  selfplay.pool_probability=0.5]
+  overrides: [budget.eval_every=100]   # the compared runs (the table's among them) are graded more often, for their curves
 crossplay:
   speed_ratios: [2.0, 3.0]   # every table pair's seeds' final dogs against their final sheep
   episodes: 10000
@@ -43,11 +44,13 @@ fixed_deflection:            # a learned dog against a learning sheep of the fix
   seeds: [0, 1, 2]
   model: dqn_a
   dog_model: ddpg
-  overrides: [budget.train_episodes=600, budget.eval_every=220, model.eps_annealing_episodes=400,
+  overrides: [budget.train_episodes=600, budget.eval_every=300, model.eps_annealing_episodes=400,
               dog_model.noise_annealing_episodes=400]
   target: 0.364              # its exact best response escapes at most this (eq. 11's: 0.3694)
 training:
   # Every run: the final grade on 10,000 starts (no fine-resolution solve), each grading on 1,000.
+  # eval_every divides train_episodes: the last grading is of the final policies, so the final
+  # grade's DP solves are the same (solved once, analysis/oracle_recent.py), and the last sheep is a candidate.
   common: [budget.eval_episodes=10000, budget.periodic_eval_episodes=1000, budget.checkpoint_every=100,
            budget.resolution_error=false, logger=none, logger.progress_bar=false]
 ship_checkpoints: true       # every seed-0 run's dog and sheep (policy only)

@@ -95,7 +95,7 @@ import numpy as np
 from ..errors import OracleTooLarge  # noqa: F401  (importable from here, as it always was)
 from ..params import GameParams
 from ..policies import decode  # noqa: F401  (importable from here, as it always was)
-from . import oracle_cache
+from . import oracle_cache, oracle_recent
 from .oracle_cost import (  # noqa: F401
     _ACTION_CAUSES, _DEFAULT_GAME, BEST_DOG_OPEN, DEFAULT_MAX_MB, DEFAULT_MAX_SECONDS, MAX_MB_ENV, MAX_SECONDS_ENV,
     MB, TIME_PER_ACTION, TIME_PER_NODE, OracleCost, _dog_candidate_count, _refuse_if_large, _tried_per_node,
@@ -176,9 +176,10 @@ def solve(params: GameParams, dog=None, resolution=None, cache=True, safety: flo
     dog_table = _dog_on_grid(dog, grid)
     dog_digest = hashlib.sha256(dog_table.tobytes()).hexdigest()
     key = oracle_cache.make_key(cache_fields(params, resolution, dog_digest, safety))
-    solver = _solved(params, grid, cost, limits, cache, key, {},
-                     lambda tables: _Solver(params, grid, resolution, safety, tables["margin"], tables["steps"]),
-                     lambda solver: solver.sweep(dog_table))
+    solved = lambda: _solved(params, grid, cost, limits, cache, key, {},  # noqa: E731
+                             lambda tables: _Solver(params, grid, resolution, safety, tables["margin"], tables["steps"]),
+                             lambda solver: solver.sweep(dog_table))
+    solver = solved() if cache else oracle_recent.recall(key, solved)  # uncached: solved once per process
     return OracleSolution(solver, resolution, dog, key)
 
 
@@ -298,9 +299,13 @@ def solve_dog_response(params: GameParams, sheep, resolution=None, safety: float
         raise ValueError(f"invalid sheep={sheep!r}: must be a sheep policy (observation batch -> action batch)")
     resolution, safety, cost, limits = _prepare(params, resolution, safety, max_bytes, max_seconds, allow_large)
     grid = LayerGrid(params.radius, params.sheep_speed, resolution.n_theta, resolution.radial)
-    solver = _solved(params, grid, cost, limits, False, None, {"dog": np.float64},
-                     lambda tables: _ResponseSolver(params, grid, resolution, safety, tables["margin"],
-                                                    tables["steps"], tables["dog"],
-                                                    policy_on_states(sheep, params), dog_candidates(params, resolution)),
-                     lambda solver: solver.sweep(solver.dog_table), call="solve_dog_response")
+    actions = policy_on_states(sheep, params)
+    digest = oracle_recent.policy_digest(sheep, lambda: actions(np.asarray(grid.rs)[:, None],
+                                                                np.asarray(grid.dtheta)[None, :]))
+    key = oracle_cache.make_key(cache_fields(params, resolution, f"dog-response:{digest}", safety))
+    solver = oracle_recent.recall(key, lambda: _solved(  # the same sheep's best dog is solved once per process
+        params, grid, cost, limits, False, None, {"dog": np.float64},
+        lambda tables: _ResponseSolver(params, grid, resolution, safety, tables["margin"], tables["steps"], tables["dog"],
+                                       actions, dog_candidates(params, resolution)),
+        lambda solver: solver.sweep(solver.dog_table), call="solve_dog_response"))
     return DogResponseSolution(solver, resolution, sheep)

@@ -26,7 +26,7 @@ KEYS = {
     "": ("name", "kind", "table", "schemes", "crossplay", "fixed_deflection", "training", "ship_checkpoints",
          "n_jobs", "launcher"),
     "table": ("speed_ratios", "seeds", "scheme", "pairs", "dog_target"),
-    "schemes": ("speed_ratio", "pair", "seeds", "schemes"),
+    "schemes": ("speed_ratio", "pair", "seeds", "schemes", "overrides"),
     "crossplay": ("speed_ratios", "episodes", "seed"),
     "fixed_deflection": ("speed_ratio", "seeds", "model", "dog_model", "overrides", "target"),
     "training": ("common",),
@@ -99,6 +99,7 @@ def check(preset: dict) -> dict:
     for name, overrides in schemes["schemes"].items():
         _check_name("schemes.schemes", name)
         _check_overrides(f"schemes.schemes.{name}", overrides)
+    _check_overrides("schemes.overrides", schemes["overrides"])
     if table["scheme"] not in schemes["schemes"]:
         presets._fail("table.scheme", table["scheme"], f"must be a scheme of schemes.schemes, from "
                       f"{list(schemes['schemes'])}")
@@ -172,17 +173,22 @@ def planned_runs(preset: dict) -> list[tuple[str, float, int]]:
 
 
 def member_config(preset: dict, runs, folder: str, speed_ratio: float, seed: int) -> dict:
-    """A run's resolved config, as ``train/selfplay.py`` composes it (plain containers), ``resume=true``."""
+    """A run's resolved config, as ``train/selfplay.py`` composes it (plain containers), ``resume=true``:
+    the folder's overrides, then ``schemes.overrides`` for a run the schemes compare (the table's
+    runs of the schemes' pair, speed ratio and seeds among them), then ``training.common``."""
     from hydra import compose, initialize_config_dir
 
     from ..training.config import plain_config
 
     where = folders(preset)[folder]
+    s = preset["schemes"]
+    compared = speed_ratio == s["speed_ratio"] and seed in s["seeds"] and \
+        folder in {scheme_folder(preset, name) for name in s["schemes"]}
     path = run_dir(runs, folder, speed_ratio, seed).resolve()
     if not SAFE_PATH.fullmatch(str(path)):
         raise ValueError(f"invalid runs folder {str(path)!r}: Hydra overrides need a path of letters, digits and _ . - /")
     overrides = [f"model={where['model']}", f"dog_model={where['dog_model']}", *where["overrides"],
-                 *preset["training"]["common"], f"env.speed_ratio={speed_ratio}", f"seed={seed}", f"run_dir={path}",
+                 *(s["overrides"] if compared else []), *preset["training"]["common"], f"env.speed_ratio={speed_ratio}", f"seed={seed}", f"run_dir={path}",
                  "resume=true"]
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
         return plain_config(compose(config_name="selfplay", overrides=overrides))
@@ -203,9 +209,12 @@ def planned_populations(preset: dict):
 
 # -- the cost model (what :mod:`.progress` and :func:`.sweep.packs` estimate a population by) -------
 FRAMES_PER_EPISODE = {"ddpg": 9.0, "dqn": 6.7}  # self-play frames per episode per unit of η, by the dog's algorithm
-# (results/selfplay/runs.csv at b81c4ec: 3,000-episode runs at η = 2 and 3); seconds per start of the plays
-# of a grading (the named sheep, the best responses, the worst case), measured at 10,000 starts at η = 3.
-PLAY_SECONDS = 2.5e-3
+# (results/selfplay/runs.csv at b81c4ec: 3,000-episode runs at η = 2 and 3). Measured on this machine at η = 3,
+# continuous (a DDPG pair's run of 100 episodes): a grading's two DP solves (the dog's best response, the
+# sheep's best dog) take 1.4 oracle solves' time (9.2 + 5.6 s against sweep.solve_seconds' 10.6 s), and its
+# plays (the named sheep, the best responses, the worst case) 1.8 ms per start (18 s on 10,000).
+SOLVES_PER_GRADING = 1.4
+PLAY_SECONDS = 1.8e-3
 
 
 @dataclass
@@ -216,6 +225,7 @@ class SelfPlayPlan(PopulationPlan):
     gradings: int = 0
     periodic_episodes: int = 0
     grade_episodes: int = 0
+    final_solves: bool = True  # False where the last grading is at the end: the final grade's solves are its
 
     @classmethod
     def of(cls, name: str, runs: list, cfgs: list[dict]) -> "SelfPlayPlan":
@@ -225,14 +235,16 @@ class SelfPlayPlan(PopulationPlan):
         return cls(name, f"{cfg['dog_model']['algorithm']}-{cfg['model']['algorithm']}", list(runs), episodes, kind=KIND,
                    action_set=cfg["env"]["sheep_action"],
                    gradings=episodes // budget["eval_every"] if budget["eval_every"] else 0,
-                   periodic_episodes=budget["periodic_eval_episodes"], grade_episodes=budget["eval_episodes"])
+                   periodic_episodes=budget["periodic_eval_episodes"], grade_episodes=budget["eval_episodes"],
+                   final_solves=not budget["eval_every"] or episodes % budget["eval_every"] != 0)
 
     @property
     def cost(self) -> float:
         """Estimated seconds on one core: both sides' learner steps (:data:`.sweep.COST_MODEL`'s
         per-step parts for each side's algorithm) until the slowest member is done, then per run
         its gradings and its final grade, each two DP solves (the dog's best response, the
-        sheep's best dog: about an oracle solve each, :func:`.sweep.solve_seconds`) and its plays."""
+        sheep's best dog: :data:`SOLVES_PER_GRADING` oracle solves, :func:`.sweep.solve_seconds`;
+        none in the final grade where the last grading was at the end) and its plays."""
         if not self.runs:
             return 0.0
         dog, sheep = self.algorithm.split("-")
@@ -240,6 +252,7 @@ class SelfPlayPlan(PopulationPlan):
         frames = FRAMES_PER_EPISODE.get(dog, 9.0) * self.episodes
         etas = [eta for _, eta, _ in self.runs]
         train = frames * (max(etas) * step + sum(etas) * member)
-        grade = sum((self.gradings + 1) * 2 * solve_seconds(self.action_set, eta) for eta in etas)
+        solves = self.gradings + self.final_solves
+        grade = sum(solves * SOLVES_PER_GRADING * solve_seconds(self.action_set, eta) for eta in etas)
         plays = len(etas) * PLAY_SECONDS * (self.grade_episodes + self.gradings * self.periodic_episodes)
         return train + grade + plays
