@@ -223,3 +223,25 @@ def test_the_shipped_dogs_load_and_concede_what_they_were_reported_to(path):
     assert graded["against_named_sheep"] == pytest.approx(trained["against_named_sheep"], abs=1e-3)
     assert graded["best_response"]["escape_probability"] == pytest.approx(trained["best_response_escape_probability"],
                                                                           abs=1e-12)
+
+
+def test_a_past_opponent_the_pool_drops_leaves_its_seat_and_the_opponents_are_drawn_again(tmp_path):
+    """With a pool of one snapshot taken every 2 episodes and opponents drawn every 3, a seated past
+    opponent is dropped from the pool before the next draw; its seat is drawn again at once
+    (it used to stay, and the next change of roles looked it up in the pool: a KeyError)."""
+    extra = ["budget.eval_every=0", "selfplay.sheep_selection=last", "budget.train_episodes=24", "selfplay.pool_size=1",
+             "selfplay.pool_every=2", "selfplay.pool_probability=1.0", "selfplay.opponent_every=3"]
+    pop = SelfPlayPopulation([config(f"run_dir={tmp_path / f's{s}'}", f"seed={s}", *TINY, *extra) for s in (0, 1)])
+    seated, changed = [], pop._roles_changed
+
+    def checked():
+        for side in ("dog", "sheep"):
+            for m in pop.slots:
+                if pop.roles[side][m] == "past":
+                    seated.append(pop.opponents[side][m] in dict(pop.pools[side][m]))
+        changed()
+
+    pop._roles_changed = checked
+    pop.train()
+    assert len(seated) > 10 and all(seated)  # past opponents sat, every one of them still in its pool
+    assert [p.episodes for p in pop.progress] == [24, 24]

@@ -15,8 +15,8 @@ table:
     ddpg-vs-ddpg_dog:        # the continuous pair
       model: ddpg
       dog_model: ddpg
-      overrides: [budget.train_episodes=300, budget.eval_every=150, model.noise_annealing_episodes=200,
-                  dog_model.noise_annealing_episodes=200]
+      overrides: [budget.train_episodes=240, budget.eval_every=120, model.noise_annealing_episodes=160,
+                  dog_model.noise_annealing_episodes=160]
       sheep_target: 2.0      # points below the value, at most (issue #29)
     dqn-vs-dqn_dog:          # the DQN pair: the attenuated sheep against the discrete dog
       model: dqn
@@ -31,10 +31,10 @@ schemes:                     # the schedules compared at one speed ratio, for on
   seeds: [0, 1, 2]
   schemes:                   # scheme -> its overrides (after the pair's)
     simultaneous: [selfplay.schedule=simultaneous, selfplay.pool_probability=0.0]
-    alternating: [selfplay.schedule=alternating, selfplay.phase_episodes=50, selfplay.pool_probability=0.0]
-    fictitious: [selfplay.schedule=simultaneous, selfplay.pool_size=5, selfplay.pool_every=30,
+    alternating: [selfplay.schedule=alternating, selfplay.phase_episodes=40, selfplay.pool_probability=0.0]
+    fictitious: [selfplay.schedule=simultaneous, selfplay.pool_size=5, selfplay.pool_every=24,
                  selfplay.pool_probability=0.5]
-  overrides: [budget.eval_every=100]   # the compared runs (the table's among them) are graded more often, for their curves
+  overrides: [budget.eval_every=80]    # the compared runs (the table's among them) are graded more often, for their curves
 crossplay:
   speed_ratios: [2.0, 3.0]   # every table pair's seeds' final dogs against their final sheep
   episodes: 10000
@@ -44,8 +44,8 @@ fixed_deflection:            # a learned dog against a learning sheep of the fix
   seeds: [0, 1, 2]
   model: dqn_a
   dog_model: ddpg
-  overrides: [budget.train_episodes=600, budget.eval_every=300, model.eps_annealing_episodes=400,
-              dog_model.noise_annealing_episodes=400]
+  overrides: [budget.train_episodes=500, budget.eval_every=250, model.eps_annealing_episodes=350,
+              dog_model.noise_annealing_episodes=350]
   target: 0.364              # its exact best response escapes at most this (eq. 11's: 0.3694)
 training:
   # Every run: the final grade on 10,000 starts (no fine-resolution solve), each grading on 1,000.

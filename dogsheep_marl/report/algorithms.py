@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 from .. import grading
-from ..atomic import atomic_path, write_json
+from ..atomic import write_json
 from ..runfiles import CHECKPOINT, RESULTS
 from . import algorithm_preset, claims, collect, figures, ship
 from .algorithm_table import CSV_COLUMNS, LEVELS, Row, csv_rows, read_runs, rows
@@ -41,11 +41,7 @@ def row_label(row: Row) -> str:
 
 
 def _pct(s: dict) -> str:
-    if s["n"] == 0:
-        return "—"
-    if s["n"] == 1:
-        return f"{100 * s['mean']:.1f}%"
-    return f"{100 * s['mean']:.1f}% ({100 * s['low']:.1f}–{100 * s['high']:.1f})"
+    return collect.summary_text(s, lambda x: f"{100 * x:.1f}%", lambda x: f"{100 * x:.1f}")
 
 
 def _frames(n: float) -> str:
@@ -256,10 +252,4 @@ def build(preset: dict, runs, out) -> Path:
                                                                                         "every RL row reaches 95%."])
     lines += ["", "## Files", "", "- `runs.csv`: every run; `table.csv`: every row × η; `claims.json`: the verdicts; "
               f"`learning_curves.png`. Report written in {time.perf_counter() - start:.0f} s."]
-    if shipped:
-        lines.append("- Shipped checkpoints (policy only; `dogsheep evaluate --sheep checkpoint:PATH` grades them): "
-                     + ", ".join(f"`{p}`" for p in shipped) + ".")
-    path = out / "report.md"
-    with atomic_path(path) as tmp:
-        Path(tmp).write_text("\n".join(lines) + "\n")
-    return path
+    return collect.write_report(out, lines, shipped, "`dogsheep evaluate --sheep checkpoint:PATH` grades them")

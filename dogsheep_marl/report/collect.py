@@ -103,3 +103,24 @@ def seed_summary(values) -> dict:
     if n == 0:
         return {"values": [], "mean": math.nan, "low": math.nan, "high": math.nan, "n": 0}
     return {"values": values, "mean": sum(values) / n, "low": min(values), "high": max(values), "n": n}
+
+
+def summary_text(s: dict, mean, bound, dash: str = "–") -> str:
+    """A :func:`seed_summary` as text: ``mean(mean) (bound(low)–bound(high))``; one seed's its
+    mean alone, none ``—``."""
+    if s["n"] == 0:
+        return "—"
+    if s["n"] == 1:
+        return mean(s["mean"])
+    return f"{mean(s['mean'])} ({bound(s['low'])}{dash}{bound(s['high'])})"
+
+
+def write_report(out, lines: list[str], shipped: list[str], how: str) -> Path:
+    """``<out>/report.md``: ``lines``, and a line naming the ``shipped`` files (``how`` they are
+    read), written atomically; returns its path."""
+    if shipped:
+        lines = [*lines, f"- Shipped checkpoints (policy only; {how}): " + ", ".join(f"`{p}`" for p in shipped) + "."]
+    path = Path(out) / "report.md"
+    with atomic_path(path) as tmp:
+        Path(tmp).write_text("\n".join(lines) + "\n")
+    return path

@@ -213,8 +213,11 @@ FRAMES_PER_EPISODE = {"ddpg": 9.0, "dqn": 6.7}  # self-play frames per episode p
 # continuous (a DDPG pair's run of 100 episodes): a grading's two DP solves (the dog's best response, the
 # sheep's best dog) take 1.4 oracle solves' time (9.2 + 5.6 s against sweep.solve_seconds' 10.6 s), and its
 # plays (the named sheep, the best responses, the worst case) 1.8 ms per start (18 s on 10,000).
-SOLVES_PER_GRADING = 1.4
+SOLVES_PER_GRADING = 2.0  # 1.4 measured alone; 2.0 in the full run, beside other jobs
 PLAY_SECONDS = 1.8e-3
+# The first full run (300 continuous episodes) took 1.5 times the training this model gave a DDPG dog's
+# populations (its many members' updates), about what it gave the DQN pair's: the DDPG dog's steps are scaled.
+DDPG_DOG_STEPS = 1.5
 
 
 @dataclass
@@ -251,7 +254,7 @@ class SelfPlayPlan(PopulationPlan):
         step, member = COST_MODEL[dog][1] + COST_MODEL[sheep][1], COST_MODEL[dog][2] + COST_MODEL[sheep][2]
         frames = FRAMES_PER_EPISODE.get(dog, 9.0) * self.episodes
         etas = [eta for _, eta, _ in self.runs]
-        train = frames * (max(etas) * step + sum(etas) * member)
+        train = frames * (max(etas) * step + sum(etas) * member) * (DDPG_DOG_STEPS if dog == "ddpg" else 1.0)
         solves = self.gradings + self.final_solves
         grade = sum(solves * SOLVES_PER_GRADING * solve_seconds(self.action_set, eta) for eta in etas)
         plays = len(etas) * PLAY_SECONDS * (self.grade_episodes + self.gradings * self.periodic_episodes)

@@ -17,7 +17,7 @@ import os
 import time
 from pathlib import Path
 
-from ..atomic import atomic_path, write_json
+from ..atomic import write_json
 from ..training.selfplay_crossplay import cross_play, write_cross_play
 from . import collect, selfplay_figures, selfplay_preset, ship
 from .report import TIMINGS
@@ -272,10 +272,5 @@ def build(preset: dict, runs, out) -> Path:
     lines += [f"- {m}" for m in misses] or ["- Nowhere: every target holds on every seed."]
     lines += ["", "## Files", "", f"- `runs.csv`: every run; `table.json`: every pair × η; `curves_*.png`, `schemes.png`, "
               f"`crossplay/`. Report written in {time.perf_counter() - start:.0f} s."]
-    if shipped:
-        lines.append("- Shipped (policy only; `dogsheep evaluate --dog checkpoint:PATH`, `--sheep checkpoint:PATH`): "
-                     + ", ".join(f"`{p}`" for p in shipped) + ".")
-    path = out / "report.md"
-    with atomic_path(path) as tmp:
-        Path(tmp).write_text("\n".join(lines) + "\n")
-    return path
+    return collect.write_report(out, lines, shipped, "`dogsheep evaluate --dog checkpoint:PATH`, "
+                                "`--sheep checkpoint:PATH`")

@@ -80,11 +80,7 @@ def cell(runs: list[Run], dog_target: float, sheep_target: float) -> dict:
 
 def points(s: dict) -> str:
     """``+0.12 (−0.05 – +0.40)``: the seeds' mean and smallest–largest, in points."""
-    if s["n"] == 0:
-        return "—"
-    if s["n"] == 1:
-        return f"{s['mean']:+.2f}"
-    return f"{s['mean']:+.2f} ({s['low']:+.2f} – {s['high']:+.2f})"
+    return collect.summary_text(s, lambda x: f"{x:+.2f}", lambda x: f"{x:+.2f}", " – ")
 
 
 def verdict(misses: list[int], n: int) -> str:

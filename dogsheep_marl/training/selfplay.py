@@ -217,7 +217,9 @@ class SelfPlayPopulation(RunLoop):
                 pool.append((p.episodes, self.learners[side].net.flat[self.slot(m)].clone()))
                 del pool[: max(0, len(pool) - sp.pool_size)]
         new_phase = sp.schedule == "alternating" and crossed(before, p.episodes, sp.phase_episodes)
-        if new_phase or crossed(before, p.episodes, sp.opponent_every):
+        # A past opponent the pool has just dropped leaves its seat: the opponents are drawn again.
+        dropped = any(self.opponents[s][m] is not None and self.opponents[s][m] not in dict(self.pools[s][m]) for s in SIDES)
+        if new_phase or dropped or crossed(before, p.episodes, sp.opponent_every):
             self._draw_roles(m)
         seats = {"roles": {s: self.roles[s][m] for s in SIDES}, "past_opponents": {s: self.opponents[s][m] for s in SIDES}}
         slot = self.slot(m)
