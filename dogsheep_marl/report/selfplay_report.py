@@ -13,7 +13,6 @@ the reason from the run's own numbers. It ships the seed-0 dogs and sheep (:mod:
 from __future__ import annotations
 
 import json
-import os
 import time
 from pathlib import Path
 
@@ -197,12 +196,17 @@ def _why(preset: dict, cells: list[dict], found) -> list[str]:
             missed = [r for r in runs if r.seed in misses]
             values = ", ".join(f"seed {r.seed} {r.exploitability[side]:+.2f}" for r in missed)
             falling = [r.seed for r in missed if still_falling(r, j)]
-            reasons = [f"its budget is {c['episodes'][0]:,} episodes"
+            reasons = []
+            if side == "dog":
+                best = [r.results["dog"]["best_response"]["escape_probability"] for r in missed]
+                reasons.append(f"its exact best response escapes {', '.join(f'{100 * b:.1f}%' for b in best)} against the "
+                               f"value's {100 * c['value']:.1f}%" + ("; where it is above 95%, the dog has not learned to "
+                                                                     "catch" if max(best) >= 0.95 else ""))
+            reasons.append(f"its budget is {c['episodes'][0]:,} episodes"
                        + (f", cut from self-play's {DEFAULT_EPISODES:,} to fit 30 minutes" if c["episodes"][0] <
-                          DEFAULT_EPISODES else "")]
+                          DEFAULT_EPISODES else ""))
             reasons.append(f"its curve was still falling at its last point on seed(s) {', '.join(map(str, falling))}"
-                           if falling else "its curve was not falling at the end (more of the same budget would not "
-                           "obviously help)")
+                           if falling else "its curve was flat or rising at its end")
             if side == "sheep" and c["sheep_within_interval"]:
                 reasons.append(f"on seed(s) {', '.join(map(str, c['sheep_within_interval']))} the target lies within the "
                                f"95% interval of its worst case on {c['grade_episodes'][0]:,} starts: a miss by sampling "
@@ -229,12 +233,13 @@ def _timing(runs: Path) -> str:
     path = runs / TIMINGS
     if not path.is_file():
         return "No timing recorded."
-    last = [t for t in json.loads(path.read_text()) if "train_wall_seconds" in t][-1:]
-    if not last:
-        return "No timing recorded."
-    t = last[0]
-    return (f"This invocation (`{os.path.basename(t['command'].split()[0])} …`, started {t['started']}, n_jobs={t['n_jobs']}) "
-            f"trained for {t['train_wall_seconds']:.0f} s wall before this report.")
+    trained = [t for t in json.loads(path.read_text()) if t.get("sweeps")]
+    if not trained:
+        return "No training recorded (`runs/<preset>/timings.json`)."
+    t = trained[-1]
+    report = f", then wrote the report in {t['report_wall_seconds']:.0f} s" if "report_wall_seconds" in t else ""
+    return (f"The last invocation that trained (started {t['started']}, n_jobs={t['n_jobs']}) trained for "
+            f"{t['train_wall_seconds']:.0f} s wall{report} (`timings.json` of the runs folder).")
 
 
 def build(preset: dict, runs, out) -> Path:
