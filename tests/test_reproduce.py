@@ -26,7 +26,7 @@ from hydra import compose, initialize_config_dir
 from dogsheep_marl import evaluation
 from dogsheep_marl.params import GameParams
 from dogsheep_marl.policies import ScriptedDog, make_policy
-from dogsheep_marl.report import algorithm_preset, claims, collect, figures, preset, ship, sweep
+from dogsheep_marl.report import algorithm_preset, claims, collect, figures, preset, selfplay_preset, ship, sweep
 from dogsheep_marl.report.evaluations import REFERENCES
 from dogsheep_marl.resources import config_dir, train_script
 from dogsheep_marl.report.report import REFERENCE_LABELS, build, label
@@ -310,7 +310,7 @@ def test_the_shipped_checkpoints_load_and_evaluate_as_reported(path):
 @pytest.mark.parametrize(
     ("name", "overrides", "message"),
     [
-        ("nope", [], r"unknown preset 'nope'; available: \['algorithms', 'paper', 'quick', 'smoke'\]"),
+        ("nope", [], r"unknown preset 'nope'; available: \['algorithms', 'paper', 'quick', 'selfplay', 'selfplay_smoke', 'smoke'\]"),
         ("smoke", ["n_jobs=0"], r"n_jobs=0"),
         ("smoke", ["table.models=[dqn,cat]"], r"table\.models"),
         ("smoke", ["improvement.speed_ratios=[0.5]"], r"improvement\.speed_ratios"),
@@ -333,8 +333,8 @@ def test_every_planned_run_is_in_exactly_one_population_and_one_process():
     planned = {}  # preset -> its populations (planning composes a run config per model: once)
     for name in preset.available():
         chosen = preset.load(name)
-        if algorithm_preset.is_algorithms(chosen):
-            continue  # the algorithm table's plan: tests/test_algorithms.py
+        if algorithm_preset.is_algorithms(chosen) or selfplay_preset.is_selfplay(chosen):
+            continue  # their plans: tests/test_algorithms.py, tests/test_selfplay_reproduce.py
         runs = sweep.planned_runs(chosen)
         table, fig8 = chosen["table"], chosen["improvement"]
         wanted = {(m, table["speed_ratio"], s) for m in table["models"] for s in table["seeds"]}

@@ -16,6 +16,7 @@ import re
 
 import pytest
 import torch
+from test_provenance import MACHINE_PATH
 
 from dogsheep_marl.analysis import oracle_cache
 from dogsheep_marl.errors import ConfigError
@@ -25,7 +26,6 @@ from dogsheep_marl.training import load_policy
 from entry import reproduce_main
 
 torch.set_num_threads(1)
-MACHINE_PATH = re.compile(r"(/home/|/root/|/work/|/tmp/|/Users/)")
 
 
 @pytest.fixture(scope="module")
@@ -114,6 +114,9 @@ def test_the_full_preset_plans_every_pair_eta_and_seed_and_each_scheme_once():
     assert [p.name for p in pops] == ["ddpg-vs-ddpg_dog", "dqn-vs-dqn_dog", "ddpg-vs-ddpg_dog-alternating",
                                       "ddpg-vs-ddpg_dog-fictitious", "dqn_a-vs-ddpg_dog-fixed"]
     assert all(p.kind == "selfplay" and p.cost > 0 for p in pops)
+    for n_jobs in (1, 2, 3):  # every run in exactly one process
+        packed = [run for job in sweep.packs(pops, n_jobs) for pop in job for run in pop.runs]
+        assert sorted(packed) == sorted(runs)
     alt = selfplay_preset.member_config(chosen, "runs", "ddpg-vs-ddpg_dog-alternating", 3.0, 1)
     assert alt["selfplay"]["schedule"] == "alternating" and alt["seed"] == 1 and alt["resume"] is True
     fixed = selfplay_preset.member_config(chosen, "runs", "dqn_a-vs-ddpg_dog-fixed", 4.0, 0)

@@ -15,14 +15,14 @@ table:
     ddpg-vs-ddpg_dog:        # the continuous pair
       model: ddpg
       dog_model: ddpg
-      overrides: [budget.train_episodes=210, budget.eval_every=105, model.noise_annealing_episodes=140,
-                  dog_model.noise_annealing_episodes=140]
+      overrides: [budget.train_episodes=240, budget.eval_every=120, model.noise_annealing_episodes=160,
+                  dog_model.noise_annealing_episodes=160]
       sheep_target: 2.0      # points below the value, at most (issue #29)
     dqn-vs-dqn_dog:          # the DQN pair: the attenuated sheep against the discrete dog
       model: dqn
       dog_model: dqn
-      overrides: [budget.train_episodes=700, budget.eval_every=350, model.eps_annealing_episodes=450,
-                  dog_model.eps_annealing_episodes=450]
+      overrides: [budget.train_episodes=800, budget.eval_every=400, model.eps_annealing_episodes=500,
+                  dog_model.eps_annealing_episodes=500]
       sheep_target: 1.0
   dog_target: 0.5            # points above the value, at most, for every pair
 schemes:                     # the schedules compared at one speed ratio, for one pair of the table
@@ -31,10 +31,10 @@ schemes:                     # the schedules compared at one speed ratio, for on
   seeds: [0, 1, 2]
   schemes:                   # scheme -> its overrides (after the pair's)
     simultaneous: [selfplay.schedule=simultaneous, selfplay.pool_probability=0.0]
-    alternating: [selfplay.schedule=alternating, selfplay.phase_episodes=35, selfplay.pool_probability=0.0]
-    fictitious: [selfplay.schedule=simultaneous, selfplay.pool_size=5, selfplay.pool_every=21,
+    alternating: [selfplay.schedule=alternating, selfplay.phase_episodes=40, selfplay.pool_probability=0.0]
+    fictitious: [selfplay.schedule=simultaneous, selfplay.pool_size=5, selfplay.pool_every=24,
                  selfplay.pool_probability=0.5]
-  overrides: [budget.eval_every=70]    # the compared runs (the table's among them) are graded more often, for their curves
+  overrides: [budget.eval_every=80]    # the compared runs (the table's among them) are graded more often, for their curves
 crossplay:
   speed_ratios: [2.0, 3.0]   # every table pair's seeds' final dogs against their final sheep
   episodes: 10000
@@ -44,8 +44,8 @@ fixed_deflection:            # a learned dog against a learning sheep of the fix
   seeds: [0, 1, 2]
   model: dqn_a
   dog_model: ddpg
-  overrides: [budget.train_episodes=400, budget.eval_every=200, model.eps_annealing_episodes=280,
-              dog_model.noise_annealing_episodes=280]
+  overrides: [budget.train_episodes=500, budget.eval_every=250, model.eps_annealing_episodes=350,
+              dog_model.noise_annealing_episodes=350]
   target: 0.364              # its exact best response escapes at most this (eq. 11's: 0.3694)
 training:
   # Every run: the final grade on 10,000 starts (no fine-resolution solve), each grading on 1,000.
