@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 from dogsheep_marl.analysis import oracle, oracle_cache
@@ -10,7 +12,15 @@ from dogsheep_marl.analysis import oracle, oracle_cache
 @pytest.fixture(scope="session")
 def session_cache_dir(tmp_path_factory):
     """The oracle cache shared by the whole test session (one folder, so a
-    table solved by one test is read back by the next)."""
+    table solved by one test is read back by the next). Under pytest-xdist
+    (``-n``, the default: ``pyproject.toml``) the workers share it too: it sits in
+    the folder above their own temporary folders, and the cache writes each
+    table atomically (``oracle_cache.store``), so a worker reads a whole table or
+    none and solves it itself."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        shared = tmp_path_factory.getbasetemp().parent / "dogsheep-cache"
+        shared.mkdir(exist_ok=True)
+        return shared
     return tmp_path_factory.mktemp("dogsheep-cache")
 
 
