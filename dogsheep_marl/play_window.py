@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .envs.rendering import BACKGROUND, SCREEN_SIZE, TEXT, Renderer, _make_font, import_pygame
+from .envs.rendering import BACKGROUND, SCREEN_SIZE, TEXT, Renderer, make_font, import_pygame
 from .errors import ConfigError
 from .play import Controls, Match, Oracle, describe_end, escapable_at, oracle_replay
 from .recording import save_gif
@@ -68,7 +68,7 @@ class PlayWindow:
         self.role, self.opponent, self.opponent_name, self.oracle = role, opponent, opponent_name, oracle
         self.params, self.steps_per_second, self.record, self.say = params, steps_per_second, record, say
         self.renderer = Renderer(params, "rgb_array", render_fps=round(steps_per_second))
-        self.font = _make_font(self.pygame)
+        self.font = make_font(self.pygame)
         self.window = None
         self.games = 0
         self._escape_set = self._escape_set_picture()

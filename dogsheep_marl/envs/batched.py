@@ -168,6 +168,14 @@ class BatchedDogSheepEnv(EnvBase):
         else:
             self._rng.manual_seed(seed)
 
+    def random_state(self) -> torch.Tensor:
+        """The state of the generator that draws the starts (a resumed run puts it back)."""
+        return self._rng.get_state()
+
+    def set_random_state(self, state: torch.Tensor) -> None:
+        """Put back a state taken by :meth:`random_state`."""
+        self._rng.set_state(state)
+
     def to(self, device) -> "BatchedDogSheepEnv":
         """Moves the state; the random stream goes on from a seed drawn from the old generator."""
         device = torch.device(device)

@@ -156,6 +156,14 @@ class DogSheepEnv(ParallelEnv):
     def observation_space(self, agent):
         return self.observation_spaces[agent]
 
+    def random_state(self) -> dict:
+        """The state of the generator that draws the starts (a resumed run puts it back)."""
+        return self._np_random.bit_generator.state
+
+    def set_random_state(self, state: dict) -> None:
+        """Put back a state taken by :meth:`random_state`."""
+        self._np_random.bit_generator.state = state
+
     def action_space(self, agent):
         return self.action_spaces[agent]
 

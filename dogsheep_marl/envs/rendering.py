@@ -61,7 +61,7 @@ def import_pygame():
     return pygame
 
 
-def _make_font(pygame):
+def make_font(pygame):
     """A small font, or ``None`` where pygame's font module is unavailable
     (the picture is then drawn without its line of text)."""
     try:
@@ -91,7 +91,7 @@ class Renderer:
         self.render_fps = render_fps
         self.scale = (SCREEN_SIZE / 2 - MARGIN) / params.radius  # pixels per unit
         self.canvas = self.pygame.Surface((SCREEN_SIZE, SCREEN_SIZE))
-        self.font = _make_font(self.pygame)
+        self.font = make_font(self.pygame)
         self.window = None
         self.clock = None
         self.dog_trail: list[tuple[float, float]] = []

@@ -107,7 +107,8 @@ ABSENT_MEANS = {**absent_means(RunSchema(model=DQNModelSchema())), **absent_mean
                 **absent_means(SelfPlaySchema(), "selfplay.")}
 
 
-def _fail(key: str, value, allowed: str):
+def refuse(key: str, value, allowed: str):
+    """Raise the ConfigError that names the key, its value and what is allowed."""
     raise ConfigError(f"invalid config {key}={value!r}: {allowed}")
 
 
@@ -122,23 +123,23 @@ def game_params(env_cfg: Mapping) -> GameParams:
 def _check_env(env) -> GameParams:
     check_values(env, EnvSchema, "env")
     if env["backend"] == "pettingzoo" and env["num_envs"] != 1:
-        _fail("env.num_envs", env["num_envs"],
+        refuse("env.num_envs", env["num_envs"],
               "must be 1 with env.backend=pettingzoo (use env.backend=batched for several games)")
     dog = env["dog"]
     is_checkpoint = dog.startswith(CHECKPOINT_PREFIX) and len(dog) > len(CHECKPOINT_PREFIX)
     if not (dog in DOG_POLICIES or is_checkpoint):
-        _fail("env.dog", dog, f"must be one of {sorted(DOG_POLICIES)} or '{CHECKPOINT_PREFIX}PATH'")
+        refuse("env.dog", dog, f"must be one of {sorted(DOG_POLICIES)} or '{CHECKPOINT_PREFIX}PATH'")
     return game_params(env)
 
 
 def learner_algorithm(model, where: str = "model", schemas=MODEL_SCHEMAS) -> str:
     """A learner section's algorithm (which picks its schema among ``schemas``), checked."""
     if not isinstance(model, Mapping):
-        _fail(where, model, "must be a mapping")
+        refuse(where, model, "must be a mapping")
     if "algorithm" not in model:
         raise ConfigError(f"missing config key(s) ['{where}.algorithm']")
     if model["algorithm"] not in schemas:
-        _fail(f"{where}.algorithm", model["algorithm"], f"must be one of {list(schemas)}")
+        refuse(f"{where}.algorithm", model["algorithm"], f"must be one of {list(schemas)}")
     return model["algorithm"]
 
 
@@ -147,7 +148,7 @@ def _check_learner_values(model, where: str, schema) -> None:
     (``schema``: its algorithm's, e.g. :data:`~.schema.MODEL_SCHEMAS`' ``DQNModelSchema``)."""
     check_values(model, schema, where)
     for key, allowed in schema.relations(model, where):
-        _fail(f"{where}.{key}", model[key], allowed)
+        refuse(f"{where}.{key}", model[key], allowed)
 
 
 def population_learner(model) -> dict:
@@ -162,7 +163,7 @@ def check_collector_learner(model, env, where: str) -> None:
     (``env.num_envs > 1``: its frames of different games interleave, and a learner's
     n-step window follows one game)."""
     if model["n_step"] != 1 and env["num_envs"] != 1:
-        _fail(f"{where}.n_step", model["n_step"], "needs env.num_envs=1 with trainer=collector (one game's "
+        refuse(f"{where}.n_step", model["n_step"], "needs env.num_envs=1 with trainer=collector (one game's "
               f"steps in order; env.num_envs={env['num_envs']})")
 
 
@@ -185,10 +186,10 @@ def _check_model(model, params: GameParams):
             got = algorithm if key == "algorithm" else getattr(params, key)
             if got != want:
                 where = "model.algorithm" if key == "algorithm" else f"env.{key}"
-                _fail(where, got, f"the paper's model {name!r} uses {key}={want!r}; pick the model that has "
+                refuse(where, got, f"the paper's model {name!r} uses {key}={want!r}; pick the model that has "
                       f"{key}={got!r} or give the run a model.name of its own")
     if params.sheep_action not in ALGORITHM_ACTIONS[algorithm]:
-        _fail("env.sheep_action", params.sheep_action,
+        refuse("env.sheep_action", params.sheep_action,
               f"model.algorithm={algorithm!r} needs one of {list(ALGORITHM_ACTIONS[algorithm])}")
 
 
@@ -197,16 +198,16 @@ def _check_sections(cfg):
     check_values(col, CollectorSchema, "collector")
     games = cfg["env"]["num_envs"]
     if col["frames_per_batch"] % games:
-        _fail("collector.frames_per_batch", col["frames_per_batch"],
+        refuse("collector.frames_per_batch", col["frames_per_batch"],
               f"must be a multiple of the number of games stepped at once ({games}: env.num_envs)")
     budget = cfg["budget"]
     check_values(budget, BudgetSchema, "budget")
     if budget["select_best"] and budget["eval_every"] == 0:
-        _fail("budget.select_best", True, "needs periodic evaluations to select from (budget.eval_every >= 1)")
+        refuse("budget.select_best", True, "needs periodic evaluations to select from (budget.eval_every >= 1)")
     log = cfg["logger"]
     check_values(log, LoggerSchema, "logger")
     if log["backend"] == "tensorboard" and importlib.util.find_spec("tensorboard") is None:
-        _fail("logger.backend", "tensorboard", "needs the tensorboard package (pip install tensorboard); or use csv")
+        refuse("logger.backend", "tensorboard", "needs the tensorboard package (pip install tensorboard); or use csv")
 
 
 def plain_config(cfg) -> dict:
@@ -246,7 +247,7 @@ def resolve_config(cfg) -> tuple[DictConfig, GameParams]:
     check_values(plain, RunSchema)
     init = plain.pop("init")
     if plain["resume"] and plain["overwrite"]:
-        _fail("overwrite", True, "cannot be combined with resume=true")
+        refuse("overwrite", True, "cannot be combined with resume=true")
     params = _check_env(plain["env"])
     _check_model(plain["model"], params)
     _check_sections(plain)

@@ -62,11 +62,9 @@ def game_state(env: EnvBase) -> dict:
     for name in STATE_ATTRIBUTES:
         value = getattr(game, name)
         state[name] = value.clone() if isinstance(value, torch.Tensor) else value
-    if isinstance(env, BatchedDogSheepEnv):
-        state["rng"] = game._rng.get_state()
-    else:
+    if not isinstance(env, BatchedDogSheepEnv):
         state["agents"] = list(game.agents)
-        state["rng"] = game._np_random.bit_generator.state
+    state["rng"] = game.random_state()
     return state
 
 
@@ -76,8 +74,6 @@ def restore_game_state(env: EnvBase, state: dict) -> None:
     for name in STATE_ATTRIBUTES:
         value = state[name]
         setattr(game, name, value.clone() if isinstance(value, torch.Tensor) else value)
-    if isinstance(env, BatchedDogSheepEnv):
-        game._rng.set_state(state["rng"])
-    else:
+    if not isinstance(env, BatchedDogSheepEnv):
         game.agents = list(state["agents"])
-        game._np_random.bit_generator.state = state["rng"]
+    game.set_random_state(state["rng"])

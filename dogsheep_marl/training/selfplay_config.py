@@ -27,7 +27,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from ..errors import ConfigError
 from ..params import GameParams
-from .config import _fail, plain_config, resolve_config, resolve_learner, trainer_of
+from .config import refuse, plain_config, resolve_config, resolve_learner, trainer_of
 from .schema import DOG_MODEL_SCHEMAS, SelfPlaySchema, keys, with_defaults
 from .schema_rules import rules
 from .schema_check import check_schema, check_values
@@ -50,7 +50,7 @@ def _resolve_dog_model(model: Mapping, params: GameParams) -> dict:
     model = resolve_learner(model, "dog_model", DOG_MODEL_SCHEMAS)
     want = DOG_ACTIONS[model["algorithm"]]
     if params.dog_action != want:
-        _fail("env.dog_action", params.dog_action, f"dog_model.algorithm={model['algorithm']!r} needs {want!r}")
+        refuse("env.dog_action", params.dog_action, f"dog_model.algorithm={model['algorithm']!r} needs {want!r}")
     return model
 
 
@@ -63,28 +63,28 @@ def resolve_selfplay_config(cfg) -> tuple[DictConfig, GameParams]:
         if key not in plain:
             raise ConfigError(f"missing config key(s) [{key!r}]")
         if not isinstance(plain[key], Mapping):
-            _fail(key, plain[key], "must be a mapping")
+            refuse(key, plain[key], "must be a mapping")
     dog_model, selfplay = plain.pop("dog_model"), plain.pop("selfplay")
     if "init" in plain:
-        _fail("init", plain["init"], "is not a self-play key: use selfplay.sheep_init (and selfplay.dog_init)")
+        refuse("init", plain["init"], "is not a self-play key: use selfplay.sheep_init (and selfplay.dog_init)")
     if isinstance(plain.get("budget"), Mapping) and plain["budget"].get("select_best"):
-        _fail("budget.select_best", True, "is for a sheep trained against a fixed dog; self-play chooses its sheep by "
+        refuse("budget.select_best", True, "is for a sheep trained against a fixed dog; self-play chooses its sheep by "
               "selfplay.sheep_selection (last or least_exploitable)")
     training, params = resolve_config(plain)
     if training.resume and trainer_of(training) == "collector":
-        _fail("resume", True, "self-play on the collector trainer does not resume (the population trainer's does, "
+        refuse("resume", True, "self-play on the collector trainer does not resume (the population trainer's does, "
               "trainer=population); use overwrite=true or another run_dir")
     if training.collector.kind != "single":
-        _fail("collector.kind", training.collector.kind,
+        refuse("collector.kind", training.collector.kind,
               "self-play needs 'single' (it swaps opponents in-process); use env.backend=batched for parallel games")
     dog_model = _resolve_dog_model(dog_model, params)
     for where, section in (("model", training.model), ("dog_model", dog_model)):
         if section["n_step"] != 1:
-            _fail(f"{where}.n_step", section["n_step"], "is for a sheep trained against the scripted dog; "
+            refuse(f"{where}.n_step", section["n_step"], "is for a sheep trained against the scripted dog; "
                   "self-play learns from one-step transitions (n_step=1)")
     selfplay = _resolve_selfplay(selfplay)
     if selfplay["sheep_selection"] == "least_exploitable" and training.budget.eval_every == 0:
-        _fail("selfplay.sheep_selection", "least_exploitable",
+        refuse("selfplay.sheep_selection", "least_exploitable",
               "chooses among the periodic gradings; budget.eval_every=0 has none (use 'last', or eval_every >= 1)")
     resolved = OmegaConf.create({**OmegaConf.to_container(training), "dog_model": dog_model, "selfplay": selfplay})
     OmegaConf.set_readonly(resolved, True)
