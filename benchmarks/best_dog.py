@@ -53,12 +53,12 @@ def emit(**record):
 
 def cached(params, resolution, best_dog: bool) -> bool:
     """Whether the solve's tables are already in the cache (its file exists)."""
-    resolution = oracle._resolution(resolution)
+    resolution = oracle.resolution_named(resolution)
     grid = oracle.LayerGrid(params.radius, params.sheep_speed, resolution.n_theta, resolution.radial)
     if best_dog:
         fields = oracle.cache_fields(params, resolution, "min-max", oracle.default_safety(params), best_dog=True)
     else:
-        table = oracle._dog_on_grid(oracle.scripted_dog(params), grid)
+        table = oracle.dog_on_grid(oracle.scripted_dog(params), grid)
         fields = oracle.cache_fields(params, resolution, hashlib.sha256(table.tobytes()).hexdigest(),
                                      oracle.default_safety(params))
     return oracle_cache.path_for(oracle_cache.make_key(fields)).exists()
@@ -79,7 +79,7 @@ def both(params, resolution, allow_large=False, cache=True):
 def compare(scripted, best, n=2048):
     """What the two dogs concede, and where they differ on the grid."""
     p = best.params
-    s11 = oracle._dog_on_grid(oracle.scripted_dog(p), best.grid)
+    s11 = oracle.dog_on_grid(oracle.scripted_dog(p), best.grid)
     differs = best.dog_table != s11
     gain = scripted.margin.astype(np.float64) - best.margin
     out = {}
@@ -204,7 +204,7 @@ def run_figure(args):
         order = np.argsort(grid.dtheta)
         dtheta = grid.dtheta[order]
         r = grid.rs / params.radius
-        s11 = oracle._dog_on_grid(oracle.scripted_dog(params), grid)[:, order]
+        s11 = oracle.dog_on_grid(oracle.scripted_dog(params), grid)[:, order]
         sb = best.dog_table[:, order]
         gain = (scripted.margin.astype(np.float64) - best.margin)[:, order]
         layer, angle = np.nonzero((sb != s11) & (gain > GAIN))

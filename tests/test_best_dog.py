@@ -98,7 +98,7 @@ def test_best_dog_beats_every_dog_on_its_candidate_grid(solved, other):
 
 def test_the_best_dog_differs_from_eq11_where_it_gains(solved):
     best, scripted = solved["attenuated"]
-    scripted_table = oracle._dog_on_grid(oracle.scripted_dog(best.params), best.grid)
+    scripted_table = oracle.dog_on_grid(oracle.scripted_dog(best.params), best.grid)
     differs = best.dog_table != scripted_table
     assert differs.any()
     # Where it leaves eq. 11 it gains on eq. 11's own tables (up to float32 rounding), and somewhere clearly.
@@ -171,7 +171,7 @@ def test_cache_is_read_back_and_keyed_apart(tmp_path, monkeypatch):
     def no_sweep(*args, **kwargs):
         raise AssertionError("solved again instead of reading the cache")
 
-    monkeypatch.setattr(oracle._MinMaxSolver, "sweep", no_sweep)
+    monkeypatch.setattr(oracle.MinMaxSolver, "sweep", no_sweep)
     again = solve_best_dog(params, resolution=SMALL, cache=tmp_path)
     np.testing.assert_array_equal(again.margin, first.margin)
     np.testing.assert_array_equal(again.dog_table, first.dog_table)

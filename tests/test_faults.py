@@ -143,7 +143,7 @@ def test_the_key_is_a_function_of_the_declared_fields_only(tmp_path, monkeypatch
 
     monkeypatch.setattr(Path, "read_text", no_sources)
     solution = solve(FIXED, resolution=SMALL, cache=tmp_path)
-    dog = oracle._dog_on_grid(oracle.scripted_dog(FIXED), solution.grid)
+    dog = oracle.dog_on_grid(oracle.scripted_dog(FIXED), solution.grid)
     digest = hashlib.sha256(dog.tobytes()).hexdigest()
     assert solution.key == oracle_cache.make_key(oracle.cache_fields(FIXED, SMALL, digest, solution.safety))
     # A declared bump orphans the tables; nothing else does.

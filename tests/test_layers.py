@@ -142,3 +142,50 @@ def test_the_run_file_names_and_the_report_readers_import_no_torchrl_collectors(
 def test_the_import_check_sees_torchrl_collectors():
     """The check itself: the training loop does import the collectors."""
     assert _imports_collectors("dogsheep_marl.runfiles", "dogsheep_marl.training.loop")
+
+
+def _private_uses(path: Path):
+    """Where a module uses a private name (``_x``, not a dunder) of another of the package's modules:
+    ``from .other import _x``, or ``other._x`` on a module it imported."""
+    module = _name(path)
+    package = module if path.name == "__init__.py" else module.rsplit(".", 1)[0]
+    tree = ast.parse(path.read_text())
+    aliases = {}  # a local name bound to one of the package's modules -> that module
+
+    def private(name: str) -> bool:
+        return name.startswith("_") and not name.startswith("__")
+
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            base = package.split(".")[: len(package.split(".")) - node.level + 1] if node.level else []
+            root = ".".join(base + ([node.module] if node.module else []))
+            if not (root == TOP or root.startswith(TOP + ".")):
+                continue
+            for a in node.names:
+                if f"{root}.{a.name}" in MODULES:
+                    aliases[a.asname or a.name] = f"{root}.{a.name}"
+                elif root != module and private(a.name):
+                    yield f"{module}:{node.lineno} imports {a.name} from {root}"
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name in MODULES and a.asname:
+                    aliases[a.asname] = a.name
+    for node in ast.walk(tree):
+        if (isinstance(node, ast.Attribute) and private(node.attr) and isinstance(node.value, ast.Name)
+                and aliases.get(node.value.id, module) != module):
+            yield f"{module}:{node.lineno} uses {aliases[node.value.id]}.{node.attr}"
+
+
+def test_no_module_uses_another_modules_private_names():
+    """A name with a leading underscore is its module's own: what another module needs is public."""
+    wrong = [use for path in sorted(PACKAGE.rglob("*.py")) for use in _private_uses(path)]
+    assert not wrong, "\n".join(wrong)
+
+
+def test_the_private_name_check_sees_both_kinds_of_use(tmp_path, monkeypatch):
+    """The check itself, on a module written for it: a private import and a private attribute."""
+    path = PACKAGE / "training" / "loop.py"
+    source = "from .config import _hidden\nfrom . import config\nconfig._other()\n"
+    monkeypatch.setattr(Path, "read_text", lambda self, *a, **k: source if self == path else Path.read_bytes(self).decode())
+    found = list(_private_uses(path))
+    assert len(found) == 2 and "_hidden" in found[0] and "config._other" in found[1]

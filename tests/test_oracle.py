@@ -239,7 +239,7 @@ def test_cache_is_written_once_and_read_back(tmp_cache, monkeypatch):
     def no_sweep(*args, **kwargs):
         raise AssertionError("solved again instead of reading the cache")
 
-    monkeypatch.setattr(oracle._Solver, "sweep", no_sweep)
+    monkeypatch.setattr(oracle.Solver, "sweep", no_sweep)
     again = solve(params, resolution=SMALL)
     np.testing.assert_array_equal(again.margin, first.margin)
     np.testing.assert_array_equal(again.steps_to_go(100.0, 1.0), first.steps_to_go(100.0, 1.0))

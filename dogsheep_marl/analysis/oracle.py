@@ -97,17 +97,17 @@ from ..params import GameParams
 from ..policies import decode  # noqa: F401  (importable from here, as it always was)
 from . import oracle_cache, oracle_recent
 from .oracle_cost import (  # noqa: F401
-    _ACTION_CAUSES, _DEFAULT_GAME, BEST_DOG_OPEN, DEFAULT_MAX_MB, DEFAULT_MAX_SECONDS, MAX_MB_ENV, MAX_SECONDS_ENV,
-    MB, TIME_PER_ACTION, TIME_PER_NODE, OracleCost, _dog_candidate_count, _refuse_if_large, _tried_per_node,
+    ACTION_CAUSES, DEFAULT_GAME, BEST_DOG_OPEN, DEFAULT_MAX_MB, DEFAULT_MAX_SECONDS, MAX_MB_ENV, MAX_SECONDS_ENV,
+    MB, TIME_PER_ACTION, TIME_PER_NODE, OracleCost, dog_candidate_count, refuse_if_large, tried_per_node,
     check_cost, cost_limits, estimate_cost)
-from .oracle_dogs import _dog_on_grid, dog_from_policy, policy_on_states, scripted_dog  # noqa: F401
+from .oracle_dogs import dog_on_grid, dog_from_policy, policy_on_states, scripted_dog  # noqa: F401
 from .oracle_grid import LayerGrid
-from .oracle_minmax import MinMaxDog, _MinMaxSolver
-from .oracle_resolution import RESOLUTIONS, Resolution, _resolution, action_values, dog_candidates  # noqa: F401
-from .oracle_response import DogResponseSolution, ResponseDog, _ResponseSolver  # noqa: F401
+from .oracle_minmax import MinMaxDog, MinMaxSolver
+from .oracle_resolution import RESOLUTIONS, Resolution, resolution_named, action_values, dog_candidates  # noqa: F401
+from .oracle_response import DogResponseSolution, ResponseDog, ResponseSolver  # noqa: F401
 from .oracle_solutions import (  # noqa: F401
-    BestDog, BestDogSolution, MarginTables, OracleSheep, OracleSolution, _check_states, _dog_action)
-from .oracle_solver import MARGIN_TOLERANCE, POINTS_PER_CHUNK, STEP_TIE, _choose, _Solver, default_safety  # noqa: F401
+    BestDog, BestDogSolution, MarginTables, OracleSheep, OracleSolution, check_states, dog_actions)
+from .oracle_solver import MARGIN_TOLERANCE, POINTS_PER_CHUNK, STEP_TIE, choose_action, Solver, default_safety  # noqa: F401
 
 SOLVER_VERSION = 1
 """The version of the tables' definition, part of every cache key. Bump it by
@@ -173,11 +173,11 @@ def solve(params: GameParams, dog=None, resolution=None, cache=True, safety: flo
     resolution, safety, cost, limits = _prepare(params, resolution, safety, max_bytes, max_seconds, allow_large)
     dog = scripted_dog(params) if dog is None else dog
     grid = LayerGrid(params.radius, params.sheep_speed, resolution.n_theta, resolution.radial)
-    dog_table = _dog_on_grid(dog, grid)
+    dog_table = dog_on_grid(dog, grid)
     dog_digest = hashlib.sha256(dog_table.tobytes()).hexdigest()
     key = oracle_cache.make_key(cache_fields(params, resolution, dog_digest, safety))
     solved = lambda: _solved(params, grid, cost, limits, cache, key, {},  # noqa: E731
-                             lambda tables: _Solver(params, grid, resolution, safety, tables["margin"], tables["steps"]),
+                             lambda tables: Solver(params, grid, resolution, safety, tables["margin"], tables["steps"]),
                              lambda solver: solver.sweep(dog_table))
     solver = solved() if cache else oracle_recent.recall(key, solved)  # uncached: solved once per process
     return OracleSolution(solver, resolution, dog, key)
@@ -189,7 +189,7 @@ def _prepare(params, resolution, safety, max_bytes, max_seconds, allow_large, be
     cost, limits)``, ``limits`` ``None`` when the guard is off."""
     if not isinstance(params, GameParams):
         raise ValueError(f"invalid params={params!r}: must be a GameParams")
-    resolution = _resolution(resolution)
+    resolution = resolution_named(resolution)
     safety = default_safety(params) if safety is None else safety
     if isinstance(safety, bool) or not isinstance(safety, (int, float)) or not 0 < safety < math.inf:
         raise ValueError(f"invalid safety={safety!r}: must be a finite number > 0")
@@ -198,7 +198,7 @@ def _prepare(params, resolution, safety, max_bytes, max_seconds, allow_large, be
     cost = estimate_cost(params, resolution, best_dog)
     limits = None if allow_large else cost_limits(max_bytes, max_seconds)
     if limits is not None:
-        _refuse_if_large(params, cost, limits, check_time=False, call="solve_best_dog" if best_dog else "solve")
+        refuse_if_large(params, cost, limits, check_time=False, call="solve_best_dog" if best_dog else "solve")
     return resolution, float(safety), cost, limits
 
 
@@ -214,7 +214,7 @@ def _solved(params, grid, cost, limits, cache, key, extra_tables: dict, make_sol
     if stored is not None and any(stored[name].dtype != dtype for name, dtype in dtypes.items()):
         stored = None  # not this table (only a key collision could do it)
     if stored is None and limits is not None:
-        _refuse_if_large(params, cost, limits, check_bytes=False, call=call)  # a cached table costs no sweep
+        refuse_if_large(params, cost, limits, check_bytes=False, call=call)  # a cached table costs no sweep
     tables = stored or {name: np.zeros(grid.shape, dtype) for name, dtype in dtypes.items()}
     solver = make_solver(tables)
     if stored is None:
@@ -258,7 +258,7 @@ def solve_best_dog(params: GameParams, resolution=None, cache=True, safety: floa
     grid = LayerGrid(params.radius, params.sheep_speed, resolution.n_theta, resolution.radial)
     key = oracle_cache.make_key(cache_fields(params, resolution, "min-max", safety, best_dog=True))
     solver = _solved(params, grid, cost, limits, cache, key, {"dog": np.float64},
-                     lambda tables: _MinMaxSolver(params, grid, resolution, safety, tables["margin"], tables["steps"],
+                     lambda tables: MinMaxSolver(params, grid, resolution, safety, tables["margin"], tables["steps"],
                                                   tables["dog"], dog_candidates(params, resolution)),
                      lambda solver: solver.sweep(solver.dog_table), call="solve_best_dog")
     return BestDogSolution(solver, resolution, MinMaxDog(solver), key)
@@ -305,7 +305,7 @@ def solve_dog_response(params: GameParams, sheep, resolution=None, safety: float
     key = oracle_cache.make_key(cache_fields(params, resolution, f"dog-response:{digest}", safety))
     solver = oracle_recent.recall(key, lambda: _solved(  # the same sheep's best dog is solved once per process
         params, grid, cost, limits, False, None, {"dog": np.float64},
-        lambda tables: _ResponseSolver(params, grid, resolution, safety, tables["margin"], tables["steps"], tables["dog"],
+        lambda tables: ResponseSolver(params, grid, resolution, safety, tables["margin"], tables["steps"], tables["dog"],
                                        actions, dog_candidates(params, resolution)),
         lambda solver: solver.sweep(solver.dog_table), call="solve_dog_response"))
     return DogResponseSolution(solver, resolution, sheep)

@@ -16,7 +16,7 @@ from ..errors import OracleTooLarge
 from ..params import GameParams
 from . import oracle_cache
 from .oracle_grid import LayerGrid
-from .oracle_resolution import RESOLUTIONS, Resolution, _resolution
+from .oracle_resolution import RESOLUTIONS, Resolution, resolution_named
 
 MAX_MB_ENV = "DOGSHEEP_ORACLE_MAX_MB"
 MAX_SECONDS_ENV = "DOGSHEEP_ORACLE_MAX_SECONDS"
@@ -38,8 +38,8 @@ TIME_PER_ACTION = 1.55e-7
 # 0.04, discrete 0.080 at eta = 2 and 0.039 at eta = 4), rounded up; docs/game_value.md compares the model
 # with measured times.
 BEST_DOG_OPEN = {"continuous": 0.1, "attenuated": 3.0, "fixed": 0.15, "discrete": 0.1}
-_DEFAULT_GAME = GameParams()
-_ACTION_CAUSES = ("n_deflections", "sheep_action", "best_dog")  # they cost time, not table size
+DEFAULT_GAME = GameParams()
+ACTION_CAUSES = ("n_deflections", "sheep_action", "best_dog")  # they cost time, not table size
 
 
 @dataclass(frozen=True)
@@ -67,19 +67,19 @@ class OracleCost:
     def describe(self, size_only: bool = False) -> str:
         """The causes in words, e.g. ``dog_speed=1.0 (the default is 16.0: 256x the layers)``;
         ``size_only``: only those that make the tables larger (not the actions tried)."""
-        causes = [c for c in self.causes if not (size_only and c[0] in _ACTION_CAUSES)]
+        causes = [c for c in self.causes if not (size_only and c[0] in ACTION_CAUSES)]
         if not causes:
             return "no parameter exceeds its default (the limit is below the default game's cost)"
         return ", ".join(f"{name}={value!r} ({why})" for name, value, _, why in causes)
 
 
-def _tried_per_node(params: GameParams, resolution: Resolution) -> int:
+def tried_per_node(params: GameParams, resolution: Resolution) -> int:
     if params.sheep_action == "continuous":
         return resolution.n_actions + 2 * resolution.refine
     return params.n_deflections if params.sheep_action == "discrete" else 2
 
 
-def _dog_candidate_count(params: GameParams, resolution: Resolution) -> int:
+def dog_candidate_count(params: GameParams, resolution: Resolution) -> int:
     return resolution.n_dog_actions if params.dog_action == "continuous" else 3
 
 
@@ -93,20 +93,20 @@ def estimate_cost(params: GameParams, resolution=None, best_dog: bool = False) -
     dog's float64 choice, and the dog candidates' extra time, the cause ``best_dog``)."""
     if not isinstance(params, GameParams):
         raise ValueError(f"invalid params={params!r}: must be a GameParams")
-    resolution = _resolution(resolution)
+    resolution = resolution_named(resolution)
     n_layers = LayerGrid.layers_for(params.radius, params.sheep_speed, resolution.radial) + 1
     nodes = n_layers * resolution.n_theta
-    tried = _tried_per_node(params, resolution)
+    tried = tried_per_node(params, resolution)
     seconds = nodes * (TIME_PER_NODE + TIME_PER_ACTION * tried)
     table_bytes = 2 * 4 * nodes
     if best_dog:
-        k = _dog_candidate_count(params, resolution)
+        k = dog_candidate_count(params, resolution)
         per_node = TIME_PER_NODE + TIME_PER_ACTION * tried
         extra = nodes * (TIME_PER_NODE + TIME_PER_ACTION * k + BEST_DOG_OPEN[params.sheep_action] * per_node)
         dog_factor = (seconds + extra) / seconds
         seconds += extra
         table_bytes += 8 * nodes
-    base, default = _DEFAULT_GAME, RESOLUTIONS["default"]
+    base, default = DEFAULT_GAME, RESOLUTIONS["default"]
     factors = (
         ("dog_speed", params.dog_speed, (base.dog_speed / params.dog_speed) ** 2, base.dog_speed, "layers"),
         ("radius", params.radius, (params.radius / base.radius) ** 2, base.radius, "layers"),
@@ -135,7 +135,7 @@ def cost_limits(max_bytes=None, max_seconds=None) -> tuple[float, float]:
             oracle_cache.limit(max_seconds, MAX_SECONDS_ENV, DEFAULT_MAX_SECONDS, 1.0, "max_seconds"))
 
 
-def _refuse_if_large(params: GameParams, cost: OracleCost, limits, check_bytes=True, check_time=True,
+def refuse_if_large(params: GameParams, cost: OracleCost, limits, check_bytes=True, check_time=True,
                      call: str = "solve"):
     max_bytes, max_seconds = limits
     over = []
@@ -166,6 +166,6 @@ def check_cost(params: GameParams, resolution=None, max_bytes=None, max_seconds=
     limits (:func:`cost_limits`), e.g. to refuse a run before it trains rather
     than when it grades (``best_dog``: for :func:`solve_best_dog`)."""
     cost = estimate_cost(params, resolution, best_dog)
-    _refuse_if_large(params, cost, cost_limits(max_bytes, max_seconds),
+    refuse_if_large(params, cost, cost_limits(max_bytes, max_seconds),
                      call="solve_best_dog" if best_dog else "solve")
     return cost

@@ -2,7 +2,7 @@
 
 Eq. 11's scripted dog (:func:`scripted_dog`), any policy with its time features
 frozen (:func:`policy_on_states`, :func:`dog_from_policy`), and such a dog read
-at every node of the oracle's grid (:func:`_dog_on_grid`). Why a dog that reads
+at every node of the oracle's grid (:func:`dog_on_grid`). Why a dog that reads
 the time features is solved frozen: :mod:`dogsheep_marl.analysis.oracle`.
 """
 
@@ -50,7 +50,7 @@ def dog_from_policy(policy, params: GameParams, t: float = 0.0, r_birth: float |
     return lambda rs, dtheta: rules.dog_arc_fraction(act(rs, dtheta), params, NUMPY)
 
 
-def _dog_on_grid(dog, grid: LayerGrid) -> np.ndarray:
+def dog_on_grid(dog, grid: LayerGrid) -> np.ndarray:
     """The dog's arc fraction at every node, checked."""
     rs, dtheta = np.meshgrid(grid.rs, grid.dtheta, indexing="ij")
     s = np.asarray(dog(rs, dtheta), np.float64)

@@ -1,6 +1,6 @@
 """The min-max dog: its DP (the dog conceding the least to the sheep's best answer) and the dog between nodes.
 
-:class:`_MinMaxSolver` is the sweep of :func:`~dogsheep_marl.analysis.oracle.solve_best_dog`;
+:class:`MinMaxSolver` is the sweep of :func:`~dogsheep_marl.analysis.oracle.solve_best_dog`;
 :class:`MinMaxDog` evaluates its choice at any state by the same one-step
 look-ahead. The method: :mod:`dogsheep_marl.analysis.oracle`, *The best dog*.
 """
@@ -12,11 +12,11 @@ import math
 import numpy as np
 
 from .oracle_dogs import scripted_dog
-from .oracle_solutions import _check_states
-from .oracle_solver import POINTS_PER_CHUNK, _choose, _Solver
+from .oracle_solutions import check_states
+from .oracle_solver import POINTS_PER_CHUNK, choose_action, Solver
 
 
-class _MinMaxSolver(_Solver):
+class MinMaxSolver(Solver):
     """The min-max tables of :func:`solve_best_dog`: at every node the dog
     takes the candidate that concedes the least margin to the sheep's best
     response, and the sheep answers it by the oracle's rule."""
@@ -45,7 +45,7 @@ class _MinMaxSolver(_Solver):
         n, rows = rs.shape[0], np.arange(rs.shape[0])
         scripted = np.broadcast_to(np.asarray(self.scripted(rs, dtheta), np.float64), rs.shape)
         _, q, steps = self.look_ahead(rs, dtheta, scripted, lowest_layer)
-        pick, value = _choose(q, steps, self.safety, self.tolerance)
+        pick, value = choose_action(q, steps, self.safety, self.tolerance)
         to_go = steps[rows, pick]
         s = scripted.copy()
         candidates = self.candidates
@@ -79,7 +79,7 @@ class MinMaxDog:
     ``(rs, Δθ) -> s`` (the interface of :func:`solve`'s ``dog``).
 
     **Between the nodes** it does what the DP did at them: the one-step
-    look-ahead of :meth:`_MinMaxSolver.min_max` at the actual state, reading
+    look-ahead of :meth:`MinMaxSolver.min_max` at the actual state, reading
     the interpolated margin table (the candidate that concedes the least to
     the sheep's best look-ahead response; eq. 11's choice there among them).
     At a node (``rs`` and ``Δθ`` exactly a grid node's) it returns the DP's
@@ -89,14 +89,14 @@ class MinMaxDog:
     ask the same states in turn during a roll-out, so the last answer is
     remembered (a memo, no change to any result)."""
 
-    def __init__(self, solver: _MinMaxSolver):
-        self._solver = solver
+    def __init__(self, solver: MinMaxSolver):
+        self.solver = solver
         self._last = None
 
     def __call__(self, rs, dtheta):
-        solver = self._solver
+        solver = self.solver
         grid = solver.grid
-        rs, dtheta = _check_states(rs, dtheta, solver.params.radius)
+        rs, dtheta = check_states(rs, dtheta, solver.params.radius)
         shape = rs.shape
         rs, dtheta = rs.ravel(), dtheta.ravel()
         last = self._last
@@ -117,5 +117,5 @@ class MinMaxDog:
         return s.reshape(shape)
 
     def __repr__(self):
-        p = self._solver.params
+        p = self.solver.params
         return f"MinMaxDog(speed_ratio={p.speed_ratio}, sheep_action={p.sheep_action!r}, dog_action={p.dog_action!r})"

@@ -62,7 +62,7 @@ RESOLUTIONS = {
 }
 
 
-def _resolution(resolution) -> Resolution:
+def resolution_named(resolution) -> Resolution:
     if resolution is None:
         return RESOLUTIONS["default"]
     if isinstance(resolution, Resolution):

@@ -1,6 +1,6 @@
 """The best dog against a given sheep: its DP, its solution (the sheep's exploitability) and its policy.
 
-:class:`_ResponseSolver` is the sweep of
+:class:`ResponseSolver` is the sweep of
 :func:`~dogsheep_marl.analysis.oracle.solve_dog_response`, which returns a
 :class:`DogResponseSolution`; :class:`ResponseDog` plays its dog against the
 real sheep. The method: :mod:`dogsheep_marl.analysis.oracle`, *The best dog
@@ -14,11 +14,11 @@ import numpy as np
 from ..policies import Policy, decode
 from .oracle_dogs import scripted_dog
 from .oracle_resolution import Resolution
-from .oracle_solutions import BestDog, MarginTables, _dog_action
-from .oracle_solver import POINTS_PER_CHUNK, _Solver
+from .oracle_solutions import BestDog, MarginTables, dog_actions
+from .oracle_solver import POINTS_PER_CHUNK, Solver
 
 
-class _ResponseSolver(_Solver):
+class ResponseSolver(Solver):
     """The tables of :func:`solve_dog_response`: the sheep's action at every
     state is the given sheep's, and the dog takes the candidate that leaves it
     the least margin."""
@@ -63,14 +63,14 @@ class DogResponseSolution(MarginTables):
     (:attr:`dog_table`), and the dog as a policy against the *real* sheep
     (:meth:`dog_policy`), whose measured escape rate is the number to trust."""
 
-    def __init__(self, solver: "_ResponseSolver", resolution: Resolution, sheep_policy):
+    def __init__(self, solver: "ResponseSolver", resolution: Resolution, sheep_policy):
         super().__init__(solver, resolution)
         self.sheep_policy = sheep_policy
 
     @property
     def dog_table(self) -> np.ndarray:
         """The dog's arc fraction ``s`` at every node, shape ``grid.shape``."""
-        return self._solver.dog_table
+        return self.solver.dog_table
 
     def dog_policy(self) -> "ResponseDog":
         """The best dog against this sheep, as a dog policy."""
@@ -82,7 +82,7 @@ class ResponseDog(Policy):
     observation it asks the sheep policy what it will do (a greedy learned
     sheep is a deterministic function of the observation both agents see, so
     a dog that knows the sheep's rule knows its move) and answers with
-    :meth:`_ResponseSolver.answer`'s one-step look-ahead on the interpolated
+    :meth:`ResponseSolver.answer`'s one-step look-ahead on the interpolated
     margin table. Its action is a float32 arc fraction (``"continuous"``) or
     ``0, 1, 2`` (``"discrete"``), for NumPy or torch observation batches."""
 
@@ -103,12 +103,12 @@ class ResponseDog(Policy):
         shape = rs_np.shape
         rs_np, dtheta_np = rs_np.reshape(-1), dtheta_np.reshape(-1)
         action = np.asarray(action, np.float64).reshape(rs_np.shape)
-        solver = self.solution._solver
+        solver = self.solution.solver
         s = np.empty(rs_np.shape)
         chunk = max(1, POINTS_PER_CHUNK // (solver.candidates.size + 1))
         for start in range(0, rs_np.size, chunk):
             part = slice(start, start + chunk)
             s[part] = solver.answer(rs_np[part], dtheta_np[part], action[part])[0]
-        return _dog_action(s.reshape(shape), self.params, rs)
+        return dog_actions(s.reshape(shape), self.params, rs)
 
     __repr__ = BestDog.__repr__

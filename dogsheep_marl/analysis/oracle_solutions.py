@@ -16,10 +16,10 @@ from ..ops import NUMPY, ops_for
 from ..params import GameParams
 from ..policies import Policy, decode, deflection_to_action
 from .oracle_resolution import Resolution
-from .oracle_solver import POINTS_PER_CHUNK, _Solver
+from .oracle_solver import POINTS_PER_CHUNK, Solver
 
 
-def _check_states(rs, dtheta, radius: float):
+def check_states(rs, dtheta, radius: float):
     rs, dtheta = np.broadcast_arrays(np.asarray(rs, np.float64), np.asarray(dtheta, np.float64))
     if not np.all((rs >= 0.0) & (rs <= radius)):
         raise ValueError(f"invalid rs: must be in [0, radius={radius}]")
@@ -32,23 +32,23 @@ class MarginTables:
     """A solve's margin and steps-to-go tables on a :class:`LayerGrid`, read
     between the nodes: what every solution below has in common."""
 
-    def __init__(self, solver: _Solver, resolution: Resolution):
+    def __init__(self, solver: Solver, resolution: Resolution):
         self.params, self.grid, self.safety = solver.params, solver.grid, solver.safety
         self.resolution = resolution
-        self._solver = solver
+        self.solver = solver
 
     @property
     def margin(self) -> np.ndarray:
         """The margin at every node, shape ``grid.shape`` (layers from the centre out)."""
-        return self._solver.margin
+        return self.solver.margin
 
     def _interpolate(self, table, rs, dtheta):
-        rs, dtheta = _check_states(rs, dtheta, self.params.radius)
+        rs, dtheta = check_states(rs, dtheta, self.params.radius)
         return self.grid.apply(table, self.grid.stencil(rs, dtheta)).reshape(rs.shape)
 
     def value(self, rs, dtheta):
         """The margin ``m(rs, Δθ)``, interpolated; ``rs`` in ``[0, R]``."""
-        return self._interpolate(self._solver.margin, rs, dtheta)
+        return self._interpolate(self.solver.margin, rs, dtheta)
 
     def escapable(self, rs, dtheta):
         """Whether the sheep escapes from ``(rs, Δθ)`` against this dog: ``m > 0``."""
@@ -57,7 +57,7 @@ class MarginTables:
     def steps_to_go(self, rs, dtheta):
         """Steps the sheep takes to reach the rim (in the DP's plays,
         which go on through captures), interpolated."""
-        return self._interpolate(self._solver.steps, rs, dtheta)
+        return self._interpolate(self.solver.steps, rs, dtheta)
 
     def escape_probability(self, spawn: str | None = None, n: int = 2048, margin_above: float = 0.0) -> float:
         """The oracle's escape probability from a random start: the measure of
@@ -90,21 +90,21 @@ class OracleSolution(MarginTables):
     """A solved game: the margin tables (:class:`MarginTables`), the dog they
     answer and the action set the oracle sheep chooses from."""
 
-    def __init__(self, solver: _Solver, resolution: Resolution, dog, key: str):
+    def __init__(self, solver: Solver, resolution: Resolution, dog, key: str):
         super().__init__(solver, resolution)
         self.dog, self.key = dog, key
 
     def decide(self, rs, dtheta):
         """The oracle's choice at states ``(rs, Δθ)`` (1-d float64 arrays):
         ``(deflection, margin, steps to go)``, each per state."""
-        rs, dtheta = _check_states(rs, dtheta, self.params.radius)
+        rs, dtheta = check_states(rs, dtheta, self.params.radius)
         rs, dtheta = rs.ravel(), dtheta.ravel()
         s = np.broadcast_to(np.asarray(self.dog(rs, dtheta), np.float64), rs.shape)
         out = [np.empty(rs.shape) for _ in range(3)]
-        chunk = max(1, POINTS_PER_CHUNK // (self._solver.actions.size + 2 * self._solver.refine))
+        chunk = max(1, POINTS_PER_CHUNK // (self.solver.actions.size + 2 * self.solver.refine))
         for start in range(0, rs.size, chunk):
             part = slice(start, start + chunk)
-            for table, result in zip(out, self._solver.decide(rs[part], dtheta[part], s[part])):
+            for table, result in zip(out, self.solver.decide(rs[part], dtheta[part], s[part])):
                 table[part] = result
         return tuple(out)
 
@@ -149,7 +149,7 @@ class BestDogSolution(OracleSolution):
     @property
     def dog_table(self) -> np.ndarray:
         """The min-max dog's arc fraction ``s`` at every node, shape ``grid.shape``."""
-        return self._solver.dog_table
+        return self.solver.dog_table
 
     def dog_policy(self) -> "BestDog":
         """The min-max dog as a dog policy (observation batch → action batch)."""
@@ -176,7 +176,7 @@ class BestDog(Policy):
         rs, dtheta, xp = decode(obs, self.params)
         on_torch = xp.name == "torch"
         s = self.solution.dog(rs.cpu().numpy() if on_torch else rs, dtheta.cpu().numpy() if on_torch else dtheta)
-        return _dog_action(s, self.params, rs)
+        return dog_actions(s, self.params, rs)
 
     def __repr__(self):
         p = self.params
@@ -184,7 +184,7 @@ class BestDog(Policy):
                 f"dog_action={p.dog_action!r})")
 
 
-def _dog_action(s, params: GameParams, like):
+def dog_actions(s, params: GameParams, like):
     """Arc fractions ``s`` as the dog's actions: float32 ``(..., 1)``
     (``"continuous"``) or ``0, 1, 2`` (``"discrete"``), a torch tensor on
     ``like``'s device where ``like`` (the decoded observation) is one."""

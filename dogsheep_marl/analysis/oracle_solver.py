@@ -1,7 +1,7 @@
 """The oracle's DP against a given dog: the one-step look-ahead, the lexicographic choice, the sweep.
 
-:class:`_Solver` fills the margin and steps-to-go tables of a :class:`LayerGrid`
-from the rim inwards, choosing at every node by :func:`_choose` with the safety
+:class:`Solver` fills the margin and steps-to-go tables of a :class:`LayerGrid`
+from the rim inwards, choosing at every node by :func:`choose_action` with the safety
 level :func:`default_safety`; the min-max dog's and the dog-response solvers
 (:mod:`.oracle_minmax`, :mod:`.oracle_response`) build on it. The value, the
 sweep and the choice rule are described in :mod:`dogsheep_marl.analysis.oracle`.
@@ -23,7 +23,7 @@ MARGIN_TOLERANCE = 1e-9  # times R: clipped margins this close count as equal
 POINTS_PER_CHUNK = 1 << 18  # (state, action) pairs evaluated at once, bounding memory
 
 
-def _choose(q, steps, safety: float, tolerance: float):
+def choose_action(q, steps, safety: float, tolerance: float):
     """The lexicographic choice (:mod:`dogsheep_marl.analysis.oracle`): the index of the chosen
     action per row, and the best margin."""
     best = q.max(axis=1)
@@ -33,7 +33,7 @@ def _choose(q, steps, safety: float, tolerance: float):
     return np.argmax(np.where(candidates, q, -np.inf), axis=1), best
 
 
-class _Solver:
+class Solver:
     """The tables and the one-step look-ahead that fills and reads them."""
 
     def __init__(self, params: GameParams, grid: LayerGrid, resolution: Resolution, safety: float, margin, steps):
@@ -115,7 +115,7 @@ class _Solver:
         deflection, the best margin (the state's value), the chosen action's
         margin and its steps to go."""
         delta, q, steps = self.look_ahead(rs, dtheta, s, lowest_layer)
-        pick, best = _choose(q, steps, self.safety, self.tolerance)
+        pick, best = choose_action(q, steps, self.safety, self.tolerance)
         rows = np.arange(rs.shape[0])
         return delta[rows, pick], best, q[rows, pick], steps[rows, pick]
 

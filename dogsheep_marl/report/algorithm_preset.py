@@ -34,59 +34,59 @@ def is_algorithms(preset: dict) -> bool:
     return preset.get("kind") == KIND
 
 
-def _check_overrides(key: str, overrides):
+def check_overrides(key: str, overrides):
     if not isinstance(overrides, list) or not all(isinstance(o, str) and "=" in o for o in overrides):
-        presets._fail(key, overrides, "must be a list of Hydra overrides 'key=value'")
+        presets.refuse(key, overrides, "must be a list of Hydra overrides 'key=value'")
 
 
 def _check_row(section: str, name, row, keys):
     if not isinstance(name, str) or not ROW_NAME.fullmatch(name):
-        presets._fail(f"{section}", name, "row names must be run names: a letter, then letters, digits, _ or -")
+        presets.refuse(f"{section}", name, "row names must be run names: a letter, then letters, digits, _ or -")
     if not isinstance(row, dict):
-        presets._fail(f"{section}.{name}", row, f"must be a mapping with keys {list(keys)}")
+        presets.refuse(f"{section}.{name}", row, f"must be a mapping with keys {list(keys)}")
     unknown = sorted(set(row) - set(keys))
     missing = [k for k in keys if k not in row]
     if unknown or missing:
         raise ConfigError(f"preset keys: unknown {[f'{section}.{name}.{k}' for k in unknown]}, missing "
                           f"{[f'{section}.{name}.{k}' for k in missing]}; allowed: {[f'{section}.{name}.{k}' for k in keys]}")
-    _check_overrides(f"{section}.{name}.overrides", row["overrides"])
+    check_overrides(f"{section}.{name}.overrides", row["overrides"])
 
 
 def check(preset: dict) -> dict:
     """Check an algorithm table's preset; returns it with speed ratios as floats."""
-    presets._check_keys_of(preset, KEYS[""], "")
+    presets.check_keys_of(preset, KEYS[""], "")
     if not isinstance(preset["training"], dict):
-        presets._fail("training", preset["training"], "must be a mapping")
-    presets._check_keys_of(preset["training"], KEYS["training"], "training")
+        presets.refuse("training", preset["training"], "must be a mapping")
+    presets.check_keys_of(preset["training"], KEYS["training"], "training")
     if not isinstance(preset["name"], str) or not preset["name"] or "/" in preset["name"]:
-        presets._fail("name", preset["name"], "must be a non-empty name without '/'")
-    presets._check_list("speed_ratios", preset["speed_ratios"], presets._check_ratio)
+        presets.refuse("name", preset["name"], "must be a non-empty name without '/'")
+    presets.check_list("speed_ratios", preset["speed_ratios"], presets.check_ratio)
     preset["speed_ratios"] = [float(v) for v in preset["speed_ratios"]]
-    presets._check_list("seeds", preset["seeds"], presets._check_seed)
+    presets.check_list("seeds", preset["seeds"], presets.check_seed)
     for section, keys in (("learners", LEARNER_KEYS), ("imitation", IMITATION_KEYS)):
         rows = preset[section]
         if not isinstance(rows, dict) or (section == "learners" and not rows):
-            presets._fail(section, rows, "must be a mapping of row name -> row" + (" (at least one)" if section ==
+            presets.refuse(section, rows, "must be a mapping of row name -> row" + (" (at least one)" if section ==
                                                                                    "learners" else ""))
         for name, row in rows.items():
             _check_row(section, name, row, keys)
     both = sorted(set(preset["learners"]) & set(preset["imitation"]))
     if both:
-        presets._fail(f"imitation.{both[0]}", both[0], "is a learner's row name too: every row needs a name of its own")
+        presets.refuse(f"imitation.{both[0]}", both[0], "is a learner's row name too: every row needs a name of its own")
     for name, row in preset["learners"].items():
         if row["model"] not in presets.models():
-            presets._fail(f"learners.{name}.model", row["model"],
+            presets.refuse(f"learners.{name}.model", row["model"],
                           f"must name a model config of configs/model/, from {presets.models()}")
     from ..training.imitation import METHODS
 
     for name, row in preset["imitation"].items():
         if row["method"] not in METHODS:
-            presets._fail(f"imitation.{name}.method", row["method"], f"must be one of {list(METHODS)}")
+            presets.refuse(f"imitation.{name}.method", row["method"], f"must be one of {list(METHODS)}")
         if row["sheep_action"] not in SHEEP_ACTION_SETS:
-            presets._fail(f"imitation.{name}.sheep_action", row["sheep_action"],
+            presets.refuse(f"imitation.{name}.sheep_action", row["sheep_action"],
                           f"must be one of {list(SHEEP_ACTION_SETS)}")
     for key in KEYS["training"]:
-        _check_overrides(f"training.{key}", preset["training"][key])
+        check_overrides(f"training.{key}", preset["training"][key])
     presets.check_run_keys(preset)
     return preset
 

@@ -37,7 +37,7 @@ from ..params import GameParams
 from ..policies import ScriptedDog
 from ..training.run_base import validation_seed
 from . import collect
-from .evaluations import _cached, _key
+from .evaluations import cached_json, cache_key
 
 LEVELS = (0.95, 0.99)  # the validation curve's thresholds, fractions of the oracle
 
@@ -72,7 +72,7 @@ def validation_oracle(params: GameParams, episodes: int, seed: int, cache_dir) -
     cached in ``cache_dir``."""
     from ..analysis import oracle
 
-    key = _key(False, table="validation_oracle", params=params.as_dict(), episodes=episodes, seed=seed)
+    key = cache_key(False, table="validation_oracle", params=params.as_dict(), episodes=episodes, seed=seed)
 
     def compute():
         sheep = oracle.solve(params).policy()
@@ -81,7 +81,7 @@ def validation_oracle(params: GameParams, episodes: int, seed: int, cache_dir) -
 
     game = hashlib.sha256(json.dumps(params.as_dict(), sort_keys=True).encode()).hexdigest()[:12]
     name = f"validation_oracle_{params.sheep_action}_eta{params.speed_ratio!r}_n{episodes}_seed{seed}_{game}.json"
-    return _cached(Path(cache_dir) / name, key, compute)["escape_rate"]
+    return cached_json(Path(cache_dir) / name, key, compute)["escape_rate"]
 
 
 def read_run(path: Path, runs: Path, cache_dir) -> Run:

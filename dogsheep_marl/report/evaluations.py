@@ -41,7 +41,7 @@ def paper_game(speed_ratio: float, sheep_action: str = "continuous", **changes) 
     return GameParams(speed_ratio=float(speed_ratio), sheep_action=sheep_action, **changes)
 
 
-def _cached(path: Path, key: dict, compute) -> dict:
+def cached_json(path: Path, key: dict, compute) -> dict:
     if path.is_file():
         saved = json.loads(path.read_text())
         if saved.get("key") == key:
@@ -51,7 +51,7 @@ def _cached(path: Path, key: dict, compute) -> dict:
     return result
 
 
-def _key(resolution_error: bool = True, **fields) -> dict:
+def cache_key(resolution_error: bool = True, **fields) -> dict:
     """A cached grade's key; a grade without the DP's resolution error says so (one with
     it keeps the key it had before the choice existed)."""
     extra = {} if resolution_error else {"resolution_error": False}
@@ -67,7 +67,7 @@ def grade_run(run_dir, n_episodes: int, seed: int, resolution_error: bool = True
     run_dir = Path(run_dir)
     ckpt = run_dir / CHECKPOINT
     sha = hashlib.sha256(ckpt.read_bytes()).hexdigest()
-    key = _key(resolution_error, checkpoint_sha256=sha, episodes=n_episodes, seed=seed)
+    key = cache_key(resolution_error, checkpoint_sha256=sha, episodes=n_episodes, seed=seed)
 
     def compute():
         own = _own_grade(run_dir, sha, n_episodes, seed)
@@ -77,7 +77,7 @@ def grade_run(run_dir, n_episodes: int, seed: int, resolution_error: bool = True
         return grading.grade(sheep, sheep.params.replace(timeout_reward=True), None, n_episodes, seed,
                              resolution_error=resolution_error)
 
-    return _cached(run_dir / f"grade_n{n_episodes}_seed{seed}.json", key, compute)
+    return cached_json(run_dir / f"grade_n{n_episodes}_seed{seed}.json", key, compute)
 
 
 def _own_grade(run_dir: Path, sha: str, n_episodes: int, seed: int) -> dict | None:
@@ -115,14 +115,14 @@ def grade_reference(name: str, speed_ratio: float, n_episodes: int, seed: int, c
                     resolution_error: bool = True) -> dict:
     """A reference sheep graded on ``n_episodes`` protocol starts. Cached in ``cache_dir``.
     ``resolution_error=False`` skips the fine-resolution solve that measures the DP's error."""
-    key = _key(resolution_error, sheep=name, speed_ratio=float(speed_ratio), episodes=n_episodes, seed=seed)
+    key = cache_key(resolution_error, sheep=name, speed_ratio=float(speed_ratio), episodes=n_episodes, seed=seed)
 
     def compute():
         sheep, params = reference_policy(name, speed_ratio)
         return grading.grade(sheep, params, None, n_episodes, seed, resolution_error=resolution_error)
 
     path = Path(cache_dir) / f"{name}_eta{float(speed_ratio)!r}_n{n_episodes}_seed{seed}.json"
-    return _cached(path, key, compute)
+    return cached_json(path, key, compute)
 
 
 def fixed_angle_ceilings(speed_ratios, cache_dir) -> list[dict]:
@@ -132,7 +132,7 @@ def fixed_angle_ceilings(speed_ratios, cache_dir) -> list[dict]:
     angle DQN-A should have had. Cached in ``cache_dir``."""
     rows = []
     for eta in speed_ratios:
-        key = _key(table="fixed_angle_ceilings", speed_ratio=float(eta), angles=sorted(FIXED_ANGLES.values()))
+        key = cache_key(table="fixed_angle_ceilings", speed_ratio=float(eta), angles=sorted(FIXED_ANGLES.values()))
 
         def compute(eta=eta):
             row = {"speed_ratio": float(eta),
@@ -141,5 +141,5 @@ def fixed_angle_ceilings(speed_ratios, cache_dir) -> list[dict]:
                 row[f"fixed {label}"] = oracle.solve(paper_game(eta, "fixed", fixed_deflection=angle)).escape_probability()
             return row
 
-        rows.append(_cached(Path(cache_dir) / f"fixed_angle_ceilings_eta{float(eta)!r}.json", key, compute))
+        rows.append(cached_json(Path(cache_dir) / f"fixed_angle_ceilings_eta{float(eta)!r}.json", key, compute))
     return rows

@@ -26,7 +26,7 @@ DOG_START = math.pi / 2  # trajectories are rotated so that the dog starts at th
 __all__ = ["fig2", "fig6", "fig7", "fig8", "figure7_starts", "learning_curves", "trajectory"]
 
 
-def _pyplot():
+def agg_pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
@@ -35,10 +35,10 @@ def _pyplot():
     return plt
 
 
-def _save(fig, path) -> str:
+def save_figure(fig, path) -> str:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png")
-    _pyplot().close(fig)
+    agg_pyplot().close(fig)
     return str(path)
 
 
@@ -47,7 +47,7 @@ def fig6(entries: list[dict], title: str, path) -> str:
     95% intervals. ``entries``: dicts with ``label``, ``kind`` (model, baseline
     or oracle), ``escape`` and ``reward`` (``mean, low, high``) and
     ``paper_escape`` (the 500-episode escape rate of each seed, drawn as dots)."""
-    plt = _pyplot()
+    plt = agg_pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), dpi=100)
     x = np.arange(len(entries))
     colours = [KIND_COLOURS[e["kind"]] for e in entries]
@@ -67,7 +67,7 @@ def fig6(entries: list[dict], title: str, path) -> str:
         axes[0].legend(fontsize=7, loc="lower right")
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def fig8(speed_ratios, series: dict, seeds: dict, ceilings: dict, title: str, path) -> str:
@@ -79,7 +79,7 @@ def fig8(speed_ratios, series: dict, seeds: dict, ceilings: dict, title: str, pa
     The line is the mean over seeds; the intervals over seeds are in the report's
     table, not here, because with three seeds one outlier stretches a Student-t
     interval across the whole axis."""
-    plt = _pyplot()
+    plt = agg_pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=100)
     etas = np.asarray(speed_ratios, float)
     for colour, (label, points) in zip(SERIES_COLOURS, series.items()):
@@ -98,7 +98,7 @@ def fig8(speed_ratios, series: dict, seeds: dict, ceilings: dict, title: str, pa
     ax.legend(fontsize=8)
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def trajectory(sheep, dog, params: GameParams, start) -> dict:
@@ -133,7 +133,7 @@ def fig7(columns: dict, params: GameParams, title: str, path) -> str:
     :func:`trajectory` results from the same starts), sheep blue, dog red; each
     episode rotated so that its dog starts at the top. Circles mark escapes,
     crosses captures; the dotted circle is ``r0``."""
-    plt = _pyplot()
+    plt = agg_pyplot()
     n = len(columns)
     fig, axes = plt.subplots(1, n, figsize=(3.1 * n, 3.4), dpi=100)
     R = params.radius
@@ -161,7 +161,7 @@ def fig7(columns: dict, params: GameParams, title: str, path) -> str:
         ax.axis("off")
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def fig2(params: GameParams, path) -> str:
@@ -175,7 +175,7 @@ def learning_curves(panels: dict, levels: dict, title: str, path) -> str:
     a line per seed in its row's colour; ``levels``: η -> label -> a level drawn across
     the panel, dotted (the imitation rows' final fractions of the oracle). The oracle
     (1) and the 95% and 99% marks are grey."""
-    plt = _pyplot()
+    plt = agg_pyplot()
     etas = sorted(panels)
     cols = min(4, max(1, len(etas)))
     rows = math.ceil(len(etas) / cols) if etas else 1
@@ -214,4 +214,4 @@ def learning_curves(panels: dict, levels: dict, title: str, path) -> str:
     fig.suptitle(title, fontsize=9)
     below = 0.0 if free or not handles else 0.1 + 0.04 * math.ceil(len(labels) / 5) / rows
     fig.tight_layout(rect=(0, below, 1, 1))
-    return _save(fig, path)
+    return save_figure(fig, path)

@@ -51,15 +51,15 @@ def launchers() -> list[str]:
     return sorted({p.stem for p in launcher_dir().glob("*.yaml")} | set(PLUGIN_LAUNCHERS))
 
 
-def _fail(key: str, value, allowed: str):
+def refuse(key: str, value, allowed: str):
     raise ConfigError(f"invalid preset {key}={value!r}: {allowed}")
 
 
 def _check_keys(mapping, section: str):
-    _check_keys_of(mapping, KEYS[section], section)
+    check_keys_of(mapping, KEYS[section], section)
 
 
-def _check_keys_of(mapping, allowed, section: str):
+def check_keys_of(mapping, allowed, section: str):
     """Refuse unknown and missing keys of ``mapping`` (the preset's ``section``), naming them."""
     prefix = f"{section}." if section else ""
     unknown = sorted(set(mapping) - set(allowed))
@@ -69,30 +69,30 @@ def _check_keys_of(mapping, allowed, section: str):
                          f"allowed: {[prefix + k for k in allowed]}")
 
 
-def _is_int(v, lowest: int) -> bool:
+def is_int(v, lowest: int) -> bool:
     return isinstance(v, int) and not isinstance(v, bool) and v >= lowest
 
 
-def _check_ratio(key: str, v):
+def check_ratio(key: str, v):
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not (1.0 < v < math.inf):
-        _fail(key, v, "must be a speed ratio > 1 (the time-out reward takes a logarithm to base η)")
+        refuse(key, v, "must be a speed ratio > 1 (the time-out reward takes a logarithm to base η)")
 
 
-def _check_list(key: str, values, check):
+def check_list(key: str, values, check):
     if not isinstance(values, list) or not values or len(set(map(repr, values))) != len(values):
-        _fail(key, values, "must be a non-empty list without repeats")
+        refuse(key, values, "must be a non-empty list without repeats")
     for v in values:
         check(key, v)
 
 
-def _check_model(key: str, v):
+def check_model(key: str, v):
     if v not in models():
-        _fail(key, v, f"must name a model config of configs/model/, from {models()}")
+        refuse(key, v, f"must name a model config of configs/model/, from {models()}")
 
 
-def _check_seed(key: str, v):
-    if not _is_int(v, 0):
-        _fail(key, v, "must be an integer >= 0")
+def check_seed(key: str, v):
+    if not is_int(v, 0):
+        refuse(key, v, "must be an integer >= 0")
 
 
 def check(preset: dict) -> dict:
@@ -100,45 +100,45 @@ def check(preset: dict) -> dict:
     _check_keys(preset, "")
     for section in ("table", "improvement", "training", "evaluation"):
         if not isinstance(preset[section], dict):
-            _fail(section, preset[section], "must be a mapping")
+            refuse(section, preset[section], "must be a mapping")
         _check_keys(preset[section], section)
     if not isinstance(preset["name"], str) or not preset["name"] or "/" in preset["name"]:
-        _fail("name", preset["name"], "must be a non-empty name without '/'")
+        refuse("name", preset["name"], "must be a non-empty name without '/'")
     table, sweep = preset["table"], preset["improvement"]
-    _check_ratio("table.speed_ratio", table["speed_ratio"])
+    check_ratio("table.speed_ratio", table["speed_ratio"])
     table["speed_ratio"] = float(table["speed_ratio"])
-    _check_list("table.models", table["models"], _check_model)
-    _check_list("table.seeds", table["seeds"], _check_seed)
-    _check_list("improvement.speed_ratios", sweep["speed_ratios"], _check_ratio)
+    check_list("table.models", table["models"], check_model)
+    check_list("table.seeds", table["seeds"], check_seed)
+    check_list("improvement.speed_ratios", sweep["speed_ratios"], check_ratio)
     sweep["speed_ratios"] = [float(v) for v in sweep["speed_ratios"]]
-    _check_list("improvement.models", sweep["models"], _check_model)
-    _check_list("improvement.seeds", sweep["seeds"], _check_seed)
+    check_list("improvement.models", sweep["models"], check_model)
+    check_list("improvement.seeds", sweep["seeds"], check_seed)
     for key, overrides in preset["training"].items():
         if not isinstance(overrides, list) or not all(isinstance(o, str) and "=" in o for o in overrides):
-            _fail(f"training.{key}", overrides, "must be a list of Hydra overrides 'key=value'")
+            refuse(f"training.{key}", overrides, "must be a list of Hydra overrides 'key=value'")
     ev = preset["evaluation"]
-    if not _is_int(ev["large_episodes"], 1):
-        _fail("evaluation.large_episodes", ev["large_episodes"], "must be an integer >= 1")
-    _check_seed("evaluation.seed", ev["seed"])
+    if not is_int(ev["large_episodes"], 1):
+        refuse("evaluation.large_episodes", ev["large_episodes"], "must be an integer >= 1")
+    check_seed("evaluation.seed", ev["seed"])
     if not isinstance(ev["resolution_error"], bool):
-        _fail("evaluation.resolution_error", ev["resolution_error"], "must be true or false")
-    if not _is_int(preset["trajectories"], 1):
-        _fail("trajectories", preset["trajectories"], "must be an integer >= 1")
+        refuse("evaluation.resolution_error", ev["resolution_error"], "must be true or false")
+    if not is_int(preset["trajectories"], 1):
+        refuse("trajectories", preset["trajectories"], "must be an integer >= 1")
     return check_run_keys(preset)
 
 
 def check_run_keys(preset: dict) -> dict:
     """Check what every kind of preset has: ``ship_checkpoints``, ``n_jobs`` and ``launcher``."""
     if not isinstance(preset["ship_checkpoints"], bool):
-        _fail("ship_checkpoints", preset["ship_checkpoints"], "must be true or false")
-    if not _is_int(preset["n_jobs"], 1):
-        _fail("n_jobs", preset["n_jobs"], "must be an integer >= 1 (runs trained at once)")
+        refuse("ship_checkpoints", preset["ship_checkpoints"], "must be true or false")
+    if not is_int(preset["n_jobs"], 1):
+        refuse("n_jobs", preset["n_jobs"], "must be an integer >= 1 (runs trained at once)")
     if preset["launcher"] not in launchers():
         files = [name for name in launchers() if name not in PLUGIN_LAUNCHERS]
-        _fail("launcher", preset["launcher"], f"must be one of {files} (configs/hydra/launcher/), or 'submitit_local' "
+        refuse("launcher", preset["launcher"], f"must be one of {files} (configs/hydra/launcher/), or 'submitit_local' "
               "(slurm's launcher code run on this machine: the cluster path tested without a cluster)")
     if preset["launcher"] in SUBMITIT_LAUNCHERS and importlib.util.find_spec("hydra_plugins.hydra_submitit_launcher") is None:
-        _fail("launcher", preset["launcher"], 'needs the cluster extra: pip install "dogsheep-marl[cluster]" '
+        refuse("launcher", preset["launcher"], 'needs the cluster extra: pip install "dogsheep-marl[cluster]" '
               "(hydra-submitit-launcher)")
     return preset
 

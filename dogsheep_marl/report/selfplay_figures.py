@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from .figures import _pyplot, _save
+from .figures import agg_pyplot, save_figure
 
 SIDE_STYLES = {"dog": "-", "sheep": "--"}
 
@@ -30,7 +30,7 @@ def mean_curve(curves: list[list[tuple]]) -> list[tuple]:
 def schemes(lines: dict[str, list[list[tuple]]], targets: tuple[float, float], title: str, path) -> str:
     """One panel per side, one line per scheme (``lines``: scheme -> its seeds' curves), the mean
     over seeds drawn thick with the seeds' range shaded; the targets as grey lines."""
-    plt = _pyplot()
+    plt = agg_pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), dpi=110)
     for k, (scheme, curves) in enumerate(lines.items()):
         colour = plt.get_cmap("tab10")(k % 10)
@@ -53,13 +53,13 @@ def schemes(lines: dict[str, list[list[tuple]]], targets: tuple[float, float], t
         ax.legend(fontsize=7)
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def exploitability_curves(panels: dict[float, list[list[tuple]]], targets: tuple[float, float], title: str, path) -> str:
     """A pair's curves: one panel per speed ratio (``panels``: η -> its seeds' curves), the dog's
     exploitability solid and the sheep's dashed, a colour per seed, the targets grey."""
-    plt = _pyplot()
+    plt = agg_pyplot()
     etas = sorted(panels)
     cols = min(3, max(1, len(etas)))
     rows = math.ceil(len(etas) / cols) if etas else 1
@@ -86,4 +86,4 @@ def exploitability_curves(panels: dict[float, list[list[tuple]]], targets: tuple
         axes.flat[0].legend(handles, labels, fontsize=6)
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)

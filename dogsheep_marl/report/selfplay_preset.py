@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 from ..resources import config_dir
 from . import preset as presets
-from .algorithm_preset import ROW_NAME, _check_overrides
+from .algorithm_preset import ROW_NAME, check_overrides
 from .sweep import COST_MODEL, SAFE_PATH, PopulationPlan, run_dir, solve_seconds
 
 KIND = "selfplay"
@@ -47,78 +47,78 @@ def dog_models() -> list[str]:
 
 def _check_name(key: str, name):
     if not isinstance(name, str) or not ROW_NAME.fullmatch(name):
-        presets._fail(key, name, "must be a run folder's name: a letter, then letters, digits, _ or -")
+        presets.refuse(key, name, "must be a run folder's name: a letter, then letters, digits, _ or -")
 
 
 def _check_models(key: str, row: dict):
-    presets._check_model(f"{key}.model", row["model"])
+    presets.check_model(f"{key}.model", row["model"])
     if row["dog_model"] not in dog_models():
-        presets._fail(f"{key}.dog_model", row["dog_model"], f"must name a dog model config of configs/dog_model/, "
+        presets.refuse(f"{key}.dog_model", row["dog_model"], f"must name a dog model config of configs/dog_model/, "
                       f"from {dog_models()}")
-    _check_overrides(f"{key}.overrides", row["overrides"])
+    check_overrides(f"{key}.overrides", row["overrides"])
 
 
 def _check_points(key: str, v):
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= 100:
-        presets._fail(key, v, "must be a number of escape points in [0, 100]")
+        presets.refuse(key, v, "must be a number of escape points in [0, 100]")
 
 
 def _section(preset: dict, name: str) -> dict:
     if not isinstance(preset[name], dict):
-        presets._fail(name, preset[name], "must be a mapping")
-    presets._check_keys_of(preset[name], KEYS[name], name)
+        presets.refuse(name, preset[name], "must be a mapping")
+    presets.check_keys_of(preset[name], KEYS[name], name)
     return preset[name]
 
 
 def check(preset: dict) -> dict:
     """Check a self-play preset; returns it with speed ratios as floats."""
-    presets._check_keys_of(preset, KEYS[""], "")
+    presets.check_keys_of(preset, KEYS[""], "")
     table, schemes, cross, fixed, training = (_section(preset, k) for k in KEYS if k)
     if not isinstance(preset["name"], str) or not preset["name"] or "/" in preset["name"]:
-        presets._fail("name", preset["name"], "must be a non-empty name without '/'")
-    presets._check_list("table.speed_ratios", table["speed_ratios"], presets._check_ratio)
+        presets.refuse("name", preset["name"], "must be a non-empty name without '/'")
+    presets.check_list("table.speed_ratios", table["speed_ratios"], presets.check_ratio)
     table["speed_ratios"] = [float(v) for v in table["speed_ratios"]]
-    presets._check_list("table.seeds", table["seeds"], presets._check_seed)
+    presets.check_list("table.seeds", table["seeds"], presets.check_seed)
     if not isinstance(table["pairs"], dict) or not table["pairs"]:
-        presets._fail("table.pairs", table["pairs"], "must be a mapping of pair name -> pair (at least one)")
+        presets.refuse("table.pairs", table["pairs"], "must be a mapping of pair name -> pair (at least one)")
     for name, row in table["pairs"].items():
         _check_name("table.pairs", name)
         if not isinstance(row, dict):
-            presets._fail(f"table.pairs.{name}", row, f"must be a mapping with keys {list(PAIR_KEYS)}")
-        presets._check_keys_of(row, PAIR_KEYS, f"table.pairs.{name}")
+            presets.refuse(f"table.pairs.{name}", row, f"must be a mapping with keys {list(PAIR_KEYS)}")
+        presets.check_keys_of(row, PAIR_KEYS, f"table.pairs.{name}")
         _check_models(f"table.pairs.{name}", row)
         _check_points(f"table.pairs.{name}.sheep_target", row["sheep_target"])
     _check_points("table.dog_target", table["dog_target"])
-    presets._check_ratio("schemes.speed_ratio", schemes["speed_ratio"])
+    presets.check_ratio("schemes.speed_ratio", schemes["speed_ratio"])
     schemes["speed_ratio"] = float(schemes["speed_ratio"])
     if schemes["pair"] not in table["pairs"]:
-        presets._fail("schemes.pair", schemes["pair"], f"must be a pair of the table, from {list(table['pairs'])}")
-    presets._check_list("schemes.seeds", schemes["seeds"], presets._check_seed)
+        presets.refuse("schemes.pair", schemes["pair"], f"must be a pair of the table, from {list(table['pairs'])}")
+    presets.check_list("schemes.seeds", schemes["seeds"], presets.check_seed)
     if not isinstance(schemes["schemes"], dict) or not schemes["schemes"]:
-        presets._fail("schemes.schemes", schemes["schemes"], "must be a mapping of scheme name -> overrides")
+        presets.refuse("schemes.schemes", schemes["schemes"], "must be a mapping of scheme name -> overrides")
     for name, overrides in schemes["schemes"].items():
         _check_name("schemes.schemes", name)
-        _check_overrides(f"schemes.schemes.{name}", overrides)
-    _check_overrides("schemes.overrides", schemes["overrides"])
+        check_overrides(f"schemes.schemes.{name}", overrides)
+    check_overrides("schemes.overrides", schemes["overrides"])
     if table["scheme"] not in schemes["schemes"]:
-        presets._fail("table.scheme", table["scheme"], f"must be a scheme of schemes.schemes, from "
+        presets.refuse("table.scheme", table["scheme"], f"must be a scheme of schemes.schemes, from "
                       f"{list(schemes['schemes'])}")
-    presets._check_list("crossplay.speed_ratios", cross["speed_ratios"], presets._check_ratio)
+    presets.check_list("crossplay.speed_ratios", cross["speed_ratios"], presets.check_ratio)
     cross["speed_ratios"] = [float(v) for v in cross["speed_ratios"]]
     outside = [v for v in cross["speed_ratios"] if v not in table["speed_ratios"]]
     if outside:
-        presets._fail("crossplay.speed_ratios", outside, f"must be speed ratios of the table, from {table['speed_ratios']}")
-    if not presets._is_int(cross["episodes"], 1):
-        presets._fail("crossplay.episodes", cross["episodes"], "must be an integer >= 1")
-    presets._check_seed("crossplay.seed", cross["seed"])
-    presets._check_ratio("fixed_deflection.speed_ratio", fixed["speed_ratio"])
+        presets.refuse("crossplay.speed_ratios", outside, f"must be speed ratios of the table, from {table['speed_ratios']}")
+    if not presets.is_int(cross["episodes"], 1):
+        presets.refuse("crossplay.episodes", cross["episodes"], "must be an integer >= 1")
+    presets.check_seed("crossplay.seed", cross["seed"])
+    presets.check_ratio("fixed_deflection.speed_ratio", fixed["speed_ratio"])
     fixed["speed_ratio"] = float(fixed["speed_ratio"])
-    presets._check_list("fixed_deflection.seeds", fixed["seeds"], presets._check_seed)
+    presets.check_list("fixed_deflection.seeds", fixed["seeds"], presets.check_seed)
     _check_models("fixed_deflection", fixed)
     t = fixed["target"]
     if isinstance(t, bool) or not isinstance(t, (int, float)) or not 0 < t < 1:
-        presets._fail("fixed_deflection.target", t, "must be an escape probability in (0, 1)")
-    _check_overrides("training.common", training["common"])
+        presets.refuse("fixed_deflection.target", t, "must be an escape probability in (0, 1)")
+    check_overrides("training.common", training["common"])
     presets.check_run_keys(preset)
     return preset
 
