@@ -146,7 +146,7 @@ def run_rollout(args):
                                     allow_large=args.allow_large)
             response_seconds = time.perf_counter() - start
             rebuilt = bool(np.array_equal(response.margin, best.margin)
-                           and np.array_equal(response._solver.steps, best._solver.steps))
+                           and np.array_equal(response.solver.steps, best.solver.steps))
             for spawn in args.spawns:
                 p = params.replace(sheep_spawn=spawn)
                 starts = evaluation.start_states(args.episodes, p, args.seed)

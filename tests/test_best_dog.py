@@ -48,7 +48,7 @@ def node_states(grid, layer):
 @pytest.mark.parametrize("name", ["continuous", "attenuated", "discrete"])
 def test_pruned_min_max_is_the_brute_force_one(solved, name):
     best, _ = solved[name]
-    solver = best._solver
+    solver = best.solver
     tolerance = oracle.MARGIN_TOLERANCE * best.params.radius
     for layer in (0, best.grid.n_layers // 3, best.grid.n_layers - 2):
         rs, dtheta = node_states(best.grid, layer)
@@ -70,7 +70,7 @@ def test_with_no_candidates_but_eq11_it_is_the_oracle(monkeypatch):
     best = solve_best_dog(params, resolution=SMALL, cache=False)
     reference = solve(params, resolution=SMALL, cache=False)
     np.testing.assert_array_equal(best.margin, reference.margin)
-    np.testing.assert_array_equal(best._solver.steps, reference._solver.steps)
+    np.testing.assert_array_equal(best.solver.steps, reference.solver.steps)
 
 
 @pytest.mark.parametrize("name", sorted(GAMES))
@@ -113,7 +113,7 @@ def test_best_response_to_the_dog_function_rebuilds_the_tables(solved, name):
     best, _ = solved[name]
     again = solve(best.params, dog=best.dog, resolution=SMALL, cache=False)
     np.testing.assert_array_equal(again.margin, best.margin)
-    np.testing.assert_array_equal(again._solver.steps, best._solver.steps)
+    np.testing.assert_array_equal(again.solver.steps, best.solver.steps)
 
 
 def test_dog_function_between_nodes_is_the_look_ahead(solved):
@@ -121,7 +121,7 @@ def test_dog_function_between_nodes_is_the_look_ahead(solved):
     rng = np.random.default_rng(3)
     rs, dtheta = rng.uniform(0, 199.0, 500), rng.uniform(-math.pi, math.pi, 500)
     s = best.dog(rs, dtheta)
-    np.testing.assert_array_equal(s, best._solver.min_max(rs, dtheta)[0])
+    np.testing.assert_array_equal(s, best.solver.min_max(rs, dtheta)[0])
     np.testing.assert_array_equal(best.dog(rs, dtheta), s)  # the memo answers alike
     assert best.dog(rs[:1], dtheta[:1]).shape == (1,)
 

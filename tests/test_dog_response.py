@@ -25,8 +25,8 @@ GAME = GameParams(speed_ratio=2.0, sheep_action="continuous")
 def only_eq11(params, sheep):
     """The same sheep's margins against eq. 11 alone: the solver with no other candidates."""
     solution = solve_dog_response(params, sheep, resolution=SMALL)
-    solution._solver.candidates = np.empty(0)
-    solution._solver.sweep(solution._solver.dog_table)
+    solution.solver.candidates = np.empty(0)
+    solution.solver.sweep(solution.solver.dog_table)
     return solution
 
 

@@ -34,7 +34,7 @@ QUICK_RESOLUTION = Resolution(n_theta=40, n_actions=9, refine=2, radial=1)
 
 
 def tables(solution):
-    return solution.margin.copy(), solution._solver.steps.copy()
+    return solution.margin.copy(), solution.solver.steps.copy()
 
 
 def assert_same_tables(a, b):
@@ -192,7 +192,7 @@ def test_files_damaged_at_random_offsets_are_rebuilt_identically(tmp_path):
         assert all(path.name in str(w.message) for w in caught if w.category is RuntimeWarning)
         stored = oracle_cache.load(first.key, tmp_path)  # rebuilt whole (or the damage was harmless)
         np.testing.assert_array_equal(stored["margin"], first.margin)
-        np.testing.assert_array_equal(stored["steps"], first._solver.steps)
+        np.testing.assert_array_equal(stored["steps"], first.solver.steps)
     assert npz_files(tmp_path) == [path.name]
 
 
