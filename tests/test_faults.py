@@ -34,7 +34,7 @@ QUICK_RESOLUTION = Resolution(n_theta=40, n_actions=9, refine=2, radial=1)
 
 
 def tables(solution):
-    return solution.margin.copy(), solution._solver.steps.copy()
+    return solution.margin.copy(), solution.solver.steps.copy()
 
 
 def assert_same_tables(a, b):
@@ -143,7 +143,7 @@ def test_the_key_is_a_function_of_the_declared_fields_only(tmp_path, monkeypatch
 
     monkeypatch.setattr(Path, "read_text", no_sources)
     solution = solve(FIXED, resolution=SMALL, cache=tmp_path)
-    dog = oracle._dog_on_grid(oracle.scripted_dog(FIXED), solution.grid)
+    dog = oracle.dog_on_grid(oracle.scripted_dog(FIXED), solution.grid)
     digest = hashlib.sha256(dog.tobytes()).hexdigest()
     assert solution.key == oracle_cache.make_key(oracle.cache_fields(FIXED, SMALL, digest, solution.safety))
     # A declared bump orphans the tables; nothing else does.
@@ -192,7 +192,7 @@ def test_files_damaged_at_random_offsets_are_rebuilt_identically(tmp_path):
         assert all(path.name in str(w.message) for w in caught if w.category is RuntimeWarning)
         stored = oracle_cache.load(first.key, tmp_path)  # rebuilt whole (or the damage was harmless)
         np.testing.assert_array_equal(stored["margin"], first.margin)
-        np.testing.assert_array_equal(stored["steps"], first._solver.steps)
+        np.testing.assert_array_equal(stored["steps"], first.solver.steps)
     assert npz_files(tmp_path) == [path.name]
 
 
