@@ -149,17 +149,17 @@ def test_bad_selfplay_presets_are_refused_naming_the_key_and_what_is_allowed(ove
         preset.load("selfplay", overrides)
 
 
-def test_the_scheme_sentence_names_the_scheme_whose_mean_first_reaches_the_target():
+def test_thescheme_sentence_names_the_scheme_whose_mean_first_reaches_the_target():
     # Two seeds each, points (frames, dog, sheep): fictitious reaches NashConv <= 2.5 first (at 200 frames).
     lines = {"simultaneous": [[(100, 9, 9), (200, 3, 2), (300, 0.4, 1.0)], [(100, 8, 8), (200, 2, 2), (300, 0.2, 0.8)]],
              "fictitious": [[(100, 5, 5), (200, 1, 1), (300, 0.3, 0.5)], [(100, 4, 4), (200, 1, 0.5), (300, 0.1, 0.5)]],
              "alternating": [[(100, 20, 20), (200, 10, 9), (300, 6, 5)], [(100, 19, 20), (200, 9, 9), (300, 5, 5)]]}
     finals = {s: {"nash": c[0][-1][1] + c[0][-1][2], "dog": c[0][-1][1], "sheep": c[0][-1][2]} for s, c in lines.items()}
-    text = selfplay_report._scheme_sentence(lines, 2.5, finals)
+    text = selfplay_report.scheme_sentence(lines, 2.5, finals)
     assert text.startswith("**fictitious converged fastest**") and "at 200 training frames" in text
     assert "simultaneous at 300" in text and "alternating never did" in text
     never = {"alternating": lines["alternating"]}
-    assert selfplay_report._scheme_sentence(never, 2.5, {"alternating": finals["alternating"]}).startswith(
+    assert selfplay_report.scheme_sentence(never, 2.5, {"alternating": finals["alternating"]}).startswith(
         "**No scheme converged**")
 
 

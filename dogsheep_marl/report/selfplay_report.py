@@ -63,7 +63,7 @@ def _table(preset: dict, found) -> tuple[list[str], list[dict]]:
     return lines, cells
 
 
-def _scheme_sentence(lines: dict, threshold: float, frames_of: dict) -> str:
+def scheme_sentence(lines: dict, threshold: float, frames_of: dict) -> str:
     """Which scheme's mean NashConv first fell to ``threshold`` points, and each one's final numbers."""
     reached = {}
     for scheme, curves in lines.items():
@@ -110,7 +110,7 @@ def _schemes(preset: dict, found, out: Path) -> list[str]:
         c = cell([r for r in runs if r.seed in s["seeds"]], *targets)
         rows.append(f"| {scheme} | `{' '.join(s['schemes'][scheme])}` | {len(runs_curves)} | {points(c['dog'])} "
                     f"| {points(c['sheep'])} | {points(c['nash_conv'])} |")
-    return ["![schemes](schemes.png)", "", _scheme_sentence(lines, sum(targets), finals), "", *rows]
+    return ["![schemes](schemes.png)", "", scheme_sentence(lines, sum(targets), finals), "", *rows]
 
 
 def _crossplay(preset: dict, found, runs: Path, out: Path) -> list[str]:
