@@ -201,18 +201,21 @@ def test_the_default_trainer_is_the_population_and_the_collector_one_is_a_key_aw
 
 
 # -- the shipped learned dogs (results/selfplay/dogs, python -m dogsheep_marl.report.ship) ----------
-SHIPPED_DOGS = sorted((Path(__file__).resolve().parents[1] / "results" / "selfplay" / "dogs").glob("*.pt"))
+# results/selfplay/dogs: train/reproduce.py selfplay's; results/selfplay_3000/dogs: the 3,000-episode runs before it.
+RESULTS = Path(__file__).resolve().parents[1] / "results"
+SHIPPED_DOGS = [p for folder in ("selfplay", "selfplay_3000") for p in sorted((RESULTS / folder / "dogs").glob("*.pt"))]
+FIRST_OF_EACH = {p for folder in ("selfplay", "selfplay_3000") for p in sorted((RESULTS / folder / "dogs").glob("*.pt"))[:1]}
 
 
 @pytest.mark.skipif(not SHIPPED_DOGS, reason="no shipped dogs in results/selfplay/dogs/")
-@pytest.mark.parametrize("path", SHIPPED_DOGS, ids=[p.name for p in SHIPPED_DOGS])
+@pytest.mark.parametrize("path", SHIPPED_DOGS, ids=[f"{p.parents[1].name}/{p.name}" for p in SHIPPED_DOGS])
 def test_the_shipped_dogs_load_and_concede_what_they_were_reported_to(path):
-    """CI checks the first; DOGSHEEP_ALL_SHIPPED=1 checks every one."""
+    """CI checks the first of each folder; DOGSHEEP_ALL_SHIPPED=1 checks every one."""
     import os
 
     from dogsheep_marl import grading
 
-    if path != SHIPPED_DOGS[0] and os.environ.get("DOGSHEEP_ALL_SHIPPED") != "1":
+    if path not in FIRST_OF_EACH and os.environ.get("DOGSHEEP_ALL_SHIPPED") != "1":
         pytest.skip("DOGSHEEP_ALL_SHIPPED=1 checks every shipped dog")
     dog = load_policy(str(path))
     trained = torch.load(path, weights_only=True)["trained"]
