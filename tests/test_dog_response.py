@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from dogsheep_marl import evaluation, grading
-from dogsheep_marl.analysis import oracle
+from dogsheep_marl.analysis import oracle, oracle_recent
 from dogsheep_marl.analysis.oracle import Resolution, solve, solve_best_dog, solve_dog_response
 from dogsheep_marl.params import GameParams
 from dogsheep_marl.policies import ScriptedDog, StraightSheep, TangentSheep
@@ -23,10 +23,13 @@ GAME = GameParams(speed_ratio=2.0, sheep_action="continuous")
 
 
 def only_eq11(params, sheep):
-    """The same sheep's margins against eq. 11 alone: the solver with no other candidates."""
+    """The same sheep's margins against eq. 11 alone: the solver with no other candidates. Its
+    own solver, changed in place, so kept out of the process's recent solutions (oracle_recent)."""
+    oracle_recent.clear()
     solution = solve_dog_response(params, sheep, resolution=SMALL)
     solution.solver.candidates = np.empty(0)
     solution.solver.sweep(solution.solver.dog_table)
+    oracle_recent.clear()
     return solution
 
 

@@ -179,7 +179,7 @@ def solve(params: GameParams, dog=None, resolution=None, cache=True, safety: flo
     solved = lambda: _solved(params, grid, cost, limits, cache, key, {},  # noqa: E731
                              lambda tables: Solver(params, grid, resolution, safety, tables["margin"], tables["steps"]),
                              lambda solver: solver.sweep(dog_table))
-    solver = solved() if cache else oracle_recent.recall(key, solved)  # uncached: solved once per process
+    solver = solved() if cache else _recalled(key, solved, params, cost, limits, "solve")  # uncached: solved once per process
     return OracleSolution(solver, resolution, dog, key)
 
 
@@ -200,6 +200,15 @@ def _prepare(params, resolution, safety, max_bytes, max_seconds, allow_large, be
     if limits is not None:
         refuse_if_large(params, cost, limits, check_time=False, call="solve_best_dog" if best_dog else "solve")
     return resolution, float(safety), cost, limits
+
+
+def _recalled(key, solve, params, cost, limits, call):
+    """``solve()``'s solver, or the one this process already solved under ``key``
+    (:mod:`.oracle_recent`); the cost guard's time limit is applied first, as it is
+    to every solve that is not read from the disk cache."""
+    if limits is not None:
+        refuse_if_large(params, cost, limits, check_bytes=False, call=call)
+    return oracle_recent.recall(key, solve)
 
 
 def _solved(params, grid, cost, limits, cache, key, extra_tables: dict, make_solver, sweep, call="solve"):
@@ -303,9 +312,9 @@ def solve_dog_response(params: GameParams, sheep, resolution=None, safety: float
     digest = oracle_recent.policy_digest(sheep, lambda: actions(np.asarray(grid.rs)[:, None],
                                                                 np.asarray(grid.dtheta)[None, :]))
     key = oracle_cache.make_key(cache_fields(params, resolution, f"dog-response:{digest}", safety))
-    solver = oracle_recent.recall(key, lambda: _solved(  # the same sheep's best dog is solved once per process
+    solver = _recalled(key, lambda: _solved(  # the same sheep's best dog is solved once per process
         params, grid, cost, limits, False, None, {"dog": np.float64},
         lambda tables: ResponseSolver(params, grid, resolution, safety, tables["margin"], tables["steps"], tables["dog"],
                                        actions, dog_candidates(params, resolution)),
-        lambda solver: solver.sweep(solver.dog_table), call="solve_dog_response"))
+        lambda solver: solver.sweep(solver.dog_table), call="solve_dog_response"), params, cost, limits, "solve_dog_response")
     return DogResponseSolution(solver, resolution, sheep)

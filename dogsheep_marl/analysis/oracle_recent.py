@@ -46,3 +46,10 @@ def policy_digest(policy, on_nodes) -> str:
         h.update(name.encode())
         h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
     return "weights:" + h.hexdigest()
+
+
+def clear() -> None:
+    """Forget every kept solution: a caller that changes a solver's tables in place (a test's
+    ablation) clears before it solves, so that it gets its own solver, and after, so that no
+    later solve is answered with the changed one."""
+    _recent.clear()
