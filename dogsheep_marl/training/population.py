@@ -208,35 +208,42 @@ def train_population(cfgs, state_dir: str, device="cpu", progress_bar: bool = Fa
     population. A killed population (its ``population.pt`` in ``state_dir``)
     resumes with the members it had."""
     from ..provenance import code_hash
+
+    def finished(cfg):
+        done = None if cfg.overwrite else finished_results(cfg)
+        if done is None:
+            return None
+        hashes = done.get("provenance", {}).get("code_hash", {})
+        if hashes.get("training") != code_hash("training"):
+            print(f"{cfg.run_dir}: finished, but by other training code; training it again", flush=True)
+            return None  # trained again (with overwrite)
+        if hashes.get("grade") == code_hash("grade"):
+            print(f"{cfg.run_dir}: already finished with this config and code (results.json); skipping it "
+                  "(overwrite=true trains it again)", flush=True)
+            return done
+        print(f"{cfg.run_dir}: finished, graded by other grading code; grading its checkpoint again", flush=True)
+        return regrade(cfg, done)
+
     resolved = [resolve_config(c)[0] for c in cfgs]
-    state_path = os.path.join(os.path.abspath(state_dir), STATE_FILE)
-    results: list[dict | None] = [None] * len(resolved)
-    if not os.path.isfile(state_path):
-        for i, cfg in enumerate(resolved):
-            done = None if cfg.overwrite else finished_results(cfg)
-            if done is None:
-                continue
-            hashes = done.get("provenance", {}).get("code_hash", {})
-            if hashes.get("training") != code_hash("training"):
-                print(f"{cfg.run_dir}: finished, but by other training code; training it again", flush=True)
-                continue  # trained again (below, with overwrite)
-            if hashes.get("grade") == code_hash("grade"):
-                print(f"{cfg.run_dir}: already finished with this config and code (results.json); skipping it "
-                      "(overwrite=true trains it again)", flush=True)
-                results[i] = done
-            else:
-                print(f"{cfg.run_dir}: finished, graded by other grading code; grading its checkpoint again", flush=True)
-                results[i] = regrade(cfg, done)
+    return train_members(resolved, resolved, state_dir, finished,
+                         lambda members: Population(members, state_dir=state_dir, device=device,
+                                                    progress_bar=progress_bar))
+
+
+def train_members(cfgs, resolved, state_dir: str, finished, population) -> list[dict]:
+    """What every population trainer does with its members (this module's, and
+    self-play's): each member's results, in order. Unless a killed population
+    resumes (its ``population.pt`` in ``state_dir``: with the members it had),
+    ``finished(resolved_cfg)`` gives a member's results or ``None``; the members
+    without them are trained by ``population(their cfgs).run()``, a stale
+    ``results.json`` (other code or config) trained over."""
+    resuming = os.path.isfile(os.path.join(os.path.abspath(state_dir), STATE_FILE))
+    results = [None if resuming else finished(cfg) for cfg in resolved]
     todo = [i for i, r in enumerate(results) if r is None]
     if todo:
-        members = []
-        for i in todo:
-            cfg = resolved[i]
-            if not os.path.isfile(state_path) and os.path.isfile(os.path.join(cfg.run_dir, RESULTS)):
-                cfg = OmegaConf.merge(cfg, {"overwrite": True, "resume": False})  # stale: other code or config
-            members.append(cfg)
-        trained = Population(members, state_dir=state_dir, device=device, progress_bar=progress_bar).run()
-        for i, r in zip(todo, trained):
+        members = [cfgs[i] if resuming or not os.path.isfile(os.path.join(resolved[i].run_dir, RESULTS))
+                   else OmegaConf.merge(cfgs[i], {"overwrite": True, "resume": False}) for i in todo]
+        for i, r in zip(todo, population(members).run()):
             results[i] = r
     return results
 

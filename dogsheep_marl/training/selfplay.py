@@ -53,11 +53,11 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
-from ..runfiles import POPULATION_STATE, RESULTS
 from .checkpoint import save_checkpoint
 from .config import trainer_of
 from .learned import LEARNED_POLICIES
 from .learner import StackedLearner, action_size
+from .population import train_members
 from .run_base import crossed, derive_seed, finished_results
 from .run_loop import RunLoop
 from .selfplay_collector import SelfPlayRun
@@ -250,21 +250,16 @@ def train_population(cfgs, state_dir: str, device="cpu", progress_bar: bool = Fa
     """Train self-play runs as one :class:`SelfPlayPopulation` whose state lives in ``state_dir``
     (``train/population.py``'s ``kind: selfplay``), and return every member's results, in order.
     A member already finished with the same config (its ``results.json``) is not trained again;
-    a killed population (its state file in ``state_dir``) resumes with the members it had."""
-    resolved = [resolve_selfplay_config(c)[0] for c in cfgs]
-    state_path = os.path.join(os.path.abspath(state_dir), POPULATION_STATE)
-    resuming = os.path.isfile(state_path)
-    results = [None if resuming or c.overwrite else finished_results(c) for c in resolved]
-    for cfg, r in zip(resolved, results):
-        if r is not None:
+    a killed population (its state file in ``state_dir``) resumes with the members it had
+    (:func:`.population.train_members`)."""
+    def finished(cfg):
+        done = None if cfg.overwrite else finished_results(cfg)
+        if done is not None:
             print(f"{cfg.run_dir}: already finished with this config (results.json); skipping it", flush=True)
-    todo = [i for i, r in enumerate(results) if r is None]
-    if todo:
-        members = [cfgs[i] if resuming or not os.path.isfile(os.path.join(resolved[i].run_dir, RESULTS))
-                   else OmegaConf.merge(cfgs[i], {"overwrite": True, "resume": False}) for i in todo]
-        for i, r in zip(todo, SelfPlayPopulation(members, device, progress_bar, state_dir=state_dir).run()):
-            results[i] = r
-    return results
+        return done
+
+    return train_members(cfgs, [resolve_selfplay_config(c)[0] for c in cfgs], state_dir, finished,
+                         lambda members: SelfPlayPopulation(members, device, progress_bar, state_dir=state_dir))
 
 
 def train(cfg) -> dict:
