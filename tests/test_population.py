@@ -144,6 +144,18 @@ def test_every_member_trains_its_own_budget_and_writes_a_standalone_run(trained)
     assert not (root / "state" / STATE_FILE).exists()  # dropped once every member is graded
 
 
+def test_a_member_is_graded_as_it_finishes_while_the_others_train_on(trained):
+    """The members finish at different frames (their budgets and speed ratios differ). The
+    first to finish is graded before the last finishes: its results.json is older than the
+    last one's checkpoint (written as that member finishes), and its population fields are
+    the loop's when it finished, so a sweep reports each run as it ends."""
+    root, _, results = trained
+    order = sorted(range(3), key=lambda i: results[i]["population"]["frames"])
+    first, last = ("abc"[order[0]], "abc"[order[-1]])
+    assert results[order[0]]["population"]["frames"] < results[order[-1]]["population"]["frames"]
+    assert (root / first / "results.json").stat().st_mtime_ns < (root / last / "checkpoint.pt").stat().st_mtime_ns
+
+
 def test_a_rerun_of_a_finished_population_trains_nothing(trained, capsys):
     root, cfgs, results = trained
     before = (root / "a" / "results.json").read_bytes()
@@ -151,6 +163,33 @@ def test_a_rerun_of_a_finished_population_trains_nothing(trained, capsys):
     assert again == [json.loads(json.dumps(r)) for r in results]
     assert capsys.readouterr().out.count("already finished with this config") == 3
     assert (root / "a" / "results.json").read_bytes() == before
+
+
+@pytest.mark.parametrize(("training", "grade", "regrades", "outcome", "line"), [
+    (True, True, True, "kept", "already finished with this config and code"),
+    (False, True, True, "trained", "finished, but by other training code; training it again"),
+    (True, False, True, "regraded", "graded by other grading code; grading its checkpoint again"),
+    (True, False, False, "trained", "graded by other grading code; training it again"),  # self-play: no regrade
+])
+def test_a_finished_run_is_kept_only_if_made_by_this_code(tmp_path, capsys, training, grade, regrades, outcome, line):
+    """A results.json of the same config is kept only if its training code is this one (else the
+    run trains again) and its grading code too (else its checkpoint is graded again, or, for a
+    trainer that cannot regrade, it trains again); each case says so in a line."""
+    from omegaconf import OmegaConf
+
+    from dogsheep_marl.provenance import code_hash
+    from dogsheep_marl.training.config import resolve_config
+    from dogsheep_marl.training.population import finished_member
+
+    cfg = resolve_config(member(tmp_path / "run", "dqn"))[0]
+    hashes = {"training": code_hash("training") if training else "0" * 64, "grade": code_hash("grade") if grade else "0" * 64}
+    saved = {"config": OmegaConf.to_container(cfg), "provenance": {"code_hash": hashes}}
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "results.json").write_text(json.dumps(saved))
+    regrade = (lambda c, done: {**done, "regraded": True}) if regrades else None
+    got = finished_member(cfg, regrade)
+    assert {"kept": got == saved, "trained": got is None, "regraded": got is not None and got.get("regraded")}[outcome]
+    assert line in capsys.readouterr().out
 
 
 def test_a_dqn_population_learns(tmp_path):

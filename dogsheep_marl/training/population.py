@@ -207,27 +207,36 @@ def train_population(cfgs, state_dir: str, device="cpu", progress_bar: bool = Fa
     only re-graded if its grade is of other grading code; the others form the
     population. A killed population (its ``population.pt`` in ``state_dir``)
     resumes with the members it had."""
-    from ..provenance import code_hash
-
-    def finished(cfg):
-        done = None if cfg.overwrite else finished_results(cfg)
-        if done is None:
-            return None
-        hashes = done.get("provenance", {}).get("code_hash", {})
-        if hashes.get("training") != code_hash("training"):
-            print(f"{cfg.run_dir}: finished, but by other training code; training it again", flush=True)
-            return None  # trained again (with overwrite)
-        if hashes.get("grade") == code_hash("grade"):
-            print(f"{cfg.run_dir}: already finished with this config and code (results.json); skipping it "
-                  "(overwrite=true trains it again)", flush=True)
-            return done
-        print(f"{cfg.run_dir}: finished, graded by other grading code; grading its checkpoint again", flush=True)
-        return regrade(cfg, done)
-
     resolved = [resolve_config(c)[0] for c in cfgs]
-    return train_members(resolved, resolved, state_dir, finished,
+    return train_members(resolved, resolved, state_dir, lambda cfg: finished_member(cfg, regrade),
                          lambda members: Population(members, state_dir=state_dir, device=device,
                                                     progress_bar=progress_bar))
+
+
+def finished_member(cfg, regrade=None) -> dict | None:
+    """The results of the run a resolved config describes, if it finished with this config
+    (its ``results.json``, :func:`.run_base.finished_results`) and this training code; one
+    graded by other grading code is graded again by ``regrade(cfg, results)`` (a sheep's
+    checkpoint, :func:`.loop.regrade`), or trained again where there is none (self-play).
+    ``None``: the run is to be trained (again). Each case prints a line saying which."""
+    from ..provenance import code_hash
+
+    done = None if cfg.overwrite else finished_results(cfg)
+    if done is None:
+        return None
+    hashes = done.get("provenance", {}).get("code_hash", {})
+    if hashes.get("training") != code_hash("training"):
+        print(f"{cfg.run_dir}: finished, but by other training code; training it again", flush=True)
+        return None
+    if hashes.get("grade") == code_hash("grade"):
+        print(f"{cfg.run_dir}: already finished with this config and code (results.json); skipping it "
+              "(overwrite=true trains it again)", flush=True)
+        return done
+    if regrade is None:
+        print(f"{cfg.run_dir}: finished, graded by other grading code; training it again", flush=True)
+        return None
+    print(f"{cfg.run_dir}: finished, graded by other grading code; grading its checkpoint again", flush=True)
+    return regrade(cfg, done)
 
 
 def train_members(cfgs, resolved, state_dir: str, finished, population) -> list[dict]:

@@ -24,13 +24,16 @@ One step of every member's game (:meth:`RunLoop.train`):
    ``updates_per_frame`` gradient steps; the others change in nothing;
 5. **episode ends**: the member's episode is counted and its schedule runs (evaluation,
    selection, log rows, checkpoints); a member at ``budget.train_episodes`` is done: its
-   final policies are kept apart and written, and its slot goes on unread (exploring,
-   storing, never updated) until a quarter of the slots are done, when the stacked
-   tensors keep only the members still training (:meth:`RunLoop._compact`);
+   final policies are kept apart and written, it is graded at once (its ``results.json``,
+   so a sweep reports each run as it finishes, not when its population does; the loop's
+   clock stops meanwhile), and its slot goes on unread (exploring, storing, never updated)
+   until a quarter of the slots are done, when the stacked tensors keep only the members
+   still training (:meth:`RunLoop._compact`);
 6. every ``budget.checkpoint_every`` episodes of the leading member the whole loop goes
    atomically to ``population.pt``, and a killed run resumes from it exactly
    (``resume=true``; ``tests/test_faults.py``);
-7. at the end every member is graded and the state file goes.
+7. at the end the state file goes (a loop resumed after its last member finished grades
+   the members it has no results of).
 
 The random draws come from three streams of the loop's seed (:func:`.run_base.derive_seed`):
 ``env`` (the starts), ``explore`` (the exploring actions) and ``sample`` (the replay's
@@ -78,6 +81,18 @@ def lean_arithmetic():
             yield
     finally:
         torch.set_flush_denormal(False)
+
+
+@contextlib.contextmanager
+def ordinary_arithmetic():
+    """Inside :func:`lean_arithmetic`, the process's ordinary arithmetic again (no flush, no
+    inference mode): a member graded while the loop runs is graded as after it, bit for bit."""
+    torch.set_flush_denormal(False)
+    try:
+        with torch.inference_mode(False):
+            yield
+    finally:
+        torch.set_flush_denormal(True)
 
 
 class RunLoop(LoopState):
@@ -128,6 +143,7 @@ class RunLoop(LoopState):
         self.credit = {side: UpdateCredit(l.mcfg.updates_per_frame) for side, l in self.learners.items()}
         self.losses = {side: LossMeans() for side in self.learners}  # since each member's last log row
         self.final: dict[int, dict] = {}  # a finished member's final policy states, by side
+        self.graded: dict[int, dict] = {}  # a finished member's results (graded as it finished)
         self.frames = 0  # steps of the loop: each member took this many frames (until it finished)
         self.wall_seconds = 0.0
         self.obs = None  # the observation each slot's next action reads
@@ -296,8 +312,16 @@ class RunLoop(LoopState):
         self.final[m] = {side: self._final_state(side, m) for side in self.learners}
         self._save_member(m)
 
+    def _grade_finished(self, members: list[int]) -> None:
+        """Grade the members that just finished, in the process's ordinary arithmetic; a
+        member's time is its share of the loop's so far (the loop's clock is stopped)."""
+        with ordinary_arithmetic():
+            for m in members:
+                self.progress[m].wall_seconds = self.wall_seconds / self.M
+                self.graded[m] = self.grade_member(m)
+
     def train(self) -> None:
-        """Step every member's game until each has finished its episodes."""
+        """Step every member's game until each has finished its episodes, grading each as it finishes."""
         self._masks()
         if self.obs is None:
             n = len(self.slots)
@@ -316,11 +340,13 @@ class RunLoop(LoopState):
                     if not ended:
                         continue
                     lead_before = max(p.episodes for p in self.progress)
+                    newly = []
                     for m, outcome in ended:
                         bar.update(1)
                         self._episode_ended(m, self._count(m, outcome))
                         if self.progress[m].episodes >= self.cfgs[m].budget.train_episodes:
                             self._done(m)
+                            newly.append(m)
                     done = sum(not self.active[m] for m in self.slots)
                     if done and any(self.active) and done >= len(self.slots) / 4:
                         self._compact([s for s, m in enumerate(self.slots) if self.active[m]])
@@ -330,6 +356,10 @@ class RunLoop(LoopState):
                         self.wall_seconds += time.perf_counter() - start
                         start = time.perf_counter()
                         self._save_state()
+                    if newly:  # after this step's state write, if any (the last member's: a kill while grading it retrains nothing)
+                        self.wall_seconds += time.perf_counter() - start
+                        self._grade_finished(newly)
+                        start = time.perf_counter()
                     bar.set_postfix(**self._postfix(), refresh=False)
             finally:
                 bar.close()
@@ -339,12 +369,14 @@ class RunLoop(LoopState):
         return self.name
 
     def run(self) -> list[dict]:
-        """Train (what is left), grade every member, and drop the loop's state."""
+        """Train (what is left; each member is graded as it finishes), and drop the loop's state;
+        returns every member's results."""
         self.train()
-        results = []
         for m in range(self.M):
-            self.progress[m].wall_seconds = self.wall_seconds / self.M  # a member's share of the loop's time
-            results.append(self.grade_member(m))
+            if m not in self.graded:  # a loop resumed after its last member finished, before it was graded
+                self.progress[m].wall_seconds = self.wall_seconds / self.M  # a member's share of the loop's time
+                self.graded[m] = self.grade_member(m)
+        results = [self.graded[m] for m in range(self.M)]
         if os.path.isfile(self.state_path):
             os.unlink(self.state_path)  # every member's checkpoints and results are written
         return results

@@ -11,11 +11,13 @@ unkilled one (``tests/test_faults.py``).
 
 from __future__ import annotations
 
+import json
 import os
 
 from .. import runlock
 from ..envs.batched import STATE_ATTRIBUTES
 from ..errors import ConfigError
+from ..runfiles import RESULTS
 from .checkpoint import read_state
 from .run_base import prepare_run_dir, restore_logger
 
@@ -60,6 +62,7 @@ class LoopState:
             "credit": {side: c.credit for side, c in self.credit.items()},
             "losses": {side: lm.state_dict() for side, lm in self.losses.items()},
             "final": {str(m): f for m, f in self.final.items()},
+            "graded": sorted(self.graded),
             "frames": self.frames, "wall_seconds": self.wall_seconds,
             "generators": {k: g.get_state() for k, g in self.gen.items()},
             "env": {name: getattr(self.env, name).clone() for name in STATE_ATTRIBUTES},
@@ -78,6 +81,7 @@ class LoopState:
         self.active, self.roles = list(saved["active"]), saved["roles"]
         self.trained, self.updates = saved["trained"], saved["updates"]
         self.final = {int(m): {side: _on_cpu(s) for side, s in f.items()} for m, f in saved["final"].items()}
+        self.graded = {m: r for m in saved.get("graded", []) if (r := _results(self.run_dirs[m])) is not None}
         self.frames, self.wall_seconds = saved["frames"], saved["wall_seconds"]
         for k, g in self.gen.items():
             g.set_state(saved["generators"][k].cpu())
@@ -87,6 +91,15 @@ class LoopState:
         for lg, state, cfg, d in zip(self.loggers, saved["loggers"], self.cfgs, self.run_dirs):
             restore_logger(lg, state, cfg.logger.backend, d)
         self._restore_extra(saved)
+
+
+def _results(run_dir: str) -> dict | None:
+    """A member's ``results.json``, written when it was graded (``None`` if it is gone: it is graded again)."""
+    path = os.path.join(run_dir, RESULTS)
+    if not os.path.isfile(path):
+        return None
+    with open(path) as fh:
+        return json.load(fh)
 
 
 def _on_cpu(state: dict) -> dict:

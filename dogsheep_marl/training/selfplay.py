@@ -57,8 +57,8 @@ from .checkpoint import save_checkpoint
 from .config import trainer_of
 from .learned import LEARNED_POLICIES
 from .learner import StackedLearner, action_size
-from .population import train_members
-from .run_base import crossed, derive_seed, finished_results
+from .population import finished_member, train_members
+from .run_base import crossed, derive_seed
 from .run_loop import RunLoop
 from .selfplay_collector import SelfPlayRun
 from .selfplay_config import SIDES, resolve_selfplay_config, selfplay_compatible
@@ -249,16 +249,10 @@ class SelfPlayPopulation(RunLoop):
 def train_population(cfgs, state_dir: str, device="cpu", progress_bar: bool = False) -> list[dict]:
     """Train self-play runs as one :class:`SelfPlayPopulation` whose state lives in ``state_dir``
     (``train/population.py``'s ``kind: selfplay``), and return every member's results, in order.
-    A member already finished with the same config (its ``results.json``) is not trained again;
-    a killed population (its state file in ``state_dir``) resumes with the members it had
+    A member already finished with the same config and the same training and grading code (its
+    ``results.json``, :func:`.population.finished_member`) is not trained again; a killed population (its state file in ``state_dir``) resumes with the members it had
     (:func:`.population.train_members`)."""
-    def finished(cfg):
-        done = None if cfg.overwrite else finished_results(cfg)
-        if done is not None:
-            print(f"{cfg.run_dir}: already finished with this config (results.json); skipping it", flush=True)
-        return done
-
-    return train_members(cfgs, [resolve_selfplay_config(c)[0] for c in cfgs], state_dir, finished,
+    return train_members(cfgs, [resolve_selfplay_config(c)[0] for c in cfgs], state_dir, finished_member,
                          lambda members: SelfPlayPopulation(members, device, progress_bar, state_dir=state_dir))
 
 
