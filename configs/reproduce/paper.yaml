@@ -25,3 +25,14 @@ trajectories: 3              # Fig. 7: start states drawn
 ship_checkpoints: true       # strip every run's model (all seeds) into checkpoints/
 n_jobs: 2                    # runs at once (joblib launcher); each uses one core
 launcher: local              # configs/hydra/launcher/: local (joblib) or slurm (submitit)
+# Which runs train together: a run's exact trajectory depends on its population's members,
+# whose random draws it shares (docs/population.md), so the populations results/paper was
+# trained in (at 1223292) are pinned here rather than left to the sweep's cost model, whose
+# constants change with the learners (dogsheep_marl/report/pinning.py). Games: model@speed_ratio.
+populations:
+  - [dqn@1.5, dqn@2.5]
+  - [dqn@2.0, dqn@3.0, dqn@3.5, dqn@4.0, dqn_t@2.0]
+  - [dqn_a@2.0]
+  - [ddpg@1.5, ddpg@2.5, ddpg@4.0]
+  - [ddpg@2.0, ddpg@3.0, ddpg@3.5]
+  - [ddpg_t@2.0]

@@ -96,7 +96,9 @@ def check_seed(key: str, v):
 
 
 def check(preset: dict) -> dict:
-    """Check a preset's keys and values; returns it with speed ratios as floats."""
+    """Check a preset's keys and values; returns it with speed ratios as floats. ``populations``
+    (optional) pins which runs train together (:mod:`.pinning`)."""
+    pins = preset.pop("populations", None)
     _check_keys(preset, "")
     for section in ("table", "improvement", "training", "evaluation"):
         if not isinstance(preset[section], dict):
@@ -124,7 +126,13 @@ def check(preset: dict) -> dict:
         refuse("evaluation.resolution_error", ev["resolution_error"], "must be true or false")
     if not is_int(preset["trajectories"], 1):
         refuse("trajectories", preset["trajectories"], "must be an integer >= 1")
-    return check_run_keys(preset)
+    check_run_keys(preset)
+    if pins is not None:
+        from . import pinning, sweep
+
+        preset["populations"] = pins
+        pinning.pinned_populations(preset, sweep.planned_populations(preset))  # refuses a bad list, naming the entry
+    return preset
 
 
 def check_run_keys(preset: dict) -> dict:

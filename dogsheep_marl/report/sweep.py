@@ -291,9 +291,16 @@ def write_specs(preset: dict, runs: Path) -> list[Path]:
     """One spec file per process (``train/population.py``) in ``<runs>/populations/``."""
     from ..atomic import write_json
 
+    from . import pinning
+
     folder = Path(runs).resolve() / "populations"
     paths = []
-    for j, job in enumerate(packs(planned_populations(preset), preset["n_jobs"])):
+    plans = planned_populations(preset)
+    if preset.get("populations"):  # pinned: the members of each population as the preset lists them
+        jobs = pinning.spread(pinning.pinned_populations(preset, plans), preset["n_jobs"])
+    else:
+        jobs = packs(plans, preset["n_jobs"])
+    for j, job in enumerate(jobs):
         spec = {"populations": [_spec_entry(preset, runs, folder, pop) for pop in job]}
         paths.append(folder / f"job{j}.json")
         write_json(paths[-1], spec)
@@ -354,7 +361,7 @@ def run_sweeps(preset: dict, runs: Path, bar: bool | None = None) -> list[dict]:
     shown = ["python", "train/population.py", *cmd[2:]]  # the script as the checkout names it
     timing = {"command": " ".join(shown).replace(str(Path.cwd()) + "/", ""),
               "runs": watch.total, "processes": len(specs),
-              "populations": [pop.name for pop in planned_populations(preset)],
+              "populations": [pop["name"] for spec in specs for pop in json.loads(spec.read_text())["populations"]],
               "wall_seconds": time.perf_counter() - start}
     print(f"{timing['runs']} run(s) in {len(specs)} process(es) took {timing['wall_seconds']:.0f} s", flush=True)
     return [timing]

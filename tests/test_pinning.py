@@ -1,0 +1,72 @@
+"""A preset's pinned populations (dogsheep_marl.report.pinning): which runs train together.
+
+A run's exact trajectory depends on its population's members, so the paper preset pins
+the populations results/paper was trained in; the cost model then only places whole
+populations on processes. Bad lists are refused naming the entry.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from dogsheep_marl.errors import ConfigError
+from dogsheep_marl.report import pinning, preset, sweep
+
+
+def games(plan) -> set:
+    return {(model, eta) for model, eta, _ in plan.runs}
+
+
+def test_the_paper_preset_trains_in_the_populations_it_pins(tmp_path):
+    """Every pinned list is one population, with every seed of its games, in the plan's
+    launch order; whole populations go to the processes (none is split)."""
+    chosen = preset.load("paper")
+    specs = sweep.write_specs(chosen, tmp_path)
+    written = [pop for path in specs for pop in json.loads(path.read_text())["populations"]]
+    members = sorted(sorted({tuple(m["run_dir"].split("/")[-3:-1]) for m in pop["members"]}) for pop in written)
+    pinned = sorted(sorted((model, f"eta{float(eta)!r}") for model, eta in group) for group in pinning.check(chosen["populations"]))
+    assert members == pinned
+    plans = sweep.planned_populations(chosen)
+    order = [run for plan in plans for run in plan.runs]
+    for pop in pinning.pinned_populations(chosen, plans):
+        assert len(pop.runs) == 5 * len(games(pop))  # every seed
+        assert pop.runs == sorted(pop.runs, key=order.index)  # each run's slot: its launch order
+    assert len(specs) == 2
+
+
+def test_games_the_list_leaves_out_train_as_the_plan_groups_them():
+    chosen = preset.load("paper", ["improvement.speed_ratios=[1.5,2.0,2.5,3.0,3.5,4.0,4.5]"])
+    pops = pinning.pinned_populations(chosen, sweep.planned_populations(chosen))
+    left = [pop for pop in pops if ("dqn", 4.5) in games(pop) or ("ddpg", 4.5) in games(pop)]
+    assert [games(pop) for pop in left] == [{("dqn", 4.5)}, {("ddpg", 4.5)}]
+    assert len({pop.name for pop in pops}) == len(pops)
+
+
+def test_a_reduced_preset_keeps_the_pinned_groups_of_its_games():
+    chosen = preset.load("paper", ["improvement.speed_ratios=[2.0,4.0]", "table.seeds=[0]", "improvement.seeds=[0]"])
+    pops = pinning.pinned_populations(chosen, sweep.planned_populations(chosen))
+    assert sorted(sorted(games(pop)) for pop in pops) == [
+        [("ddpg", 2.0)], [("ddpg", 4.0)], [("ddpg_t", 2.0)], [("dqn", 2.0), ("dqn", 4.0), ("dqn_t", 2.0)], [("dqn_a", 2.0)]]
+
+
+@pytest.mark.parametrize(("value", "message"), [
+    ("dqn@2.0", r"invalid preset populations='dqn@2\.0': must be a non-empty list of populations"),
+    ("[[]]", r"populations\[0\]=\[\]: must be a non-empty list of games"),
+    ("[[dqn@two]]", r"populations\[0\]='dqn@two': must be a game 'model@speed_ratio'"),
+    ("[[dqn@2.0],[dqn@2.0]]", r"populations\[1\]='dqn@2\.0': is in populations\[0\] too"),
+    ("[[dqn@2.0,ddpg@2.0]]", r"populations\[0\]=.*mixes games of the populations \['ddpg-continuous', 'dqn-attenuated'\]"),
+])
+def test_a_bad_list_is_refused_naming_the_entry(value, message):
+    with pytest.raises(ConfigError, match=message):
+        preset.load("paper", [f"populations={value}"])
+
+
+def test_a_preset_without_the_list_is_packed_by_the_cost_model(tmp_path):
+    chosen = preset.load("paper", ["populations=null"])
+    assert "populations" not in chosen or chosen["populations"] is None
+    specs = sweep.write_specs(chosen, tmp_path)
+    names = [pop["name"] for path in specs for pop in json.loads(path.read_text())["populations"]]
+    want = [pop.name for job in sweep.packs(sweep.planned_populations(chosen), 2) for pop in job]
+    assert names == want
