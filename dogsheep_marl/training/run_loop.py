@@ -356,7 +356,7 @@ class RunLoop(LoopState):
                         self.wall_seconds += time.perf_counter() - start
                         start = time.perf_counter()
                         self._save_state()
-                    if newly:  # after this step's state write, if any (the last member's: a kill while grading it retrains nothing)
+                    if newly:  # after this step's state write, if any: a kill while the last one grades retrains nothing
                         self.wall_seconds += time.perf_counter() - start
                         self._grade_finished(newly)
                         start = time.perf_counter()
