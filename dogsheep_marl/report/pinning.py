@@ -25,32 +25,28 @@ from __future__ import annotations
 import re
 from dataclasses import replace
 
-from ..errors import ConfigError
+from .preset import refuse
 
 GAME = re.compile(r"(?P<model>[A-Za-z0-9_]+)@(?P<ratio>[0-9]+(\.[0-9]+)?)")
 
 
-def _refuse(key: str, value, allowed: str):
-    raise ConfigError(f"invalid preset {key}={value!r}: {allowed}")
-
-
 def check(value) -> list[list[tuple[str, float]]]:
     """The ``populations`` of a preset, as lists of ``(model, speed ratio)``; bad input is a
-    :class:`ConfigError` naming the entry and what is allowed."""
+    :class:`~dogsheep_marl.errors.ConfigError` naming the entry and what is allowed."""
     if not isinstance(value, list) or not value:
-        _refuse("populations", value, "must be a non-empty list of populations, each a list of games 'model@speed_ratio'")
+        refuse("populations", value, "must be a non-empty list of populations, each a list of games 'model@speed_ratio'")
     groups, seen = [], {}
     for i, group in enumerate(value):
         if not isinstance(group, list) or not group:
-            _refuse(f"populations[{i}]", group, "must be a non-empty list of games 'model@speed_ratio' (e.g. dqn@2.0)")
+            refuse(f"populations[{i}]", group, "must be a non-empty list of games 'model@speed_ratio' (e.g. dqn@2.0)")
         games = []
         for text in group:
             match = GAME.fullmatch(text) if isinstance(text, str) else None
             if match is None:
-                _refuse(f"populations[{i}]", text, "must be a game 'model@speed_ratio' (e.g. dqn@2.0)")
+                refuse(f"populations[{i}]", text, "must be a game 'model@speed_ratio' (e.g. dqn@2.0)")
             game = (match["model"], float(match["ratio"]))
             if game in seen:
-                _refuse(f"populations[{i}]", text, f"is in populations[{seen[game]}] too: a game trains in one population")
+                refuse(f"populations[{i}]", text, f"is in populations[{seen[game]}] too: a game trains in one population")
             seen[game] = i
             games.append(game)
         groups.append(games)
@@ -67,7 +63,7 @@ def pinned_populations(preset: dict, plans: list) -> list:
         present = [g for g in games if g in owner]
         mixed = sorted({owner[g].name for g in present})
         if len(mixed) > 1:
-            _refuse(f"populations[{i}]", [f"{m}@{eta:g}" for m, eta in games],
+            refuse(f"populations[{i}]", [f"{m}@{eta:g}" for m, eta in games],
                     f"mixes games of the populations {mixed}: a population shares one algorithm, action set and "
                     "learner config")
         if present:

@@ -250,7 +250,8 @@ def train_population(cfgs, state_dir: str, device="cpu", progress_bar: bool = Fa
     """Train self-play runs as one :class:`SelfPlayPopulation` whose state lives in ``state_dir``
     (``train/population.py``'s ``kind: selfplay``), and return every member's results, in order.
     A member already finished with the same config and the same training and grading code (its
-    ``results.json``, :func:`.population.finished_member`) is not trained again; a killed population (its state file in ``state_dir``) resumes with the members it had
+    ``results.json``, :func:`.population.finished_member`) is not trained again; a killed
+    population (its state file in ``state_dir``) resumes with the members it had
     (:func:`.population.train_members`)."""
     return train_members(cfgs, [resolve_selfplay_config(c)[0] for c in cfgs], state_dir, finished_member,
                          lambda members: SelfPlayPopulation(members, device, progress_bar, state_dir=state_dir))
