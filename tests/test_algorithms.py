@@ -19,6 +19,7 @@ import torch
 
 from dogsheep_marl import cli, grade
 from dogsheep_marl.analysis import oracle_cache
+from dogsheep_marl.provenance import code_hash
 from dogsheep_marl.report import algorithm_preset, algorithms, collect, preset, sweep
 from dogsheep_marl.report.report import label
 from dogsheep_marl.training import load_policy
@@ -59,8 +60,12 @@ def test_the_tiny_table_trains_every_row_and_reports_each(tiny):
     assert (out / "learning_curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     for r in table:  # every fraction of the oracle inside its range
         assert 0.0 <= float(r["fraction_low"]) <= float(r["fraction_high"]) <= 1.0
-    rl = {r["row"]: r for r in collect.read_csv(out / "runs.csv") if r["kind"] == "rl"}
+    every = collect.read_csv(out / "runs.csv")
+    rl = {r["row"]: r for r in every if r["kind"] == "rl"}
     assert rl["td3"]["algorithm"] == "ddpg" and rl["dqn_181"]["action_set"] == "discrete"
+    for r in every:  # each run names its commit and the code that trained it (an imitation's: its own group)
+        assert r["git_commit"] and r["grade_code"] == code_hash("grade")[:12]
+        assert r["training_code"] == code_hash("training" if r["kind"] == "rl" else "imitation")[:12]
     verdicts = json.loads((out / "claims.json").read_text())
     assert all(v["verdict"] == "not resolved" for v in verdicts)  # one seed decides nothing
 

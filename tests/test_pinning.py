@@ -1,7 +1,7 @@
 """A preset's pinned populations (dogsheep_marl.report.pinning): which runs train together.
 
-A run's exact trajectory depends on its population's members, so the paper preset pins
-the populations results/paper was trained in; the cost model then only places whole
+A run's exact trajectory depends on its population's members, so the paper preset and the
+algorithm table pin the populations results/paper and results/algorithms were trained in; the cost model then only places whole
 populations on processes. Bad lists are refused naming the entry.
 """
 
@@ -19,19 +19,22 @@ def games(plan) -> set:
     return {(model, eta) for model, eta, _ in plan.runs}
 
 
-def test_the_paper_preset_trains_in_the_populations_it_pins(tmp_path):
+@pytest.mark.parametrize("name", ["paper", "algorithms"])
+def test_a_shipped_preset_trains_in_the_populations_it_pins(tmp_path, name):
     """Every pinned list is one population, with every seed of its games, in the plan's
-    launch order; whole populations go to the processes (none is split)."""
-    chosen = preset.load("paper")
+    launch order; whole populations go to the processes (none is split). The algorithm
+    table's imitation rows, whose runs train alone, are not pinned."""
+    chosen = preset.load(name)
     specs = sweep.write_specs(chosen, tmp_path)
-    written = [pop for path in specs for pop in json.loads(path.read_text())["populations"]]
+    written = [pop for path in specs for pop in json.loads(path.read_text())["populations"]
+               if pop.get("kind") != "imitation"]
     members = sorted(sorted({tuple(m["run_dir"].split("/")[-3:-1]) for m in pop["members"]}) for pop in written)
     pinned = sorted(sorted((model, f"eta{float(eta)!r}") for model, eta in group) for group in pinning.check(chosen["populations"]))
     assert members == pinned
     plans = sweep.planned_populations(chosen)
     order = [run for plan in plans for run in plan.runs]
     for pop in pinning.pinned_populations(chosen, plans):
-        assert len(pop.runs) == 5 * len(games(pop))  # every seed
+        assert len(pop.runs) == 5 * len(games(pop))  # every seed (both presets train seeds 0-4)
         assert pop.runs == sorted(pop.runs, key=order.index)  # each run's slot: its launch order
     assert len(specs) == 2
 
@@ -61,6 +64,21 @@ def test_a_reduced_preset_keeps_the_pinned_groups_of_its_games():
 def test_a_bad_list_is_refused_naming_the_entry(value, message):
     with pytest.raises(ConfigError, match=message):
         preset.load("paper", [f"populations={value}"])
+
+
+def test_the_algorithm_table_refuses_a_bad_list_too():
+    with pytest.raises(ConfigError, match=r"populations\[0\]=.*mixes games of the populations \['ddpg-continuous-td3', "
+                                          r"'sac-continuous'\]"):
+        preset.load("algorithms", ["populations=[[td3@2.0,sac@2.0]]"])
+
+
+def test_a_split_row_pays_the_cold_solves_of_each_half():
+    """In the cost model each pinned population of a row split in two pays the oracle's cold
+    solves of its own speed ratios; one whose games an earlier population solved pays none."""
+    chosen = preset.load("algorithms")
+    plans = {p.name: p for p in pinning.pinned_populations(chosen, sweep.planned_populations(chosen))}
+    assert plans["dqn-discrete.0"].solves and plans["dqn-discrete.1"].solves
+    assert plans["ddpg-continuous"].solves and not plans["ddpg-continuous-td3.0"].solves
 
 
 def test_a_preset_without_the_list_is_packed_by_the_cost_model(tmp_path):

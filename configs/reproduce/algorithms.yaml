@@ -43,6 +43,25 @@ training:                    # after each row's overrides: a reduced preset's bu
            budget.resolution_error=false, logger=none, logger.progress_bar=false]
   imitation: [imitation.episodes=500, imitation.epochs=10, imitation.dagger_iterations=2, imitation.dagger_episodes=250,
               imitation.eval_episodes=1000, imitation.resolution_error=false]
+# Which runs train together, pinned: a run's exact trajectory depends on the members of its population,
+# whose random draws it shares (docs/population.md), so the populations results/algorithms was trained in
+# are written down here and a later change of the cost model cannot regroup them (report/pinning.py). They are
+# the cost model's packing at 2026-12-21 (sweep.ROW_COSTS, calibrated on the first full run). Each entry is
+# one population: its games, model@speed_ratio (every seed). The imitation rows, whose runs train alone,
+# are not listed; null: packed by the cost model.
+populations:
+  - [dqn@3.0, dqn@4.0, dqn@4.5]
+  - [dqn@1.5, dqn@2.0, dqn@2.5, dqn@3.5]
+  - [dqn_181@2.5, dqn_181@3.0, dqn_181@4.5]
+  - [dqn_181@1.5, dqn_181@2.0, dqn_181@3.5, dqn_181@4.0]
+  - [ddpg@1.5, ddpg@2.0, ddpg@2.5, ddpg@3.0, ddpg@3.5, ddpg@4.0, ddpg@4.5]
+  - [td3@1.5, td3@2.0, td3@2.5, td3@3.5, td3@4.0, td3@4.5]
+  - [td3@3.0]
+  - [sac@2.0, sac@3.5, sac@4.5]
+  - [sac@1.5, sac@2.5, sac@3.0, sac@4.0]
+  - [ppo_continuous@1.5, ppo_continuous@2.0, ppo_continuous@2.5, ppo_continuous@4.0]
+  - [ppo_continuous@3.0, ppo_continuous@3.5, ppo_continuous@4.5]
+  - [ppo@1.5, ppo@2.0, ppo@2.5, ppo@3.0, ppo@3.5, ppo@4.0, ppo@4.5]
 ship_checkpoints: true       # every row's seed-0 runs (policy only) into checkpoints/
 n_jobs: 2
 launcher: local

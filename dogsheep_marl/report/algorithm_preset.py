@@ -53,7 +53,9 @@ def _check_row(section: str, name, row, keys):
 
 
 def check(preset: dict) -> dict:
-    """Check an algorithm table's preset; returns it with speed ratios as floats."""
+    """Check an algorithm table's preset; returns it with speed ratios as floats. ``populations``
+    (optional) pins which runs train together (:mod:`.pinning`)."""
+    pins = preset.pop("populations", None)
     presets.check_keys_of(preset, KEYS[""], "")
     if not isinstance(preset["training"], dict):
         presets.refuse("training", preset["training"], "must be a mapping")
@@ -88,7 +90,7 @@ def check(preset: dict) -> dict:
     for key in KEYS["training"]:
         check_overrides(f"training.{key}", preset["training"][key])
     presets.check_run_keys(preset)
-    return preset
+    return presets.check_pinned(preset, pins)
 
 
 def learner(preset: dict, name: str) -> tuple[str, list[str]]:

@@ -60,6 +60,7 @@ class Run:
     curve: list = field(default_factory=list)  # (frames, episodes, fraction of the oracle) per validation
     run_dir: str = ""
     hidden: tuple = ()  # the policy network's hidden widths (a checkpoint's network)
+    provenance: dict = field(default_factory=dict)  # collect.PROVENANCE_COLUMNS: the commit and code that made it
 
     def reached(self, level: float) -> int | None:
         """The frames at the first validation at or above ``level`` of the oracle, or ``None``."""
@@ -92,7 +93,8 @@ def read_run(path: Path, runs: Path, cache_dir) -> Run:
         env = results["config"]["env"]
         return Run(Path(rel).parts[0], "imitation", results["method"], results["architecture"]["algorithm"],
                    env["sheep_action"], float(env["speed_ratio"]), int(results["config"]["seed"]), None, None,
-                   float(results["train_wall_seconds"]), results, [], rel, tuple(results["architecture"]["hidden"]))
+                   float(results["train_wall_seconds"]), results, [], rel, tuple(results["architecture"]["hidden"]),
+                   collect.run_provenance(results, "imitation"))
     params = GameParams(**results["params"])
     cfg = results["config"]
     curve = []
@@ -103,7 +105,8 @@ def read_run(path: Path, runs: Path, cache_dir) -> Run:
     return Run(results["model"], "rl", results["algorithm"], results["algorithm"], params.sheep_action,
                float(results["speed_ratio"]), int(results["seed"]), int(results["train_episodes"]),
                int(results["train_frames"]), float(results["train_wall_seconds"]), results["grade"], curve, rel,
-               tuple(cfg["model"].get("actor_hidden", cfg["model"]["hidden"])))  # the actor's, where it has one
+               tuple(cfg["model"].get("actor_hidden", cfg["model"]["hidden"])),  # the actor's, where it has one
+               collect.run_provenance(results, "training"))
 
 
 def read_runs(runs, cache_dir) -> list[Run]:
@@ -194,11 +197,11 @@ def csv_rows(runs: list[Run]) -> list[dict]:
                     "truncation_rate": g.get("truncation_rate"), "saturation_rate": g.get("saturation_rate"),
                     "beats_oracle": g.get("beats_oracle"),
                     **{f"frames_to_{round(100 * level)}": r.reached(level) for level in LEVELS},
-                    "run_dir": r.run_dir})
+                    **{k: r.provenance.get(k) for k in collect.PROVENANCE_COLUMNS}, "run_dir": r.run_dir})
     return out
 
 
 CSV_COLUMNS = ("row", "kind", "algorithm", "network", "action_set", "speed_ratio", "seed", "train_episodes",
                "train_frames", "train_wall_seconds", "episodes", "escape_rate", "oracle_escape_rate",
                "fraction_of_oracle", "truncation_rate", "saturation_rate", "beats_oracle",
-               *(f"frames_to_{round(100 * level)}" for level in LEVELS), "run_dir")
+               *(f"frames_to_{round(100 * level)}" for level in LEVELS), *collect.PROVENANCE_COLUMNS, "run_dir")

@@ -57,8 +57,7 @@ def run_row(results: dict, run_dir: str, grade: dict) -> dict:
     provenance) and ``grade``, the report's grade of its checkpoint;
     ``run_dir`` is its folder relative to the runs folder (so a committed CSV
     names no machine's paths)."""
-    params, prov = results["params"], results.get("provenance", {})
-    hashes = prov.get("code_hash", {})
+    params = results["params"]
     row = {
         "model": results["model"], "algorithm": results["algorithm"], "speed_ratio": results["speed_ratio"],
         "seed": results["seed"], "sheep_action": params["sheep_action"], "timeout_reward": params["timeout_reward"],
@@ -67,12 +66,27 @@ def run_row(results: dict, run_dir: str, grade: dict) -> dict:
         "updates": results["updates"], "train_wall_seconds": results["train_wall_seconds"],
         # budget.select_best: the training episode of the evaluation whose policy was kept
         "selected_episodes": (results.get("selected") or {}).get("episodes"),
-        "wall_seconds": results["wall_seconds"], "git_commit": prov.get("git_commit"), "git_dirty": prov.get("git_dirty"),
-        # The run's training code, and the code of the grade in this row (the report's own).
-        "training_code": (hashes.get("training") or "")[:12] or None, "grade_code": code_hash("grade")[:12],
+        "wall_seconds": results["wall_seconds"],
+        # The run's commit and training code, and the code of the grade in this row (the report's own).
+        **run_provenance(results), "grade_code": code_hash("grade")[:12],
         **grade_row(grade), "run_dir": run_dir,
     }
     return {c: row.get(c) for c in COLUMNS}
+
+
+PROVENANCE_COLUMNS = ("git_commit", "git_dirty", "training_code", "grade_code")
+
+
+def run_provenance(results: dict, trained_by: str = "training") -> dict:
+    """Where a run came from, as its ``results.json`` records it (:data:`PROVENANCE_COLUMNS`):
+    the commit, whether the checkout was dirty, and the first 12 hex digits of the hashes of
+    the code that trained it (the group ``trained_by``: an imitation run's is ``imitation``)
+    and of the code that graded it (:mod:`dogsheep_marl.provenance`)."""
+    prov = results.get("provenance", {})
+    hashes = prov.get("code_hash", {})
+    return {"git_commit": prov.get("git_commit"), "git_dirty": prov.get("git_dirty"),
+            "training_code": (hashes.get(trained_by) or "")[:12] or None,
+            "grade_code": (hashes.get("grade") or "")[:12] or None}
 
 
 def load_results(path) -> dict:

@@ -78,19 +78,22 @@ def pinned_populations(preset: dict, plans: list) -> list:
 
 
 def _named(plans: list) -> list:
-    """Each population's name: its plan's, with ``.k`` where the plan is in several; the
-    first population of each action set pays the oracle's cold solves in the cost model."""
+    """Each population's name: its plan's, with ``.k`` where the plan is in several; in the
+    cost model a population pays the oracle's cold solves of its games where it is the first
+    of its action set at one of its speed ratios (a row split in two pays each half's)."""
     count: dict = {}
     for plan in plans:
         count[plan.name] = count.get(plan.name, 0) + 1
     seen: dict = {}
-    sets: set = set()
+    solved: set = set()  # (action set, speed ratio): solved by an earlier population
     out = []
     for plan in plans:
         k = seen[plan.name] = seen.get(plan.name, -1) + 1
         name = plan.name if count[plan.name] == 1 else f"{plan.name}.{k}"
-        first = plan.kind == "population" and plan.action_set not in sets
-        sets.add(plan.action_set)
+        games = {(plan.action_set, eta) for _, eta, _ in plan.runs}
+        first = plan.kind == "population" and not games <= solved
+        if plan.kind == "population":
+            solved |= games
         out.append(replace(plan, name=name, solves=first))
     return out
 

@@ -127,11 +127,18 @@ def check(preset: dict) -> dict:
     if not is_int(preset["trajectories"], 1):
         refuse("trajectories", preset["trajectories"], "must be an integer >= 1")
     check_run_keys(preset)
+    return check_pinned(preset, pins)
+
+
+def check_pinned(preset: dict, pins) -> dict:
+    """``preset`` with its ``populations`` (``pins``, taken out before its keys were checked;
+    ``None``: none) put back, checked against its plan (:mod:`.pinning`): a bad list is
+    refused naming the entry."""
     if pins is not None:
         from . import pinning, sweep
 
         preset["populations"] = pins
-        pinning.pinned_populations(preset, sweep.planned_populations(preset))  # refuses a bad list, naming the entry
+        pinning.pinned_populations(preset, sweep.planned_populations(preset))
     return preset
 
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from ..runfiles import DOG_CHECKPOINT, RESULTS, SHEEP_CHECKPOINT
 from ..training.checkpoint import REQUIRED_KEYS, read_checkpoint, save_checkpoint
+from .collect import PROVENANCE_COLUMNS, run_provenance
 
 
 def shipped_name(model: str, speed_ratio: float, seed: int) -> str:
@@ -71,7 +72,7 @@ SELFPLAY_COLUMNS = ("pair", "speed_ratio", "seed", "train_episodes", "train_fram
                     "dog_best_response", "dog_above_game_value", "reference_best_response",
                     "sheep_escape_rate", "sheep_oracle_escape_rate", "sheep_fraction_of_oracle",
                     "sheep_saturation_rate", "sheep_selection", "sheep_selected_episodes", "sheep_worst_case",
-                    "wall_seconds", "run_dir")
+                    "wall_seconds", *PROVENANCE_COLUMNS, "run_dir")
 
 
 def strip_dog(source, target, results: dict, run_dir: str) -> None:
@@ -125,7 +126,7 @@ def ship_selfplay(runs, out, seeds=(0,)) -> list[str]:
                      "sheep_selection": r["sheep"].get("selection", "last"),
                      "sheep_selected_episodes": (r["sheep"].get("selected") or {}).get("episodes"),
                      "sheep_worst_case": (r["sheep"].get("worst_case") or {}).get("escape_rate"),
-                     "wall_seconds": r["wall_seconds"],
+                     "wall_seconds": r["wall_seconds"], **run_provenance(r),
                      "run_dir": folder.relative_to(runs).as_posix()})
         if r["seed"] in seeds:
             name = f"{pair}_eta{float(r['speed_ratio']):g}_seed{r['seed']}.pt"

@@ -69,6 +69,13 @@ COST_EPISODES = 1_500  # the episodes the cost model's frames are counted at (th
 # (docs/algorithms.md); DDPG's are TD3's, the larger (twin critics; DDPG's: 4.0 ms + 0.79 ms).
 COST_MODEL = {"dqn": (14_800, 2.7e-3, 0.05e-3), "ddpg": (18_300, 4.2e-3, 0.93e-3), "sac": (15_500, 1.4e-3, 1.82e-3),
               "ppo": (10_600, 1.66e-3, 0.025e-3), "ppo_continuous": (15_800, 1.0e-3, 0.08e-3)}
+# By row (a run's model name), where the algorithm's constants above misjudge it, calibrated on the
+# full algorithm table (results/algorithms, 385 runs, 2026-12-21 00:12-00:42 UTC at a905d7d; docs/algorithms.md):
+# a member's frames per unit of η for 1,500 episodes (its runs.csv: mean train_frames per episode and
+# unit of η, times 1,500) and a factor on the training part (the populations' measured wall seconds,
+# less their grades and cold solves as modelled, over the model's training part with those frames).
+ROW_COSTS = {"dqn": (10_700, 1.51), "dqn_181": (17_300, 2.41), "ddpg": (17_800, 1.97), "td3": (19_900, 1.88),
+             "sac": (14_600, 1.25), "ppo": (10_350, 0.99), "ppo_continuous": (13_600, 0.78)}
 GRADE_SECONDS = 2.5  # CPU seconds per run for its periodic validations and final grade (the algorithm table's)
 IMITATION_COST = {"bc": 3.0, "dagger": 4.5}  # CPU seconds per imitation run (its plays, fits and grade)
 # CPU seconds of a cold solve of the oracle of an action set (its first grade at a speed ratio pays it;
@@ -114,9 +121,10 @@ class PopulationPlan:
         if self.kind == "imitation":
             return len(self.runs) * IMITATION_COST[self.algorithm]
         frames, step, per_member = COST_MODEL[self.algorithm]
+        frames, factor = ROW_COSTS.get(self.runs[0][0], (frames, 1.0))  # one row's runs, of one config
         scale = frames * self.episodes / COST_EPISODES  # a member's frames per unit of η
         etas = [eta for _, eta, _ in self.runs]  # a finished member stops costing (run_loop's compaction)
-        return scale * (max(etas) * step + sum(etas) * per_member) + GRADE_SECONDS * len(self.runs)
+        return factor * scale * (max(etas) * step + sum(etas) * per_member) + GRADE_SECONDS * len(self.runs)
 
 
 def run_dir(runs: Path, model: str, speed_ratio: float, seed: int) -> Path:

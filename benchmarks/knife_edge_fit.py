@@ -1,0 +1,148 @@
+"""Can the DDPG actor's shape hold the η = 4.5 knife-edge escapes when it is fitted to the oracle hard?
+
+``benchmarks/knife_edge.py`` found that behaviour cloning and DAgger at the imitation
+rows' budgets (a few thousand oracle games, 30 epochs) take none of the knife-edge
+escapes: their action along the oracle's dash is off by 0.01–0.04, and the escape
+needs about 0.003 (docs/training.md, *η = 4.5*). This asks whether a much harder fit
+closes that gap, with the tools a supervised fit has:
+
+* **more data**: ``--games`` oracle games against the scripted dog (every state visited,
+  labelled with the oracle's action; :func:`dogsheep_marl.training.imitation.collect`);
+* **a long, annealed fit**: ``--epochs`` passes of minibatch Adam (batches of 1,024), the
+  learning rate on a one-cycle schedule (peak 2e-3, down to 2e-6);
+* **margin weighting**: each state's squared error weighted by ``1 + --knife-weight``
+  where the oracle's margin there is in ``(0, 0.5]`` distance units (the knife-edge
+  states, where precision decides the escape), 1 elsewhere;
+* **DAgger** (``--dagger`` iterations): the network plays ``--games``/2 games, every state
+  it visits is labelled by the oracle and added, and the fit runs again.
+
+It prints, after each fit, the network's grade on the first 3,000 grade starts (seed 0):
+its escapes as a share of the oracle's on the same starts, and the share it escapes of
+the knife-edge starts (margin in ``(0, 0.5]``) and of the robust ones (margin > 2), as
+``benchmarks/knife_edge.py`` does; and, along the oracle's own plays from 60 knife-edge
+starts, the network's mean absolute error against the oracle's action by the sheep's radius.
+
+Run: ``python benchmarks/knife_edge_fit.py [--games 20000] [--epochs 30] [--knife-weight 20] [--dagger 3]``
+(about 6 minutes on one core with these; ``--save PATH`` keeps the network's weights).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import numpy as np
+import torch
+
+from dogsheep_marl import dogsheep_v0, evaluation, rules
+from dogsheep_marl.analysis.oracle import solve
+from dogsheep_marl.ops import NUMPY
+from dogsheep_marl.params import GameParams
+from dogsheep_marl.policies import ScriptedDog
+from dogsheep_marl.rules import Outcome
+from dogsheep_marl.training import imitation, models
+
+KNIFE, ROBUST = 0.5, 2.0  # distance units, as benchmarks/knife_edge.py
+RADII = ((0, 30), (30, 40), (40, 44.4), (44.4, 46), (46, 60), (60, 100), (100, 200))  # the error's bins
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--eta", type=float, default=4.5)
+    parser.add_argument("--games", type=int, default=20_000)
+    parser.add_argument("--epochs", type=int, default=30)
+    parser.add_argument("--hidden", type=int, nargs="+", default=[128, 128])
+    parser.add_argument("--knife-weight", type=float, default=20.0)
+    parser.add_argument("--dagger", type=int, default=3)
+    parser.add_argument("--save", default=None)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    params = GameParams(speed_ratio=args.eta, sheep_action="continuous")
+    solution = solve(params)
+    oracle = solution.policy()
+    starts = evaluation.start_states(3000, params, 0)
+    margin = solution.value(starts[0], rules.relative_angle(starts[1], starts[2], NUMPY))
+    knife, robust = (margin > 0) & (margin <= KNIFE), margin > ROBUST
+    dog = ScriptedDog(params)
+    oracle_escapes = (evaluation.play(oracle, dog, params, starts)["outcome"] == Outcome.ESCAPED).sum()
+    arch = imitation.network_architecture(params, hidden=args.hidden)
+    torch.manual_seed(0)
+    net = models.policy_network(arch)
+    generator = torch.Generator().manual_seed(0)
+    t0 = time.perf_counter()
+
+    def policy(obs):
+        with torch.no_grad():
+            return net(torch.as_tensor(obs, dtype=torch.float32)).numpy()
+
+    def weights(obs: torch.Tensor) -> torch.Tensor:
+        o = obs.double().numpy()
+        m = solution.value(o[:, 0] * params.radius, np.arctan2(o[:, 1], o[:, 2]))
+        return torch.as_tensor(1.0 + args.knife_weight * ((m > 0) & (m <= KNIFE)), dtype=torch.float32)
+
+    def fit(obs: torch.Tensor, labels: torch.Tensor) -> None:
+        w, y, n, batch = weights(obs), labels.reshape(-1).float(), obs.shape[0], 1024
+        optimiser = torch.optim.Adam(net.parameters(), lr=1e-3)
+        schedule = torch.optim.lr_scheduler.OneCycleLR(optimiser, max_lr=2e-3, total_steps=args.epochs * math.ceil(n / batch),
+                                                       pct_start=0.1, final_div_factor=1e3)
+        for _ in range(args.epochs):
+            order = torch.randperm(n, generator=generator)
+            for start in range(0, n, batch):
+                idx = order[start:start + batch]
+                loss = (w[idx] * (net(obs[idx]).reshape(-1) - y[idx]).square()).sum() / w[idx].sum()
+                optimiser.zero_grad()
+                loss.backward()
+                optimiser.step()
+                schedule.step()
+
+    def report(name: str, states: int) -> None:
+        escaped = evaluation.play(policy, dog, params, starts)["outcome"] == Outcome.ESCAPED
+        print(f"| {name} | {states:,} | {escaped.sum() / oracle_escapes:.1%} | {escaped[knife].mean():.3f} "
+              f"| {escaped[robust].mean():.3f} | {time.perf_counter() - t0:.0f} s |", flush=True)
+
+    print(f"η = {args.eta:g}, 3,000 grade starts (seed 0): {knife.mean():.1%} knife-edge, {robust.mean():.1%} robust; "
+          f"actor {args.hidden}, {args.games:,} games, {args.epochs} epochs, knife weight {args.knife_weight:g}")
+    print("| fit | states | of the oracle | knife starts escaped | robust starts escaped | elapsed |")
+    print("|---|---|---|---|---|---|")
+    obs, labels, _ = imitation.collect(params, oracle, None, args.games, generator)
+    fit(obs, labels)
+    report("behaviour cloning", obs.shape[0])
+    for i in range(args.dagger):
+        more, more_labels, _ = imitation.collect(params, oracle, lambda s: torch.as_tensor(policy(s)), args.games // 2,
+                                                 generator, beta=0.0)
+        obs, labels = torch.cat([obs, more]), torch.cat([labels, more_labels])
+        fit(obs, labels)
+        report(f"DAgger {i + 1}", obs.shape[0])
+    errors = dash_errors(params, oracle, policy, starts, np.nonzero(knife)[0][:60], dog)
+    print("\nAlong the oracle's plays from 60 knife-edge starts, |network − oracle| by the sheep's radius:")
+    print("| radius | states | mean | largest |\n|---|---|---|---|")
+    for (lo, hi), (n, mean, top) in errors.items():
+        print(f"| [{lo:g}, {hi:g}) | {n} | {mean:.4f} | {top:.3f} |")
+    if args.save:
+        torch.save(net.state_dict(), args.save)
+
+
+def dash_errors(params: GameParams, oracle, policy, starts, chosen, dog) -> dict:
+    """The network's error against the oracle's action along the oracle's own plays from the starts ``chosen``."""
+    radius, error = [], []
+    for i in chosen:
+        env = dogsheep_v0.parallel_env(**params.as_dict())
+        obs, _ = env.reset(options={"sheep_r": starts[0][i], "sheep_theta": starts[1][i], "dog_theta": starts[2][i]})
+        while env.agents:
+            o = obs["sheep_0"]
+            a = np.asarray(oracle(o[None]), dtype=np.float32)[0]
+            radius.append(o[0] * params.radius)
+            error.append(abs(float(policy(o[None])[0, 0]) - float(a[0])))
+            obs, *_ = env.step({"sheep_0": a, "dog_0": dog(obs["dog_0"])})
+    radius, error = np.array(radius), np.array(error)
+    out = {}
+    for lo, hi in RADII:
+        m = (radius >= lo) & (radius < hi)
+        if m.any():
+            out[(lo, hi)] = (int(m.sum()), float(error[m].mean()), float(error[m].max()))
+    return out
+
+
+if __name__ == "__main__":
+    main()
