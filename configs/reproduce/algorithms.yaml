@@ -5,6 +5,8 @@
 #   python train/reproduce.py algorithms seeds=[0] speed_ratios=[2.0,4.0]   # a reduced table
 # Budgets are per row (its overrides), chosen from measured costs to fit 30 minutes with a cold oracle cache:
 # cut below the paper's 1,500 episodes where it does not fit (the report says so in its budget table).
+# DQN's 700 and PPO's 2,000 (attenuated) were raised to 1,000 and 4,000 once the table took 22 minutes
+# (docs/algorithms.md, "Time"): the best learner at eta = 3 had a seed under 98% at the lower budgets.
 name: algorithms
 kind: algorithms
 speed_ratios: [1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5]
@@ -12,7 +14,7 @@ seeds: [0, 1, 2, 3, 4]
 learners:                    # row (its runs' model.name) -> model config (configs/model/) and its overrides
   dqn:                       # the paper's DQN in the attenuated two-action set (eq. 19)
     model: dqn
-    overrides: [budget.train_episodes=700, budget.eval_every=70, model.eps_annealing_episodes=450]
+    overrides: [budget.train_episodes=1000, budget.eval_every=100, model.eps_annealing_episodes=450]
   dqn_181:                   # the paper's DQN in the 181-deflection set
     model: dqn
     overrides: [env.sheep_action=discrete, env.n_deflections=181, budget.train_episodes=700, budget.eval_every=70,
@@ -31,7 +33,7 @@ learners:                    # row (its runs' model.name) -> model config (confi
     overrides: [budget.train_episodes=1500, budget.eval_every=150]
   ppo:                       # PPO's categorical policy in the attenuated set
     model: ppo
-    overrides: [budget.train_episodes=2000, budget.eval_every=200]
+    overrides: [budget.train_episodes=4000, budget.eval_every=200]
 imitation:                   # row -> method (bc, dagger) and the action set whose RL policy network imitates
   bc_dqn: {method: bc, sheep_action: attenuated, overrides: []}          # DQN's Q-network
   dagger_dqn: {method: dagger, sheep_action: attenuated, overrides: []}
