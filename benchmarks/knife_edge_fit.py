@@ -23,7 +23,7 @@ the knife-edge starts (margin in ``(0, 0.5]``) and of the robust ones (margin > 
 starts, the network's mean absolute error against the oracle's action by the sheep's radius.
 
 Run: ``python benchmarks/knife_edge_fit.py [--games 20000] [--epochs 30] [--knife-weight 20] [--dagger 3]``
-(about 6 minutes on one core with these; ``--save PATH`` keeps the network's weights).
+(about 8 minutes on one core with these; ``--save PATH`` keeps the network's weights).
 """
 
 from __future__ import annotations
