@@ -79,8 +79,9 @@ def pinned_populations(preset: dict, plans: list) -> list:
 
 def _named(plans: list) -> list:
     """Each population's name: its plan's, with ``.k`` where the plan is in several; in the
-    cost model a population pays the oracle's cold solves of its games where it is the first
-    of its action set at one of its speed ratios (a row split in two pays each half's)."""
+    cost model a population pays the oracle's cold solves at all its speed ratios if an earlier
+    population of its action set has not already got at least one of them (a row split in two
+    pays each half's; one that shares only some speed ratios with earlier ones pays those again)."""
     count: dict = {}
     for plan in plans:
         count[plan.name] = count.get(plan.name, 0) + 1
