@@ -22,6 +22,7 @@ defaults:
 
 selfplay:
   sheep_selection: least_exploitable  # last (the default): the final sheep; least_exploitable: the graded sheep that keeps most against its best dog (docs/game_value.md)
+  dog_selection: least_exploitable    # last (the default): the final dog; least_exploitable: the graded dog whose exact best response escapes least (docs/selfplay.md)
 
 run_dir: runs/selfplay/${model.name}-vs-${dog_model.name}/eta${env.speed_ratio}/seed${seed}
 

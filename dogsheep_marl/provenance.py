@@ -13,6 +13,9 @@ nothing, while any change to what the code does changes the hash.
   when its saved hash matches.
 * ``"imitation"``: what decides a network imitating the oracle
   (:mod:`dogsheep_marl.training.imitation`): both groups above and that module.
+* ``"selfplay"``: what decides a self-play run: the training group and the
+  self-play modules (its seats, opponent pools, selections and gradings). A finished
+  self-play run is skipped only when its saved hash of this group matches.
 """
 
 from __future__ import annotations
@@ -49,6 +52,11 @@ CODE_GROUPS = {
 # mark the learners' runs as trained by other code.
 CODE_GROUPS["imitation"] = tuple(dict.fromkeys(CODE_GROUPS["training"] + CODE_GROUPS["grade"]
                                                + ("training/imitation.py",)))
+# What decides a self-play run (training/selfplay*.py): the training code, and the modules of
+# self-play's seats, pools, selections and gradings. A group of its own, for the same reason.
+CODE_GROUPS["selfplay"] = CODE_GROUPS["training"] + (
+    "training/selfplay.py", "training/selfplay_config.py", "training/selfplay_roles.py", "training/opponent_pool.py",
+    "training/selfplay_collector.py", "training/selfplay_grading.py", "training/selfplay_exploitability.py")
 
 
 def _strip_docstrings(tree: ast.AST) -> ast.AST:

@@ -192,6 +192,29 @@ def test_a_finished_run_is_kept_only_if_made_by_this_code(tmp_path, capsys, trai
     assert line in capsys.readouterr().out
 
 
+def test_a_finished_self_play_run_is_kept_only_if_made_by_this_self_play_code(tmp_path, capsys):
+    """Self-play's finished runs are checked against the ``selfplay`` code group (the training
+    group and the self-play modules): a results.json whose training hash matches but whose
+    self-play hash does not is trained again."""
+    from omegaconf import OmegaConf
+
+    from dogsheep_marl.provenance import CODE_GROUPS, code_hash
+    from dogsheep_marl.training.config import resolve_config
+    from dogsheep_marl.training.population import finished_member
+
+    assert set(CODE_GROUPS["training"]) < set(CODE_GROUPS["selfplay"])
+    assert "training/selfplay_roles.py" in CODE_GROUPS["selfplay"]
+    cfg = resolve_config(member(tmp_path / "run", "dqn"))[0]
+    (tmp_path / "run").mkdir()
+    for selfplay, outcome in (("0" * 64, None), (code_hash("selfplay"), "kept")):
+        hashes = {"training": code_hash("training"), "grade": code_hash("grade"), "selfplay": selfplay}
+        saved = {"config": OmegaConf.to_container(cfg), "provenance": {"code_hash": hashes}}
+        (tmp_path / "run" / "results.json").write_text(json.dumps(saved))
+        got = finished_member(cfg, trained_by="selfplay")
+        assert (got == saved) if outcome == "kept" else got is None
+    assert "finished, but by other training code; training it again" in capsys.readouterr().out
+
+
 def test_a_dqn_population_learns(tmp_path):
     """Two members, 150 episodes each: both beat the untrained policy and the random sheep."""
     extra = ["budget.train_episodes=150", "model.eps_annealing_episodes=100", "budget.eval_every=0", "budget.select_best=false",

@@ -30,12 +30,17 @@ def test_a_comment_or_docstring_does_not_change_the_code_hash_but_code_does():
 
 def test_the_code_hashes_name_the_modules_that_decide_results():
     hashes = provenance.provenance()["code_hash"]
-    assert set(hashes) == {"training", "grade", "imitation"} and len(set(hashes.values())) == 3
+    assert set(hashes) == {"training", "grade", "imitation", "selfplay"} and len(set(hashes.values())) == 4
     for group, names in provenance.CODE_GROUPS.items():
         assert "rules.py" in names and all((provenance.PACKAGE / n).is_file() for n in names), group
     assert "grading.py" in provenance.CODE_GROUPS["grade"] and "training/learner.py" in provenance.CODE_GROUPS["training"]
     assert "training/imitation.py" in provenance.CODE_GROUPS["imitation"]
     assert "training/imitation.py" not in provenance.CODE_GROUPS["training"]  # the learners' runs do not depend on it
+    # Every self-play module that decides a run's networks or numbers, and none of them in the learners' group
+    # (the curve's figure and the cross-play, which plays finished runs, decide neither).
+    deciding = {f"training/{p.name}" for p in (provenance.PACKAGE / "training").glob("selfplay*.py")} \
+        - {"training/selfplay_plot.py", "training/selfplay_crossplay.py"} | {"training/opponent_pool.py"}
+    assert deciding <= set(provenance.CODE_GROUPS["selfplay"]) and not deciding & set(provenance.CODE_GROUPS["training"])
     with pytest.raises(ValueError, match="code group"):
         provenance.code_hash("nope")
 

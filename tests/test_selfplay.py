@@ -22,6 +22,7 @@ from dogsheep_marl.training.checkpoint import read_checkpoint, start_from_checkp
 from dogsheep_marl.grading import reads_relative_state_only
 from dogsheep_marl.training.run_base import validation_seed
 from dogsheep_marl.training.selfplay import SelfPlayRun, SheepSelection, summary
+from dogsheep_marl.training.selfplay_roles import DogSelection
 from dogsheep_marl.training.selfplay_config import resolve_selfplay_config
 
 torch.set_num_threads(1)
@@ -139,8 +140,9 @@ def test_both_exploitabilities_and_their_sum_are_in_results_json_and_in_every_gr
 
 def check_least_exploitable_choice(results: dict, run_dir: str, params, eval_seed: int) -> None:
     """The run ended with the graded sheep that kept most against its best dog on the
-    validation starts: its checkpoint re-plays that number exactly, and it is the sheep
-    the final grade graded."""
+    validation starts (its checkpoint re-plays that number exactly, and it is the sheep
+    the final grade graded), and with the graded dog whose exact best response escaped
+    least (its checkpoint's best response is that number, and so is its final grade)."""
     rows = results["learning_curve"]["eval"]
     worst = [row["sheep_worst_case"] for row in rows]
     chosen = results["sheep"]["selected"]
@@ -156,6 +158,15 @@ def check_least_exploitable_choice(results: dict, run_dir: str, params, eval_see
     assert evaluation.evaluate(sheep, ScriptedDog(params), params, n, eval_seed)["escape_rate"] == graded["escape_rate"]
     final = results["sheep"]["worst_case"]  # on the final grade's starts
     assert final["episodes"] == n and final["escape_rate"] <= graded["escape_rate"] + 0.05
+    # The dog: the graded one whose exact best response (the DP over the spawn) escaped least.
+    conceded = [row["dog_best_response"] for row in rows]
+    chosen = results["dog"]["selected"]
+    assert results["dog"]["selection"] == "least_exploitable" and None not in conceded
+    assert chosen == {"episodes": rows[conceded.index(min(conceded))]["episodes"], "best_response": min(conceded)}
+    dog = load_policy(str(Path(run_dir) / "dog.pt"))
+    again = grading.best_response(dog, params, 10, eval_seed)["escape_probability"]
+    assert again == pytest.approx(chosen["best_response"], abs=1e-9)
+    assert results["dog"]["best_response"]["escape_probability"] == pytest.approx(chosen["best_response"], abs=1e-9)
 
 
 def test_the_sheep_selection_keeps_the_first_best_worst_case_and_a_copy_of_its_weights():
@@ -172,7 +183,21 @@ def test_the_sheep_selection_keeps_the_first_best_worst_case_and_a_copy_of_its_w
     assert last.selected() is None and last.final({"state_dict": {"w": 7}}) == {"state_dict": {"w": 7}}
 
 
-def test_the_run_ends_with_its_least_exploitable_graded_sheep(tiny_run):
+def test_the_dog_selection_keeps_the_first_dog_whose_best_response_escapes_least():
+    selection = DogSelection("least_exploitable")
+    weights = torch.zeros(3)
+    for episodes, conceded in ((100, 0.7), (200, None), (300, 0.4), (400, 0.4), (500, 0.6)):
+        weights += 1
+        selection.offer({"episodes": episodes, "dog_best_response": conceded},
+                        {"architecture": {"kind": "x"}, "state_dict": {"w": weights}})
+    assert selection.selected() == {"episodes": 300, "best_response": 0.4}
+    assert torch.equal(selection.final({"state_dict": {"w": weights}})["state_dict"]["w"], torch.full((3,), 3.0))
+    last = DogSelection("last")
+    last.offer({"episodes": 100, "dog_best_response": 0.1}, {"architecture": {}, "state_dict": {"w": weights}})
+    assert last.selected() is None and last.final({"state_dict": {"w": 7}}) == {"state_dict": {"w": 7}}
+
+
+def test_the_run_ends_with_its_least_exploitable_graded_sheep_and_dog(tiny_run):
     run, _, results = tiny_run
     check_least_exploitable_choice(results, run.run_dir, run.params, run.cfg.eval_seed)
 
@@ -217,7 +242,7 @@ def test_alternating_phases_really_freeze_the_frozen_side(tmp_path, monkeypatch)
     cfg = config("selfplay", [f"run_dir={tmp_path}", *QUIET, *GAME, *SMALL, "selfplay.schedule=alternating",
                               "selfplay.phase_episodes=20", "selfplay.first=sheep", "selfplay.pool_every=10",
                               "selfplay.opponent_every=5", "selfplay.pool_probability=0.5", "budget.train_episodes=40",
-                              "budget.eval_every=0", "budget.checkpoint_every=0", "selfplay.sheep_selection=last",
+                              "budget.eval_every=0", "budget.checkpoint_every=0", "selfplay.sheep_selection=last", "selfplay.dog_selection=last",
                               "model.learning_starts=20", "dog_model.learning_starts=20"])
     run = SelfPlayRun(cfg)
     run.train()
@@ -283,6 +308,7 @@ def test_selfplay_starts_either_side_from_a_checkpoint(tiny_run, tmp_path):
 
 def test_a_dog_reading_every_feature_meets_a_freshly_trained_sheep(tmp_path):
     cfg = config("selfplay", [f"run_dir={tmp_path}", *QUIET, *GAME, *SMALL, "dog_model.observation=full",
+                              "selfplay.dog_selection=last",
                               "budget.train_episodes=10", "budget.eval_every=10", "budget.eval_episodes=50",
                               "budget.periodic_eval_episodes=20", "budget.checkpoint_every=0",
                               "selfplay.best_response_episodes=10"])
@@ -319,6 +345,9 @@ def test_the_default_config_is_a_dqn_dog_against_the_papers_dqn_sheep():
         (["model.gamma=2"], "model.gamma"),
         (["selfplay.sheep_selection=best"], "selfplay.sheep_selection"),
         (["budget.eval_every=0"], "selfplay.sheep_selection"),  # least_exploitable chooses among gradings: none
+        (["budget.eval_every=0", "selfplay.sheep_selection=last"], "selfplay.dog_selection"),
+        (["selfplay.dog_selection=best"], "selfplay.dog_selection"),
+        (["dog_model.observation=full"], "selfplay.dog_selection"),  # the DP solves only a relative dog's best response
         (["model.n_step=3"], "model.n_step"),  # n-step returns are for a sheep against the fixed dog
         (["dog_model.n_step=3"], "dog_model.n_step"),
     ],

@@ -23,7 +23,7 @@ CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
 TINY = ["logger=none", "logger.progress_bar=false", "env.dog_speed=64", "model.hidden=[16,16]",
         "dog_model.hidden=[16,16]", "model.learning_starts=40", "dog_model.learning_starts=40",
         "budget.train_episodes=16", "budget.eval_every=0", "budget.eval_episodes=50", "budget.checkpoint_every=0",
-        "budget.resolution_error=false", "selfplay.sheep_selection=last", "selfplay.pool_every=4",
+        "budget.resolution_error=false", "selfplay.sheep_selection=last", "selfplay.dog_selection=last", "selfplay.pool_every=4",
         "model.updates_per_frame=0.25", "dog_model.updates_per_frame=0.25"]
 
 

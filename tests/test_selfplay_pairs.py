@@ -26,7 +26,7 @@ TINY = ["logger=none", "logger.progress_bar=false", "env.speed_ratio=5", "env.do
         "model.hidden=[16,16]", "dog_model.hidden=[16,16]", "model.learning_starts=40", "dog_model.learning_starts=40",
         "budget.train_episodes=16", "budget.eval_every=16", "budget.periodic_eval_episodes=20",
         "budget.checkpoint_every=0", "selfplay.pool_every=4", "selfplay.opponent_every=2", "selfplay.pool_probability=0.5",
-        "selfplay.sheep_selection=last", "model.updates_per_frame=0.25", "dog_model.updates_per_frame=0.25"]
+        "selfplay.sheep_selection=last", "selfplay.dog_selection=last", "model.updates_per_frame=0.25", "dog_model.updates_per_frame=0.25"]
 ACTORS = ["model.actor_hidden=[16,16]"]
 DOG_ACTOR = ["dog_model.actor_hidden=[16,16]"]
 PAIRS = {  # name: (overrides, the sheep's action set, the dog's)

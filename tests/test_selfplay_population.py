@@ -141,7 +141,7 @@ def test_a_population_stopped_after_a_member_left_the_stacks_resumes_exactly(tmp
     run loop's rule, the sheep's as self-play's), the state is saved, the run stops; resumed,
     every member ends with the unstopped population's counters, curves, roles and final
     policies of both sides."""
-    extra = ["budget.eval_every=0", "selfplay.sheep_selection=last", "budget.checkpoint_every=10", "resume=true",
+    extra = ["budget.eval_every=0", "selfplay.sheep_selection=last", "selfplay.dog_selection=last", "budget.checkpoint_every=10", "resume=true",
              "selfplay.pool_every=10", "selfplay.pool_probability=0.5", "selfplay.opponent_every=5"]
 
     def population_in(root):
@@ -232,7 +232,7 @@ def test_a_past_opponent_the_pool_drops_leaves_its_seat_and_the_opponents_are_dr
     """With a pool of one snapshot taken every 2 episodes and opponents drawn every 3, a seated past
     opponent is dropped from the pool before the next draw; its seat is drawn again at once
     (it used to stay, and the next change of roles looked it up in the pool: a KeyError)."""
-    extra = ["budget.eval_every=0", "selfplay.sheep_selection=last", "budget.train_episodes=24", "selfplay.pool_size=1",
+    extra = ["budget.eval_every=0", "selfplay.sheep_selection=last", "selfplay.dog_selection=last", "budget.train_episodes=24", "selfplay.pool_size=1",
              "selfplay.pool_every=2", "selfplay.pool_probability=1.0", "selfplay.opponent_every=3"]
     pop = SelfPlayPopulation([config(f"run_dir={tmp_path / f's{s}'}", f"seed={s}", *TINY, *extra) for s in (0, 1)])
     seated, changed = [], pop._roles_changed

@@ -91,7 +91,7 @@ def test_the_cross_play_matrix_is_every_seed_against_every_seed_without_a_machin
             assert not MACHINE_PATH.search(path.read_text()), path
 
 
-def test_every_run_row_names_the_commit_and_the_code_that_trained_and_graded_it(smoke):
+def test_every_run_row_names_the_commit_and_the_self_play_code_that_trained_and_graded_it(smoke):
     from dogsheep_marl.provenance import code_hash
     from dogsheep_marl.report import collect
 
@@ -100,7 +100,7 @@ def test_every_run_row_names_the_commit_and_the_code_that_trained_and_graded_it(
     assert len(rows) == len(selfplay_preset.planned_runs(chosen))
     for row in rows:
         assert row["git_commit"] and row["git_dirty"] in ("True", "False")
-        assert row["training_code"] == code_hash("training")[:12] and row["grade_code"] == code_hash("grade")[:12]
+        assert row["training_code"] == code_hash("selfplay")[:12] and row["grade_code"] == code_hash("grade")[:12]
 
 
 def test_the_seed_0_dogs_and_sheep_ship_and_hold_no_path_of_the_machine(smoke):

@@ -226,7 +226,7 @@ def test_results_json_holds_the_graded_result_and_its_provenance(tmp_path):
     assert set(grade["baselines"]) == {"straight", "random", "away"}
     assert saved["params"] == GameParams(sheep_action="continuous").as_dict()
     assert saved["provenance"]["packages"]["torchrl"].startswith("0.14")
-    assert set(saved["provenance"]["code_hash"]) == {"training", "grade", "imitation"}
+    assert set(saved["provenance"]["code_hash"]) == {"training", "grade", "imitation", "selfplay"}
     # The same starts: the fraction is of the oracle's escapes on them, the regret their difference.
     assert grade["fraction_of_oracle"] == pytest.approx(grade["escape_rate"] / grade["oracle_escape_rate"])
     assert grade["regret_points"] == pytest.approx(100 * (grade["oracle_escape_rate"] - grade["escape_rate"]))

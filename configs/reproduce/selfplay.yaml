@@ -21,7 +21,7 @@ table:
     dqn-vs-dqn_dog:          # the DQN pair: the attenuated sheep against the discrete dog
       model: dqn
       dog_model: dqn
-      overrides: [budget.train_episodes=800, budget.eval_every=400, model.eps_annealing_episodes=500,
+      overrides: [budget.train_episodes=800, budget.eval_every=200, model.eps_annealing_episodes=500,
                   dog_model.eps_annealing_episodes=500]
       sheep_target: 1.0
   dog_target: 0.5            # points above the value, at most, for every pair

@@ -12,6 +12,7 @@ the reason from the run's own numbers. It ships the seed-0 dogs and sheep (:mod:
 
 from __future__ import annotations
 
+import collections
 import json
 import time
 from pathlib import Path
@@ -229,6 +230,22 @@ def _curves(preset: dict, found, out: Path) -> None:
                                                    out / f"curves_{folder}.png")
 
 
+def _selection_lines(found) -> list[str]:
+    """One sentence on which graded iterate each side's runs end with (``selfplay.*_selection``)."""
+    parts = []
+    for side in ("sheep", "dog"):
+        rules = collections.Counter(r.results[side].get("selection", "last") for r in found)
+        chosen = [r.results[side].get("selected") for r in found]
+        earlier = sum(1 for r, c in zip(found, chosen) if c and c["episodes"] < r.results["train_episodes"])
+        said = ", ".join(f"`{rule}` in {n}" for rule, n in sorted(rules.items()))
+        parts.append(f"the {side}: {said} (an earlier graded iterate than the last in {earlier})")
+    if not found:
+        return []
+    return ["Which policy a run ends with (`selfplay.sheep_selection`, `selfplay.dog_selection`; "
+            "`least_exploitable`: the graded sheep that kept most against its strongest dog on the validation starts, "
+            "the graded dog whose exact best response escaped least): " + "; ".join(parts) + ".", ""]
+
+
 def _timing(runs: Path) -> str:
     path = runs / TIMINGS
     if not path.is_file():
@@ -262,7 +279,7 @@ def build(preset: dict, runs, out) -> Path:
              "starts: the dog's exploitability is what its exact best response (the DP's, over the spawn) escapes "
              "above the game's value; the sheep's is the value minus what it escapes against the stronger of its own "
              "DP best-response dog and the min-max dog on those starts; NashConv is their sum (escape points; "
-             "docs/selfplay.md).", "", _timing(runs), ""]
+             "docs/selfplay.md).", "", *_selection_lines(found), _timing(runs), ""]
     if missing:
         lines += [f"**Missing runs** ({len(missing)} planned, not finished): "
                   + ", ".join(f"{f} η={e:g} seed {s}" for f, e, s in missing) + ".", ""]

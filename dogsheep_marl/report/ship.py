@@ -71,7 +71,8 @@ def regrade_checkpoint(path, episodes: int) -> dict:
 SELFPLAY_COLUMNS = ("pair", "speed_ratio", "seed", "train_episodes", "train_frames", "game_value",
                     "dog_best_response", "dog_above_game_value", "reference_best_response",
                     "sheep_escape_rate", "sheep_oracle_escape_rate", "sheep_fraction_of_oracle",
-                    "sheep_saturation_rate", "sheep_selection", "sheep_selected_episodes", "sheep_worst_case",
+                    "sheep_saturation_rate", "dog_selection", "dog_selected_episodes",
+                    "sheep_selection", "sheep_selected_episodes", "sheep_worst_case",
                     "wall_seconds", *PROVENANCE_COLUMNS, "run_dir")
 
 
@@ -123,10 +124,12 @@ def ship_selfplay(runs, out, seeds=(0,)) -> list[str]:
                      "sheep_escape_rate": sheep["escape_rate"], "sheep_oracle_escape_rate": sheep["oracle_escape_rate"],
                      "sheep_fraction_of_oracle": sheep["fraction_of_oracle"],
                      "sheep_saturation_rate": sheep.get("saturation_rate"),
+                     "dog_selection": dog.get("selection", "last"),
+                     "dog_selected_episodes": (dog.get("selected") or {}).get("episodes"),
                      "sheep_selection": r["sheep"].get("selection", "last"),
                      "sheep_selected_episodes": (r["sheep"].get("selected") or {}).get("episodes"),
                      "sheep_worst_case": (r["sheep"].get("worst_case") or {}).get("escape_rate"),
-                     "wall_seconds": r["wall_seconds"], **run_provenance(r),
+                     "wall_seconds": r["wall_seconds"], **run_provenance(r, "selfplay"),
                      "run_dir": folder.relative_to(runs).as_posix()})
         if r["seed"] in seeds:
             name = f"{pair}_eta{float(r['speed_ratio']):g}_seed{r['seed']}.pt"

@@ -213,9 +213,10 @@ def train_population(cfgs, state_dir: str, device="cpu", progress_bar: bool = Fa
                                                     progress_bar=progress_bar))
 
 
-def finished_member(cfg, regrade=None) -> dict | None:
+def finished_member(cfg, regrade=None, trained_by: str = "training") -> dict | None:
     """The results of the run a resolved config describes, if it finished with this config
-    (its ``results.json``, :func:`.run_base.finished_results`) and this training code; one
+    (its ``results.json``, :func:`.run_base.finished_results`) and this training code (the
+    code group ``trained_by``, :mod:`dogsheep_marl.provenance`: self-play's is ``selfplay``); one
     graded by other grading code is graded again by ``regrade(cfg, results)`` (a sheep's
     checkpoint, :func:`.loop.regrade`), or trained again where there is none (self-play).
     ``None``: the run is to be trained (again). Each case prints a line saying which."""
@@ -225,7 +226,7 @@ def finished_member(cfg, regrade=None) -> dict | None:
     if done is None:
         return None
     hashes = done.get("provenance", {}).get("code_hash", {})
-    if hashes.get("training") != code_hash("training"):
+    if hashes.get(trained_by) != code_hash(trained_by):
         print(f"{cfg.run_dir}: finished, but by other training code; training it again", flush=True)
         return None
     if hashes.get("grade") == code_hash("grade"):

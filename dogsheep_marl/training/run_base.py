@@ -258,15 +258,22 @@ def prepare_run_dir(run_dir: str, overwrite: bool, resume: bool, marks=(CHECKPOI
     return bool(found)
 
 
+def read_results(run_dir: str) -> dict | None:
+    """A run directory's ``results.json``, or ``None`` where it has none."""
+    path = os.path.join(run_dir, RESULTS)
+    if not os.path.isfile(path):
+        return None
+    with open(path) as fh:
+        return json.load(fh)
+
+
 def finished_results(cfg) -> dict | None:
     """The saved results of the run a resolved config describes, if its run
     directory holds a ``results.json`` made with the same config (ignoring
     :data:`~.config.RESUMABLE_CHANGES`), else ``None``."""
-    path = os.path.join(os.path.abspath(cfg.run_dir), RESULTS)
-    if not os.path.isfile(path):
+    saved = read_results(os.path.abspath(cfg.run_dir))
+    if saved is None:
         return None
-    with open(path) as fh:
-        saved = json.load(fh)
     same = not config_differences(saved.get("config", {}), OmegaConf.to_container(cfg))
     return saved if same else None
 

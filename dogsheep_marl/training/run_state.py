@@ -11,15 +11,13 @@ unkilled one (``tests/test_faults.py``).
 
 from __future__ import annotations
 
-import json
 import os
 
 from .. import runlock
 from ..envs.batched import STATE_ATTRIBUTES
 from ..errors import ConfigError
-from ..runfiles import RESULTS
 from .checkpoint import read_state
-from .run_base import prepare_run_dir, restore_logger
+from .run_base import prepare_run_dir, read_results, restore_logger
 
 
 class LoopState:
@@ -81,7 +79,7 @@ class LoopState:
         self.active, self.roles = list(saved["active"]), saved["roles"]
         self.trained, self.updates = saved["trained"], saved["updates"]
         self.final = {int(m): {side: _on_cpu(s) for side, s in f.items()} for m, f in saved["final"].items()}
-        self.graded = {m: r for m in saved.get("graded", []) if (r := _results(self.run_dirs[m])) is not None}
+        self.graded = {m: r for m in saved.get("graded", []) if (r := read_results(self.run_dirs[m])) is not None}
         self.frames, self.wall_seconds = saved["frames"], saved["wall_seconds"]
         for k, g in self.gen.items():
             g.set_state(saved["generators"][k].cpu())
@@ -91,15 +89,6 @@ class LoopState:
         for lg, state, cfg, d in zip(self.loggers, saved["loggers"], self.cfgs, self.run_dirs):
             restore_logger(lg, state, cfg.logger.backend, d)
         self._restore_extra(saved)
-
-
-def _results(run_dir: str) -> dict | None:
-    """A member's ``results.json``, written when it was graded (``None`` if it is gone: it is graded again)."""
-    path = os.path.join(run_dir, RESULTS)
-    if not os.path.isfile(path):
-        return None
-    with open(path) as fh:
-        return json.load(fh)
 
 
 def _on_cpu(state: dict) -> dict:

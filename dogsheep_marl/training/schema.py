@@ -332,12 +332,14 @@ class SelfPlaySchema:
     best_response_episodes: int = 1500  # training episodes of the sheep trained against a dog that reads more than (rs, Δθ)
     # last: the final sheep; least_exploitable: the graded sheep that keeps most against its best dog
     sheep_selection: str = later("last")
+    # last: the final dog; least_exploitable: the graded dog whose exact best response escapes least
+    dog_selection: str = later("last")
     RULES: ClassVar[dict] = {
         "schedule": OneOf(("simultaneous", "alternating")), "phase_episodes": AtLeast(1), "first": OneOf(("dog", "sheep")),
         "pool_size": AtLeast(0), "pool_every": AtLeast(1), "pool_probability": Interval("[0, 1]"),
         "opponent_every": AtLeast(1), "dog_init": NotEmpty("a checkpoint's path or null"),
         "sheep_init": NotEmpty("a checkpoint's path or null"), "best_response_episodes": AtLeast(1),
-        "sheep_selection": OneOf(("last", "least_exploitable"))}
+        "sheep_selection": OneOf(("last", "least_exploitable")), "dog_selection": OneOf(("last", "least_exploitable"))}
 
 
 MODEL_SCHEMAS = {"dqn": DQNModelSchema, "ddpg": DDPGModelSchema, "sac": SACModelSchema, "ppo": PPOModelSchema,

@@ -5,7 +5,7 @@ Both self-play trainers give each side a learner of the learning core
 ``trainer=population``) steps the batched env itself, :class:`SelfPlayRun`
 (``trainer=collector``) has TorchRL's ``Collector`` drive one-member learners over
 the TorchRL env of :mod:`.envs` (either backend; :mod:`.selfplay_collector`). Both
-take the seats' roles, the sides' seeds and the sheep's selection from
+take the seats' roles, the sides' seeds and the sides' selections from
 :mod:`.selfplay_roles` and grade through :mod:`.selfplay_grading`. The dog learns with DQN on its
 discrete actions or DDPG on its continuous ones, the sheep with DQN or DDPG, both
 on the zero-sum rewards of the rules. Each side sits in a *seat* of the
@@ -38,7 +38,9 @@ as ``env.dog=checkpoint:PATH`` of the scripted-dog training and as its ``init``)
 ``eval_every`` episodes both greedy policies are graded on
 ``periodic_eval_episodes`` starts, both sides' exploitability and their sum,
 NashConv (:mod:`.selfplay_exploitability`), among the grades, and the run ends
-with the sheep that :class:`SheepSelection` names (``selfplay.sheep_selection``).
+with the sheep and the dog that :class:`SheepSelection` and
+:class:`~.selfplay_roles.DogSelection` name (``selfplay.sheep_selection``,
+``selfplay.dog_selection``).
 :mod:`.selfplay_crossplay` plays finished runs' dogs against each other's sheep.
 """
 
@@ -63,10 +65,10 @@ from .run_loop import RunLoop
 from .selfplay_collector import SelfPlayRun
 from .selfplay_config import SIDES, resolve_selfplay_config, selfplay_compatible
 from .selfplay_grading import CHECKPOINTS, OWNED, grade_selfplay, selfplay_schedule, summary
-from .selfplay_roles import SheepSelection, draw_roles, side_seed
+from .selfplay_roles import SheepSelection, draw_roles, selections, side_seed
 
 __all__ = ["SelfPlayPopulation", "SelfPlayRun", "SheepSelection", "main", "summary", "train", "train_population"]
-SELFPLAY_STATE_FORMAT = "dogsheep-marl/selfplay-population-state/2"  # 2: the one run loop (run_loop.py)
+SELFPLAY_STATE_FORMAT = "dogsheep-marl/selfplay-population-state/3"  # 2: the one run loop (run_loop.py); 3: both sides chosen
 
 
 class SelfPlayPopulation(RunLoop):
@@ -110,8 +112,7 @@ class SelfPlayPopulation(RunLoop):
         self.past = {side: None for side in SIDES}  # a policy network holding each slot's past snapshot
         shared: dict = {}  # the reference dog's grades, one cache per game: members of one game share it
         self.reference_grades = [shared.setdefault((p, c.env.dog, c.eval_seed), {}) for p, c in zip(params, cfgs)]
-        self.selections = [SheepSelection(c.selfplay.sheep_selection, c.budget.periodic_eval_episodes, c.eval_seed)
-                           for c in cfgs]
+        self.selections = [selections(c.selfplay, c.budget, c.eval_seed) for c in cfgs]
         super().__init__(cfgs, params, state_dir=state_dir, device=device, progress_bar=progress_bar)
 
     def _learners(self) -> dict[str, StackedLearner]:
@@ -138,15 +139,16 @@ class SelfPlayPopulation(RunLoop):
                           for side, pools in self.pools.items()},
                 "opponents": self.opponents,
                 "rngs": [json.dumps(rng.bit_generator.state) for rng in self.rngs],  # 128-bit integers, as text
-                "selections": [sel.best for sel in self.selections]}
+                "selections": [{side: sel.best for side, sel in chosen.items()} for chosen in self.selections]}
 
     def _restore_extra(self, saved: dict) -> None:
         self.pools = {side: [[(int(e), row) for e, row in pool] for pool in pools] for side, pools in saved["pools"].items()}
         self.opponents = saved["opponents"]
         for rng, state in zip(self.rngs, saved["rngs"]):
             rng.bit_generator.state = json.loads(state)
-        for sel, best in zip(self.selections, saved["selections"]):
-            sel.best = best
+        for chosen, best in zip(self.selections, saved["selections"]):
+            for side, sel in chosen.items():
+                sel.best = best[side]
 
     # -- who plays ----------------------------------------------------------------------------
     def _started(self) -> None:
@@ -190,9 +192,8 @@ class SelfPlayPopulation(RunLoop):
         return LEARNED_POLICIES[side].from_state(self.policy_state(side, m), self.params[m])
 
     def _final_state(self, side: str, m: int) -> dict:
-        """The dog's last policy; the sheep :class:`.selfplay_roles.SheepSelection` chose."""
-        state = self.policy_state(side, m)
-        return self.selections[m].final(state) if side == "sheep" else state
+        """The policy of ``side`` its selection (:mod:`.selfplay_roles`) chose."""
+        return self.selections[m][side].final(self.policy_state(side, m))
 
     def _save_member(self, m: int) -> None:
         cfg = self.cfgs[m]
@@ -249,11 +250,12 @@ class SelfPlayPopulation(RunLoop):
 def train_population(cfgs, state_dir: str, device="cpu", progress_bar: bool = False) -> list[dict]:
     """Train self-play runs as one :class:`SelfPlayPopulation` whose state lives in ``state_dir``
     (``train/population.py``'s ``kind: selfplay``), and return every member's results, in order.
-    A member already finished with the same config and the same training and grading code (its
+    A member already finished with the same config and the same self-play and grading code (its
     ``results.json``, :func:`.population.finished_member`) is not trained again; a killed
     population (its state file in ``state_dir``) resumes with the members it had
     (:func:`.population.train_members`)."""
-    return train_members(cfgs, [resolve_selfplay_config(c)[0] for c in cfgs], state_dir, finished_member,
+    return train_members(cfgs, [resolve_selfplay_config(c)[0] for c in cfgs], state_dir,
+                         lambda cfg: finished_member(cfg, trained_by="selfplay"),
                          lambda members: SelfPlayPopulation(members, device, progress_bar, state_dir=state_dir))
 
 

@@ -3,7 +3,7 @@
 :class:`SelfPlayRun` is one self-play run over the TorchRL env of :mod:`.envs` (either
 backend): the collector's policy is one :class:`~.selfplay_roles.Seat` per side, and each
 side's learner of the learning core is fed by :mod:`.collector`. The roles, seeds and the
-sheep's selection are :mod:`.selfplay_roles`'; the grading is :mod:`.selfplay_grading`'.
+sides' selections are :mod:`.selfplay_roles`'; the grading is :mod:`.selfplay_grading`'.
 Unlike the population trainer's self-play (:mod:`.selfplay`), it does not resume.
 Opponents change between collector batches, so a game in progress may see its
 opponent change; episodes are counted as in :mod:`.loop`.
@@ -28,7 +28,7 @@ from .opponent_pool import OpponentPool, snapshot_module
 from .run_base import Progress, crossed, derive_seed, make_logger, prepare_run_dir, progress_bar, seed_everything
 from .selfplay_config import SIDES, resolve_selfplay_config
 from .selfplay_grading import CHECKPOINTS, OWNED, grade_selfplay, selfplay_schedule
-from .selfplay_roles import Seat, SheepSelection, draw_roles, side_seed
+from .selfplay_roles import Seat, draw_roles, selections, side_seed
 
 
 class SelfPlayRun:
@@ -65,7 +65,7 @@ class SelfPlayRun:
         self.progress = Progress()
         self.logger = make_logger(self.cfg.logger.backend, self.run_dir)
         self._reference_grades: dict[int, dict] = {}
-        self.selection = SheepSelection(sp.sheep_selection, self.cfg.budget.periodic_eval_episodes, self.cfg.eval_seed)
+        self.selections = selections(sp, self.cfg.budget, self.cfg.eval_seed)
         self.collector = Collector(self.env, TensorDictSequential(self.seats["sheep"], self.seats["dog"]),
                                    frames_per_batch=self.cfg.collector.frames_per_batch, total_frames=-1,
                                    track_traj_ids=False, auto_register_policy_transforms=False)
@@ -128,7 +128,7 @@ class SelfPlayRun:
                 out.update({f"train/{side}/{k}": v for k, v in self.learning[side].take_losses().items()})
             return out
 
-        selfplay_schedule(p, self.cfg, before, self.run_dir, self.params, self.greedy, self.selection,
+        selfplay_schedule(p, self.cfg, before, self.run_dir, self.params, self.greedy, self.selections,
                           self._reference_grades, self.logger,
                           {"roles": dict(self.roles), "past_opponents": dict(self.opponents)}, scalars)
 
@@ -165,9 +165,10 @@ class SelfPlayRun:
               lambda: {"escape": f"{p.recent_escape_rate:.2f}", "dog": self.roles["dog"], "sheep": self.roles["sheep"]})
 
     def _finish(self) -> None:
-        """The sheep the run ends with (:class:`.selfplay_roles.SheepSelection`), in its learner."""
-        chosen = self.selection.final(self.policy_state("sheep"))
-        self.learners["sheep"].net.load_member(0, models_policy(chosen["architecture"], chosen["state_dict"]))
+        """The sheep and the dog the run ends with (:mod:`.selfplay_roles`' selections), in their learners."""
+        for side, selection in self.selections.items():
+            chosen = selection.final(self.policy_state(side))
+            self.learners[side].net.load_member(0, models_policy(chosen["architecture"], chosen["state_dict"]))
 
     def grade(self) -> dict:
         """Grade the final greedy dog and sheep beside the reference dog; write
@@ -176,7 +177,7 @@ class SelfPlayRun:
                  for side in SIDES}
         return grade_selfplay(self.run_dir, self.cfg, self.plain_cfg, self.params,
                               {side: self.greedy(side) for side in SIDES}, self.progress, stats,
-                              self._reference_grades, self.selection)
+                              self._reference_grades, self.selections)
 
     def run(self) -> dict:
         self.train()

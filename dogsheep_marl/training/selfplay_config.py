@@ -9,8 +9,9 @@ the same way, plus:
   ``env.dog_action=discrete``, ``ddpg`` needs ``continuous``) and
   ``observation``: ``full`` or ``relative`` (the policy reads only the
   ``(rs, Δθ)`` features, :data:`.models.OBSERVATION_FEATURES`);
-* ``selfplay``: the schedule, the opponent pool and which sheep the run ends
-  with (``sheep_selection``; the rules of every key: :class:`.schema.SelfPlaySchema`) (:data:`SELFPLAY_KEYS`).
+* ``selfplay``: the schedule, the opponent pool and which sheep and dog the run
+  ends with (``sheep_selection``, ``dog_selection``; the rules of every key:
+  :class:`.schema.SelfPlaySchema`) (:data:`SELFPLAY_KEYS`).
 
 ``env.dog`` names the *reference* dog the learned one is graded beside (the
 scripted dog of eq. 11 by default). Self-play runs in one process
@@ -83,9 +84,13 @@ def resolve_selfplay_config(cfg) -> tuple[DictConfig, GameParams]:
             refuse(f"{where}.n_step", section["n_step"], "is for a sheep trained against the scripted dog; "
                   "self-play learns from one-step transitions (n_step=1)")
     selfplay = _resolve_selfplay(selfplay)
-    if selfplay["sheep_selection"] == "least_exploitable" and training.budget.eval_every == 0:
-        refuse("selfplay.sheep_selection", "least_exploitable",
-              "chooses among the periodic gradings; budget.eval_every=0 has none (use 'last', or eval_every >= 1)")
+    for side in ("sheep", "dog"):
+        if selfplay[f"{side}_selection"] == "least_exploitable" and training.budget.eval_every == 0:
+            refuse(f"selfplay.{side}_selection", "least_exploitable",
+                  "chooses among the periodic gradings; budget.eval_every=0 has none (use 'last', or eval_every >= 1)")
+    if selfplay["dog_selection"] == "least_exploitable" and dog_model["observation"] != "relative":
+        refuse("selfplay.dog_selection", "least_exploitable", "chooses by the dog's exact best response, which the "
+              "DP solves only for a dog that reads (rs, dtheta): needs dog_model.observation=relative (or use 'last')")
     resolved = OmegaConf.create({**OmegaConf.to_container(training), "dog_model": dog_model, "selfplay": selfplay})
     OmegaConf.set_readonly(resolved, True)
     return resolved, params

@@ -21,7 +21,7 @@ from .dog import CHECKPOINT_PREFIX, make_dog_policy
 from .run_base import RESULTS, crossed, log_scalars
 from .selfplay_exploitability import ROW_KEYS, exploitability, format_exploitability, game_value, row_exploitability
 from .selfplay_plot import selfplay_curve
-from .selfplay_roles import SheepSelection
+from .selfplay_roles import Selection, SheepSelection
 
 CHECKPOINTS = {"dog": DOG_CHECKPOINT, "sheep": SHEEP_CHECKPOINT}
 CURVE = SELFPLAY_CURVE
@@ -72,19 +72,20 @@ def curve_so_far(run_dir: str, cfg, params, progress, reference_cache: dict) -> 
                    f"self-play at speed ratio {params.speed_ratio:g}, seed {cfg.seed} ({progress.episodes} episodes so far)")
 
 
-def selfplay_schedule(p, cfg, before: int, run_dir: str, params, greedy, selection: SheepSelection,
+def selfplay_schedule(p, cfg, before: int, run_dir: str, params, greedy, selections: dict[str, Selection],
                       reference_cache: dict, logger, seats: dict, scalars) -> None:
     """The gradings and log rows of a self-play run when its episodes go from ``before`` to
     ``p.episodes``, whichever driver steps it (:mod:`.selfplay`, :mod:`.selfplay_collector`):
     every ``eval_every`` episodes both greedy policies (``greedy(side)``) are graded
-    (:func:`grade_row`), the sheep offered to ``selection``, and the curve rewritten; every
+    (:func:`grade_row`), each offered to its side's ``selections``, and the curve rewritten; every
     ``log_every`` episodes a log row: the recent escape rate, the seats' roles and past
     opponents (``seats``: ``{"roles": ..., "past_opponents": ...}``) and ``scalars()``."""
     budget = cfg.budget
     if crossed(before, p.episodes, budget.eval_every):
         dog, sheep = greedy("dog"), greedy("sheep")
-        row = grade_row(dog, sheep, params, budget.periodic_eval_episodes, cfg.eval_seed, p, selection)
-        selection.offer(row, {"architecture": sheep.architecture, "state_dict": sheep.network.state_dict()})
+        row = grade_row(dog, sheep, params, budget.periodic_eval_episodes, cfg.eval_seed, p, selections["sheep"])
+        for side, policy in (("dog", dog), ("sheep", sheep)):
+            selections[side].offer(row, {"architecture": policy.architecture, "state_dict": policy.network.state_dict()})
         p.history["eval"].append(row)
         curve_so_far(run_dir, cfg, params, p, reference_cache)
         log_scalars(logger, {f"eval/{k}": row[k] for k in EVAL_SCALARS if row[k] is not None}, p.episodes)
@@ -127,9 +128,9 @@ def value_targets(targets: dict, graded_dog: dict, value: float | None) -> dict:
 
 
 def grade_selfplay(run_dir: str, cfg, plain_cfg: dict, params, greedy: dict, progress, stats: dict,
-                   reference_cache: dict, selection: SheepSelection, **extra) -> dict:
+                   reference_cache: dict, selections: dict[str, Selection], **extra) -> dict:
     """Grade a self-play run's final greedy dog and sheep (``greedy``: side → policy;
-    the sheep the one ``selection`` chose) beside the reference dog; write
+    each the one its side's ``selections`` chose) beside the reference dog; write
     ``results.json`` and the curve. ``stats``: side → its ``updates`` and
     ``trained_episodes``; ``extra`` adds trainer-specific entries. The sheep's worst
     case (:func:`grading.worst_case`) is graded on the final grade's starts too, and
@@ -157,9 +158,11 @@ def grade_selfplay(run_dir: str, cfg, plain_cfg: dict, params, greedy: dict, pro
         "train_wall_seconds": p.wall_seconds,
         "dog": {"model": cfg.dog_model.name, "algorithm": cfg.dog_model.algorithm,
                 "observation": cfg.dog_model.observation, **stats["dog"],
-                "checkpoint": CHECKPOINTS["dog"], **dog},
+                "checkpoint": CHECKPOINTS["dog"], "selection": selections["dog"].rule,
+                "selected": selections["dog"].selected(), **dog},
         "sheep": {"model": cfg.model.name, "algorithm": cfg.model.algorithm, **stats["sheep"],
-                  "checkpoint": CHECKPOINTS["sheep"], "selection": selection.rule, "selected": selection.selected(),
+                  "checkpoint": CHECKPOINTS["sheep"], "selection": selections["sheep"].rule,
+                  "selected": selections["sheep"].selected(),
                   "worst_case": worst, "grade": sheep},
         "reference_dog": {"dog": cfg.env.dog, **reference},
         "targets": value_targets(grading.selfplay_targets(dog, reference, sheep), dog, value),
@@ -203,6 +206,9 @@ def summary(results: dict) -> str:
     if tg.get("dog_above_game_value") is not None:
         lines.append(f"  dog's exploitability: {100 * tg['dog_above_game_value']:+.1f} points above the game value "
                      f"(target <= {100 * tg['dog_value_target']:.0f}: {'met' if tg['dog_value_target_met'] else 'not met'})")
+    if dog.get("selected"):
+        lines.append(f"  dog chosen at {dog['selected']['episodes']} episodes (least exploitable: its exact best "
+                     f"response escaped {dog['selected']['best_response']:.3f} at that grading)")
     if tg["dog_extra_escapes"] is not None:
         lines.append(f"  dog concedes {100 * tg['dog_extra_escapes']:+.1f} points vs the reference "
                      f"(target <= {100 * tg['dog_target']:.0f}: {'met' if tg['dog_target_met'] else 'not met'})")
