@@ -16,13 +16,22 @@ closes that gap, with the tools a supervised fit has:
 * **DAgger** (``--dagger`` iterations): the network plays ``--games``/2 games, every state
   it visits is labelled by the oracle and added, and the fit runs again.
 
+``--teacher hold`` labels the states with a composite teacher instead of the oracle: the
+closed-form deadbeat hold inside ``r0 = R/η`` (``benchmarks/knife_edge_hold.py``, which with the
+oracle outside takes every knife-edge escape the oracle takes) and the oracle outside, its
+action on radii ``≥ 100`` moved ``--shift`` towards the radial (into the middle of what the
+escapes tolerate there); ``--far-weight`` adds to the weight of the knife-edge states beyond
+radius 100. After the last fit it also plays the network on one band of radii with the
+teacher elsewhere, to find where it loses the escapes.
+
 It prints, after each fit, the network's grade on the first 3,000 grade starts (seed 0):
 its escapes as a share of the oracle's on the same starts, and the share it escapes of
 the knife-edge starts (margin in ``(0, 0.5]``) and of the robust ones (margin > 2), as
 ``benchmarks/knife_edge.py`` does; and, along the oracle's own plays from 60 knife-edge
 starts, the network's mean absolute error against the oracle's action by the sheep's radius.
 
-Run: ``python benchmarks/knife_edge_fit.py [--games 20000] [--epochs 30] [--knife-weight 20] [--dagger 3]``
+Run: ``python benchmarks/knife_edge_fit.py [--games 20000] [--epochs 30] [--knife-weight 20] [--dagger 3]
+[--teacher hold] [--shift 0.005] [--far-weight 100]``
 (about 8 minutes on one core with these; ``--save PATH`` keeps the network's weights).
 """
 
@@ -44,6 +53,7 @@ from dogsheep_marl.rules import Outcome
 from dogsheep_marl.training import imitation, models
 
 KNIFE, ROBUST = 0.5, 2.0  # distance units, as benchmarks/knife_edge.py
+FAR = 100.0  # the radius beyond which the dash's end begins (benchmarks/knife_edge_hold.py)
 RADII = ((0, 30), (30, 40), (40, 44.4), (44.4, 46), (46, 60), (60, 100), (100, 200))  # the error's bins
 
 
@@ -56,6 +66,9 @@ def main(argv=None) -> None:
     parser.add_argument("--knife-weight", type=float, default=20.0)
     parser.add_argument("--dagger", type=int, default=3)
     parser.add_argument("--save", default=None)
+    parser.add_argument("--teacher", choices=("oracle", "hold"), default="oracle")
+    parser.add_argument("--shift", type=float, default=0.0)
+    parser.add_argument("--far-weight", type=float, default=0.0)
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     params = GameParams(speed_ratio=args.eta, sheep_action="continuous")
@@ -66,6 +79,8 @@ def main(argv=None) -> None:
     knife, robust = (margin > 0) & (margin <= KNIFE), margin > ROBUST
     dog = ScriptedDog(params)
     oracle_escapes = (evaluation.play(oracle, dog, params, starts)["outcome"] == Outcome.ESCAPED).sum()
+    if args.teacher == "hold":  # from here on "oracle" is the teacher: the labels and the band's complement
+        oracle = composite_teacher(params, oracle, args.shift)
     arch = imitation.network_architecture(params, hidden=args.hidden)
     torch.manual_seed(0)
     net = models.policy_network(arch)
@@ -79,7 +94,9 @@ def main(argv=None) -> None:
     def weights(obs: torch.Tensor) -> torch.Tensor:
         o = obs.double().numpy()
         m = solution.value(o[:, 0] * params.radius, np.arctan2(o[:, 1], o[:, 2]))
-        return torch.as_tensor(1.0 + args.knife_weight * ((m > 0) & (m <= KNIFE)), dtype=torch.float32)
+        knife_state, far = (m > 0) & (m <= KNIFE), o[:, 0] * params.radius >= FAR
+        return torch.as_tensor(1.0 + args.knife_weight * knife_state + args.far_weight * (knife_state & far),
+                               dtype=torch.float32)
 
     def fit(obs: torch.Tensor, labels: torch.Tensor) -> None:
         w, y, n, batch = weights(obs), labels.reshape(-1).float(), obs.shape[0], 1024
@@ -119,8 +136,33 @@ def main(argv=None) -> None:
     print("| radius | states | mean | largest |\n|---|---|---|---|")
     for (lo, hi), (n, mean, top) in errors.items():
         print(f"| [{lo:g}, {hi:g}) | {n} | {mean:.4f} | {top:.3f} |")
+    print("\nThe network on one band of radii, the teacher elsewhere:")
+    print("| network on | of the oracle | knife starts escaped | robust starts escaped |\n|---|---|---|---|")
+    for lo, hi in ((0, params.r0), (params.r0, math.inf), (params.r0, 50), (50, FAR), (FAR, math.inf)):
+        def banded(obs, lo=lo, hi=hi):
+            r = obs[:, :1] * params.radius
+            return np.where((r >= lo) & (r < hi), policy(obs), np.asarray(oracle(obs))).astype(np.float32)
+        escaped = evaluation.play(banded, dog, params, starts)["outcome"] == Outcome.ESCAPED
+        print(f"| [{lo:.4g}, {hi:.4g}) | {escaped.sum() / oracle_escapes:.1%} | {escaped[knife].mean():.3f} "
+              f"| {escaped[robust].mean():.3f} |", flush=True)
     if args.save:
         torch.save(net.state_dict(), args.save)
+
+
+def composite_teacher(params: GameParams, oracle, shift: float):
+    """The deadbeat hold inside ``r0`` (``benchmarks/knife_edge_hold.py``), the oracle outside, its
+    action beyond radius :data:`FAR` moved ``shift`` towards the radial."""
+    from knife_edge_hold import DeadbeatHold
+
+    hold = DeadbeatHold(params)
+
+    def teacher(obs):
+        o = np.asarray(obs, dtype=np.float32)
+        r = o[:, :1] * params.radius
+        a = np.where(r < params.r0, np.asarray(hold(o)), np.asarray(oracle(o)))
+        return np.where(r >= FAR, a - shift * np.sign(a), a).astype(np.float32)
+
+    return teacher
 
 
 def dash_errors(params: GameParams, oracle, policy, starts, chosen, dog) -> dict:

@@ -47,17 +47,21 @@ def _table(preset: dict, found) -> tuple[list[str], list[dict]]:
     for pair, row in table["pairs"].items():
         lines += [f"### `{pair}` (sheep `{row['model']}`, dog `{row['dog_model']}`)", "",
                   f"Targets: the dog ≤ {table['dog_target']:g} points above the value, the sheep ≤ "
-                  f"{row['sheep_target']:g} below it, on every seed. Mean over seeds (smallest – largest seed).", "",
-                  "| η | seeds | game value | dog: points above | sheep: points below | NashConv | dog target | sheep target |",
-                  "|---|---|---|---|---|---|---|---|"]
+                  f"{row['sheep_target']:g} below it, on every seed. Mean over seeds (smallest – largest seed). "
+                  "\"The last graded dog\" is the exploitability of each run's dog at its last grading, the one "
+                  "`selfplay.dog_selection=last` would end with.", "",
+                  "| η | seeds | game value | dog: points above | the last graded dog | sheep: points below | NashConv "
+                  "| dog target | sheep target |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         for eta in table["speed_ratios"]:
             runs = runs_of(found, pair, eta)
             if not runs:
-                lines.append(f"| {eta:g} | — | — | — | — | — | not run | not run |")
+                lines.append(f"| {eta:g} | — | — | — | — | — | — | not run | not run |")
                 continue
             c = cell(runs, table["dog_target"], row["sheep_target"])
             cells.append({"pair": pair, "speed_ratio": eta, **c})
-            lines.append(f"| {eta:g} | {len(runs)} | {100 * c['value']:.2f}% | {points(c['dog'])} | {points(c['sheep'])} "
+            lines.append(f"| {eta:g} | {len(runs)} | {100 * c['value']:.2f}% | {points(c['dog'])} | {points(c['dog_last'])} "
+                         f"| {points(c['sheep'])} "
                          f"| {points(c['nash_conv'])} | {verdict(c['dog_misses'], len(runs))} "
                          f"| {verdict(c['sheep_misses'], len(runs))} |")
         lines += ["", f"![{pair}](curves_{pair}.png)", ""]

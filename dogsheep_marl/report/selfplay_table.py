@@ -69,6 +69,12 @@ def cell(runs: list[Run], dog_target: float, sheep_target: float) -> dict:
     nash = collect.seed_summary(x["nash_conv"] for x in e if x["nash_conv"] is not None)
     return {"seeds": [r.seed for r in runs], "value": runs[0].results["game_value"] if runs else None,
             "dog": dog, "sheep": sheep, "nash_conv": nash,
+            # The last graded dog's exploitability (the same exact measure): what the run would end with
+            # under selfplay.dog_selection=last, beside the chosen dog's.
+            "dog_last": collect.seed_summary(r.results["learning_curve"]["eval"][-1]["dog_exploitability"]
+                                             for r in runs if r.results["learning_curve"].get("eval")
+                                             and r.results["learning_curve"]["eval"][-1].get("dog_exploitability")
+                                             is not None),
             "dog_misses": [r.seed for r, x in zip(runs, e) if x["dog"] is None or x["dog"] > dog_target],
             "sheep_misses": [r.seed for r, x in zip(runs, e) if x["sheep"] is None or x["sheep"] > sheep_target],
             "sheep_within_interval": [r.seed for r, x in zip(runs, e) if x["sheep_ci"] and x["sheep_ci"][0] <= sheep_target
