@@ -164,8 +164,10 @@ def _fixed(preset: dict, found) -> tuple[list[str], list[str]]:
     excess = eq11["escape_probability"] - value
     for r in runs:
         best = r.results["dog"]["best_response"]
+        recovered = eq11["escape_probability"] - best["escape_probability"]
         share = ("—" if excess < 1e-3 else  # eq. 11 concedes nothing above the value here: nothing to recover
-                 f"{100 * (eq11['escape_probability'] - best['escape_probability']) / excess:.0f}%")
+                 f"none ({100 * -recovered:.2f} points above eq. 11's)" if recovered <= 0 else
+                 f"{100 * recovered / excess:.0f}%")
         ok = best["escape_probability"] <= f["target"]
         lines.append(f"| {r.seed} | {100 * best['escape_probability']:.2f}% | {100 * best['same_starts']:.2f}% "
                      f"| {share} | {'holds' if ok else '**missed**'} |")
