@@ -34,6 +34,17 @@ from dogsheep_marl.training.checkpoint import load_policy
 KNIFE, ROBUST = 0.5, 2.0  # distance units: the knife starts' margin at most, the robust ones' above
 
 
+def knife_edge_starts(eta: float, episodes: int):
+    """``(params, solution, starts, knife, robust, margin)``: the continuous game at ``eta``, the
+    oracle's solution, the grade's first ``episodes`` starts (seed 0), which of them are knife-edge
+    (the oracle's margin in ``(0, KNIFE]``) and robust (margin > ``ROBUST``), and the margins."""
+    params = GameParams(speed_ratio=eta, sheep_action="continuous")
+    solution = solve(params)
+    starts = evaluation.start_states(episodes, params, 0)
+    margin = solution.value(starts[0], rules.relative_angle(starts[1], starts[2], NUMPY))
+    return params, solution, starts, (margin > 0) & (margin <= KNIFE), margin > ROBUST, margin
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("checkpoints", nargs="*")
@@ -45,12 +56,8 @@ def main(argv=None) -> None:
                         help="also the two hybrids of each checkpoint with the oracle")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    params = GameParams(speed_ratio=args.eta, sheep_action="continuous")
-    solution = solve(params)
+    params, solution, starts, knife, robust, margin = knife_edge_starts(args.eta, args.episodes)
     oracle = solution.policy()
-    starts = evaluation.start_states(args.episodes, params, 0)
-    margin = solution.value(starts[0], rules.relative_angle(starts[1], starts[2], NUMPY))
-    knife, robust = (margin > 0) & (margin <= KNIFE), margin > ROBUST
     inner = params.radius / params.speed_ratio  # where the sheep's angular speed at full turn is the dog's
     dog = ScriptedDog(params)
     base = None

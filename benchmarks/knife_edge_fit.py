@@ -44,15 +44,14 @@ import time
 import numpy as np
 import torch
 
-from dogsheep_marl import dogsheep_v0, evaluation, rules
-from dogsheep_marl.analysis.oracle import solve
-from dogsheep_marl.ops import NUMPY
+from knife_edge import KNIFE, knife_edge_starts
+
+from dogsheep_marl import dogsheep_v0, evaluation
 from dogsheep_marl.params import GameParams
 from dogsheep_marl.policies import ScriptedDog
 from dogsheep_marl.rules import Outcome
 from dogsheep_marl.training import imitation, models
 
-KNIFE, ROBUST = 0.5, 2.0  # distance units, as benchmarks/knife_edge.py
 FAR = 100.0  # the radius beyond which the dash's end begins (benchmarks/knife_edge_hold.py)
 RADII = ((0, 30), (30, 40), (40, 44.4), (44.4, 46), (46, 60), (60, 100), (100, 200))  # the error's bins
 
@@ -71,12 +70,8 @@ def main(argv=None) -> None:
     parser.add_argument("--far-weight", type=float, default=0.0)
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    params = GameParams(speed_ratio=args.eta, sheep_action="continuous")
-    solution = solve(params)
+    params, solution, starts, knife, robust, _ = knife_edge_starts(args.eta, 3000)
     oracle = solution.policy()
-    starts = evaluation.start_states(3000, params, 0)
-    margin = solution.value(starts[0], rules.relative_angle(starts[1], starts[2], NUMPY))
-    knife, robust = (margin > 0) & (margin <= KNIFE), margin > ROBUST
     dog = ScriptedDog(params)
     oracle_escapes = (evaluation.play(oracle, dog, params, starts)["outcome"] == Outcome.ESCAPED).sum()
     if args.teacher == "hold":  # from here on "oracle" is the teacher: the labels and the band's complement

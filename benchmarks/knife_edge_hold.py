@@ -35,14 +35,12 @@ import math
 import numpy as np
 import torch
 
-from dogsheep_marl import evaluation, rules
-from dogsheep_marl.analysis.oracle import solve
-from dogsheep_marl.ops import NUMPY
-from dogsheep_marl.params import GameParams
+from knife_edge import knife_edge_starts
+
+from dogsheep_marl import evaluation
 from dogsheep_marl.policies import HALF_PI, DeflectionSheep, ScriptedDog, TangentSheep, _sign_plus
 from dogsheep_marl.rules import Outcome
 
-KNIFE, ROBUST = 0.5, 2.0  # distance units, as benchmarks/knife_edge.py
 BANDS = ((44.44, 46.0), (44.44, 50.0), (44.44, 100.0), (50.0, 200.0), (100.0, 200.0))
 
 
@@ -73,12 +71,8 @@ def main(argv=None) -> None:
     parser.add_argument("--shifts", type=float, nargs="*", default=[-0.03, -0.01, -0.004, -0.001, 0.001, 0.002, 0.004])
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    params = GameParams(speed_ratio=args.eta, sheep_action="continuous")
-    solution = solve(params)
+    params, solution, starts, knife, robust, _ = knife_edge_starts(args.eta, args.episodes)
     oracle = solution.policy()
-    starts = evaluation.start_states(args.episodes, params, 0)
-    margin = solution.value(starts[0], rules.relative_angle(starts[1], starts[2], NUMPY))
-    knife, robust = (margin > 0) & (margin <= KNIFE), margin > ROBUST
     dog, hold, tangent = ScriptedDog(params), DeadbeatHold(params), TangentSheep(params)
     base = None
 
