@@ -238,6 +238,8 @@ def _curves(preset: dict, found, out: Path) -> None:
 
 def _selection_lines(found) -> list[str]:
     """One sentence on which graded iterate each side's runs end with (``selfplay.*_selection``)."""
+    if not found:
+        return []
     parts = []
     for side in ("sheep", "dog"):
         rules = collections.Counter(r.results[side].get("selection", "last") for r in found)
@@ -245,8 +247,6 @@ def _selection_lines(found) -> list[str]:
         earlier = sum(1 for r, c in zip(found, chosen) if c and c["episodes"] < r.results["train_episodes"])
         said = ", ".join(f"`{rule}` in {n}" for rule, n in sorted(rules.items()))
         parts.append(f"the {side}: {said} (an earlier graded iterate than the last in {earlier})")
-    if not found:
-        return []
     return ["Which policy a run ends with (`selfplay.sheep_selection`, `selfplay.dog_selection`; "
             "`least_exploitable`: the graded sheep that kept most against its strongest dog on the validation starts, "
             "the graded dog whose exact best response escaped least): " + "; ".join(parts) + ".", ""]

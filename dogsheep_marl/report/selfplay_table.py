@@ -71,10 +71,7 @@ def cell(runs: list[Run], dog_target: float, sheep_target: float) -> dict:
             "dog": dog, "sheep": sheep, "nash_conv": nash,
             # The last graded dog's exploitability (the same exact measure): what the run would end with
             # under selfplay.dog_selection=last, beside the chosen dog's.
-            "dog_last": collect.seed_summary(r.results["learning_curve"]["eval"][-1]["dog_exploitability"]
-                                             for r in runs if r.results["learning_curve"].get("eval")
-                                             and r.results["learning_curve"]["eval"][-1].get("dog_exploitability")
-                                             is not None),
+            "dog_last": collect.seed_summary(x for x in map(_last_dog, runs) if x is not None),
             "dog_misses": [r.seed for r, x in zip(runs, e) if x["dog"] is None or x["dog"] > dog_target],
             "sheep_misses": [r.seed for r, x in zip(runs, e) if x["sheep"] is None or x["sheep"] > sheep_target],
             "sheep_within_interval": [r.seed for r, x in zip(runs, e) if x["sheep_ci"] and x["sheep_ci"][0] <= sheep_target
@@ -82,6 +79,12 @@ def cell(runs: list[Run], dog_target: float, sheep_target: float) -> dict:
             "episodes": sorted({r.results["train_episodes"] for r in runs}),
             "grade_episodes": sorted({x["sheep_episodes"] for x in e if x["sheep_episodes"]}),
             "frames": collect.seed_summary(r.results["train_frames"] for r in runs)}
+
+
+def _last_dog(run: Run) -> float | None:
+    """The dog's exploitability at the run's last periodic grading (``None`` without one)."""
+    graded = run.results["learning_curve"].get("eval")
+    return graded[-1].get("dog_exploitability") if graded else None
 
 
 def points(s: dict) -> str:
