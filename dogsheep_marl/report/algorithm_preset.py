@@ -112,15 +112,11 @@ def planned_imitation(preset: dict) -> list[tuple[str, float, int]]:
 
 def imitation_config(preset: dict, runs, name: str, speed_ratio: float, seed: int) -> dict:
     """An imitation run's resolved config (``configs/imitation.yaml`` with the preset's overrides)."""
-    from hydra import compose, initialize_config_dir
-
-    from ..resources import config_dir
-    from ..training.config import plain_config
+    from .compose import run_config
     from .sweep import run_dir
 
     row = preset["imitation"][name]
     overrides = [*row["overrides"], *preset["training"]["imitation"], f"imitation.method={row['method']}",
-                 f"env.sheep_action={row['sheep_action']}", f"env.speed_ratio={speed_ratio}", f"seed={seed}",
-                 f"run_dir={run_dir(runs, name, speed_ratio, seed)}"]
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        return plain_config(compose(config_name="imitation", overrides=overrides))
+                 f"env.sheep_action={row['sheep_action']}"]
+    return run_config("imitation", overrides, {"env.speed_ratio": speed_ratio, "seed": seed,
+                                               "run_dir": str(run_dir(runs, name, speed_ratio, seed))})

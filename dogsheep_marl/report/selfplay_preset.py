@@ -176,9 +176,7 @@ def member_config(preset: dict, runs, folder: str, speed_ratio: float, seed: int
     """A run's resolved config, as ``train/selfplay.py`` composes it (plain containers), ``resume=true``:
     the folder's overrides, then ``schemes.overrides`` for a run the schemes compare (the table's
     runs of the schemes' pair, speed ratio and seeds among them), then ``training.common``."""
-    from hydra import compose, initialize_config_dir
-
-    from ..training.config import plain_config
+    from .compose import run_config
 
     where = folders(preset)[folder]
     s = preset["schemes"]
@@ -188,10 +186,9 @@ def member_config(preset: dict, runs, folder: str, speed_ratio: float, seed: int
     if not SAFE_PATH.fullmatch(str(path)):
         raise ValueError(f"invalid runs folder {str(path)!r}: Hydra overrides need a path of letters, digits and _ . - /")
     overrides = [f"model={where['model']}", f"dog_model={where['dog_model']}", *where["overrides"],
-                 *(s["overrides"] if compared else []), *preset["training"]["common"], f"env.speed_ratio={speed_ratio}", f"seed={seed}", f"run_dir={path}",
-                 "resume=true"]
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        return plain_config(compose(config_name="selfplay", overrides=overrides))
+                 *(s["overrides"] if compared else []), *preset["training"]["common"]]
+    return run_config("selfplay", overrides, {"env.speed_ratio": speed_ratio, "seed": seed, "run_dir": str(path),
+                                              "resume": True})
 
 
 def planned_populations(preset: dict):

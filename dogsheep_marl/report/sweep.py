@@ -201,20 +201,16 @@ def model_config(preset: dict, model: str) -> tuple[str, list[str]]:
 
 def member_config(preset: dict, runs: Path, model: str, speed_ratio: float, seed: int) -> dict:
     """A run's resolved config, as its training script composes it (plain containers)."""
-    from hydra import compose, initialize_config_dir
-
-    from ..training.config import plain_config
+    from .compose import run_config
 
     config, own = model_config(preset, model)
     algorithm = model_algorithm(config)
     # A row's own overrides come first: the preset's (a reduced preset's budget) win over them.
-    overrides = [f"model={config}", *own, *run_overrides(preset, algorithm, runs), f"seed={seed}",
-                 f"env.speed_ratio={speed_ratio}"]
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        # dqn.yaml and ddpg.yaml differ only in their default model (which model= replaces); an
-        # algorithm without a script of its own (sac, ppo) composes dqn.yaml's.
-        primary = algorithm if (config_dir() / f"{algorithm}.yaml").is_file() else "dqn"
-        return plain_config(compose(config_name=primary, overrides=overrides))
+    overrides = [f"model={config}", *own, *run_overrides(preset, algorithm, runs)]
+    # dqn.yaml and ddpg.yaml differ only in their default model (which model= replaces); an
+    # algorithm without a script of its own (sac, ppo) composes dqn.yaml's.
+    primary = algorithm if (config_dir() / f"{algorithm}.yaml").is_file() else "dqn"
+    return run_config(primary, overrides, {"seed": seed, "env.speed_ratio": speed_ratio})
 
 
 def _population_key(preset: dict, model: str) -> tuple[tuple[str, str, str], int]:
