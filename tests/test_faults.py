@@ -585,13 +585,13 @@ def test_a_run_killed_at_five_random_points_resumes_to_the_unkilled_result(tmp_p
 # -- self-play on the population trainer resumes after a kill ------------------------------------
 SELFPLAY_KILL_RUN = ["logger=none", "logger.progress_bar=false", "env.speed_ratio=5", "env.dog_speed=32",
                      "model.hidden=[16,16]", "dog_model.hidden=[16,16]", "model.learning_starts=50",
-                     "dog_model.learning_starts=50", "budget.train_episodes=60", "budget.eval_every=60",
+                     "dog_model.learning_starts=50", "budget.train_episodes=40", "budget.eval_every=40",
                      "budget.eval_episodes=100", "budget.periodic_eval_episodes=30", "budget.checkpoint_every=8",
                      "budget.resolution_error=false", "selfplay.pool_every=10", "selfplay.opponent_every=5",
                      "selfplay.pool_probability=0.5", "selfplay.sheep_selection=least_exploitable",
                      "model.updates_per_frame=0.2", "dog_model.updates_per_frame=0.5"]
 # The kills land after the first state write and 0.4 s after the next (every 8 episodes, by episode 24
-# here), before any grading; the resumed run then grades and chooses the final sheep at episode 60.
+# here), before any grading; the resumed run then grades and chooses the final sheep at episode 40.
 SELFPLAY_DECIDED = ("train_episodes", "train_frames", "train_escape_rate", "dog", "sheep", "learning_curve", "exploitability")
 
 

@@ -12,9 +12,11 @@ import math
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from dogsheep_marl import evaluation, rules
-from dogsheep_marl.analysis import oracle, oracle_cache
+from dogsheep_marl.analysis import oracle, oracle_cache, oracle_solver
 from dogsheep_marl.analysis.oracle import OracleSheep, Resolution, dog_from_policy, solve
 from dogsheep_marl.ops import NUMPY
 from dogsheep_marl.params import GameParams
@@ -108,6 +110,37 @@ def test_quadrature_agrees_with_monte_carlo_over_the_protocol_starts(continuous_
         exact = continuous_solution.escape_probability(spawn, n=1024)
         assert abs(monte_carlo - exact) < 4 * math.sqrt(exact * (1 - exact) / rs.size)
         assert abs(continuous_solution.escape_probability(spawn, n=256) - exact) < 0.005
+
+
+@settings(max_examples=60, deadline=None)
+@given(rs=st.lists(st.floats(0.0, 1.0), min_size=1, max_size=12),
+       dtheta=st.lists(st.floats(-20.0, 20.0), min_size=1, max_size=12))
+def test_the_product_stencil_is_the_stencil_of_every_point_of_the_product(continuous_solution, rs, dtheta):
+    grid = continuous_solution.grid
+    rs = np.array(rs + [0.0, 1.0]) * grid.radius  # the centre and the rim among them
+    dtheta = np.array(dtheta + [math.pi, -math.pi, 0.0])
+    every = grid.stencil(*np.broadcast_arrays(rs[:, None], dtheta[None, :]))
+    product = grid.product_stencil(rs, dtheta)
+    for a, b in zip(every, product):  # element for element, to the bit
+        assert a.dtype == b.dtype and np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("n", [2048, 300])
+def test_the_integral_is_the_same_as_interpolating_every_point(continuous_solution, n):
+    """escape_probability's margins (on the product stencil) are the margins interpolated at
+    every integration point, chunk by chunk, as the integral computed them before it."""
+    for spawn in ("uniform_radius", "uniform_area"):
+        p = continuous_solution.params.replace(sheep_spawn=spawn)
+        u = (np.arange(n) + 0.5) / n
+        rows = max(1, oracle_solver.POINTS_PER_CHUNK // n)
+        parts = []
+        for start in range(0, n, rows):
+            rs, theta_s, theta_d = rules.start_from_uniforms(u[start:start + rows, None], u[None, :], 0.5, p, NUMPY)
+            parts.append(continuous_solution.value(rs, rules.relative_angle(theta_s, theta_d, NUMPY)).ravel())
+        every = np.concatenate(parts)
+        probability = continuous_solution.escape_probability(spawn, n=n)
+        assert np.array_equal(continuous_solution._integration_margins[(spawn, n)], every)
+        assert probability == np.count_nonzero(every > 0) / (n * n)
 
 
 # -- the policy in the real rules ---------------------------------------------------------

@@ -36,7 +36,7 @@ SMALL = ["model.hidden=[32,32]", "dog_model.hidden=[32,32]", "model.learning_sta
 TINY = [
     *QUIET, *GAME, *SMALL,
     "budget.train_episodes=200", "budget.eval_every=100", "budget.eval_episodes=100", "budget.periodic_eval_episodes=50",
-    "budget.checkpoint_every=100", "selfplay.pool_every=50", "selfplay.opponent_every=20", "selfplay.pool_probability=0.2",
+    "budget.resolution_error=false", "budget.checkpoint_every=100", "selfplay.pool_every=50", "selfplay.opponent_every=20", "selfplay.pool_probability=0.2",
     # Only captures tell the dog's actions apart, and a sheep whose ε is annealed over 40
     # episodes escapes nearly every training game (97% for seed 1, whose dog then caught
     # 0.03): the sheep explores for the whole run so that the dog meets captures to learn

@@ -21,11 +21,12 @@ from dogsheep_marl.training.selfplay_exploitability import DP_TOLERANCE_POINTS
 torch.set_num_threads(1)
 CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
 # tests/test_selfplay.py's game with a dog four times the default speed (short episodes, a DP of
-# few layers); one periodic grading at the end.
+# few layers); one periodic grading at the end, and a final grade on 200 starts without the
+# fine-resolution solve (what these tests check is the periodic row).
 TINY = ["logger=none", "logger.progress_bar=false", "env.speed_ratio=5", "env.dog_speed=64",
         "model.hidden=[16,16]", "dog_model.hidden=[16,16]", "model.learning_starts=40", "dog_model.learning_starts=40",
         "budget.train_episodes=16", "budget.eval_every=16", "budget.periodic_eval_episodes=20",
-        "budget.checkpoint_every=0", "selfplay.pool_every=4", "selfplay.opponent_every=2", "selfplay.pool_probability=0.5",
+        "budget.eval_episodes=200", "budget.resolution_error=false", "budget.checkpoint_every=0", "selfplay.pool_every=4", "selfplay.opponent_every=2", "selfplay.pool_probability=0.5",
         "selfplay.sheep_selection=last", "selfplay.dog_selection=last", "model.updates_per_frame=0.25", "dog_model.updates_per_frame=0.25"]
 ACTORS = ["model.actor_hidden=[16,16]"]
 DOG_ACTOR = ["dog_model.actor_hidden=[16,16]"]

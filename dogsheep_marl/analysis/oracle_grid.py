@@ -73,6 +73,32 @@ class LayerGrid:
         )
         return index, weight
 
+    def product_stencil(self, rs, dtheta):
+        """:meth:`stencil` at every point of the product of ``rs`` (rows) and ``dtheta``
+        (columns), points in row-major order: the same indices and weights, element for
+        element, as ``stencil`` of the broadcast arrays, with the radial part computed once
+        per row and the angular part once per column (the integral of
+        :meth:`~dogsheep_marl.analysis.oracle_solutions.MarginTables.escape_probability`
+        runs on such a product)."""
+        rs = np.asarray(rs, np.float64).ravel()
+        dtheta = np.asarray(dtheta, np.float64).ravel()
+        position = np.clip(rs, 0.0, self.radius) ** 2 / self.du
+        low = np.clip(np.floor(position), 0, self.n_layers - 1)
+        w_up = np.clip(position - low, 0.0, 1.0)[:, None]
+        angle = (dtheta + math.pi) / self.dtheta_step
+        k = np.floor(angle)
+        w_next = (angle - k)[None, :]
+        k0 = np.mod(k, self.n_theta).astype(np.int64)
+        k1 = np.mod(k0 + 1, self.n_theta)[None, :]
+        k0 = k0[None, :]
+        row0 = (low.astype(np.int64) * self.n_theta)[:, None]
+        row1 = row0 + self.n_theta
+        index = np.stack((row0 + k0, row0 + k1, row1 + k0, row1 + k1)).reshape(4, -1)
+        weight = np.stack(
+            ((1 - w_up) * (1 - w_next), (1 - w_up) * w_next, w_up * (1 - w_next), w_up * w_next)
+        ).reshape(4, -1)
+        return index, weight
+
     @staticmethod
     def apply(table, stencil):
         """Interpolate a table of node values (shape :attr:`shape`) with a

@@ -73,16 +73,20 @@ class MarginTables:
             raise ValueError(f"invalid margin_above={margin_above!r}: must be a number >= 0")
         p = self.params if spawn is None else self.params.replace(sheep_spawn=spawn)
         # The margins at the integration points are computed once per (spawn, n), so
-        # the ceilings at several margins (the grade's robust part) cost one pass.
+        # the ceilings at several margins (the grade's robust part) cost one pass. The
+        # points are a product (rs by row, Δθ by column), so each chunk of rows is
+        # interpolated with the grid's product stencil: the same numbers as
+        # interpolating every point (tests/test_oracle.py), in half the time.
         memo = self.__dict__.setdefault("_integration_margins", {})
         if (p.sheep_spawn, n) not in memo:
             u = (np.arange(n) + 0.5) / n
             rows = max(1, POINTS_PER_CHUNK // n)
-            parts = []
-            for start in range(0, n, rows):
-                rs, theta_s, theta_d = rules.start_from_uniforms(u[start:start + rows, None], u[None, :], 0.5, p, NUMPY)
-                parts.append(self.value(rs, rules.relative_angle(theta_s, theta_d, NUMPY)).ravel())
-            memo[(p.sheep_spawn, n)] = np.concatenate(parts)
+            rs, theta_s, theta_d = rules.start_from_uniforms(u[:, None], u[None, :], 0.5, p, NUMPY)
+            dtheta = rules.relative_angle(theta_s, theta_d, NUMPY)
+            check_states(rs, dtheta, p.radius)
+            memo[(p.sheep_spawn, n)] = np.concatenate([
+                self.grid.apply(self.solver.margin, self.grid.product_stencil(rs[start:start + rows], dtheta))
+                for start in range(0, n, rows)])
         return int(np.count_nonzero(memo[(p.sheep_spawn, n)] > margin_above)) / (n * n)
 
 
