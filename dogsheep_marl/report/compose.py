@@ -38,4 +38,3 @@ def run_config(config_name: str, shared: list[str], own: dict) -> dict:
     for key, value in own.items():
         OmegaConf.update(cfg, key, value, merge=False)
     return plain_config(cfg)
-
