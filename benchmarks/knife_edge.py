@@ -45,6 +45,19 @@ def knife_edge_starts(eta: float, episodes: int):
     return params, solution, starts, (margin > 0) & (margin <= KNIFE), margin > ROBUST, margin
 
 
+def banded(inner, outer, lo: float, hi: float, radius: float, shift: float = 0.0):
+    """A sheep (observation batches, NumPy or torch) that plays ``outer`` where the sheep's radius
+    is in ``[lo, hi)``, its action moved ``shift`` (``+``: more tangential; clipped to ``[−1, 1]``),
+    and ``inner`` elsewhere: how the knife-edge benchmarks take a sheep's phases apart."""
+    def sheep(obs):
+        o = np.asarray(obs, dtype=np.float32)
+        r = o[:, :1] * radius
+        a = np.asarray(outer(o))
+        a = np.clip(a + shift * np.sign(a), -1.0, 1.0)
+        return np.where((r >= lo) & (r < hi), a, np.asarray(inner(o))).astype(np.float32)
+    return sheep
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("checkpoints", nargs="*")
@@ -83,16 +96,11 @@ def main(argv=None) -> None:
         row(f"oracle × {k:g}", lambda obs, k=k: (np.asarray(oracle(obs)) * k).astype(np.float32))
     for path in args.checkpoints:
         net = load_policy(path)
-
-        def hybrid(obs, net=net, net_inside=True):
-            inside = (obs[:, :1] * params.radius < inner) == net_inside
-            return np.where(inside, np.asarray(net(obs)), np.asarray(oracle(obs))).astype(np.float32)
-
         row(path, net)
         if not args.hybrids:
             continue
-        row(f"{path} inside R/η, oracle outside", hybrid)
-        row(f"oracle inside R/η, {path} outside", lambda obs, h=hybrid: h(obs, net_inside=False))
+        row(f"{path} inside R/η, oracle outside", banded(oracle, net, 0.0, inner, params.radius))
+        row(f"oracle inside R/η, {path} outside", banded(oracle, net, inner, np.inf, params.radius))
 
 
 if __name__ == "__main__":

@@ -44,7 +44,7 @@ import time
 import numpy as np
 import torch
 
-from knife_edge import KNIFE, knife_edge_starts
+from knife_edge import KNIFE, banded, knife_edge_starts
 
 from dogsheep_marl import dogsheep_v0, evaluation
 from dogsheep_marl.params import GameParams
@@ -134,10 +134,8 @@ def main(argv=None) -> None:
     print("\nThe network on one band of radii, the teacher elsewhere:")
     print("| network on | of the oracle | knife starts escaped | robust starts escaped |\n|---|---|---|---|")
     for lo, hi in ((0, params.r0), (params.r0, math.inf), (params.r0, 50), (50, FAR), (FAR, math.inf)):
-        def banded(obs, lo=lo, hi=hi):
-            r = obs[:, :1] * params.radius
-            return np.where((r >= lo) & (r < hi), policy(obs), np.asarray(oracle(obs))).astype(np.float32)
-        escaped = evaluation.play(banded, dog, params, starts)["outcome"] == Outcome.ESCAPED
+        escaped = evaluation.play(banded(oracle, policy, lo, hi, params.radius), dog, params, starts)["outcome"] \
+            == Outcome.ESCAPED
         print(f"| [{lo:.4g}, {hi:.4g}) | {escaped.sum() / oracle_escapes:.1%} | {escaped[knife].mean():.3f} "
               f"| {escaped[robust].mean():.3f} |", flush=True)
     if args.save:
@@ -149,15 +147,8 @@ def composite_teacher(params: GameParams, oracle, shift: float):
     action beyond radius :data:`FAR` moved ``shift`` towards the radial."""
     from knife_edge_hold import DeadbeatHold
 
-    hold = DeadbeatHold(params)
-
-    def teacher(obs):
-        o = np.asarray(obs, dtype=np.float32)
-        r = o[:, :1] * params.radius
-        a = np.where(r < params.r0, np.asarray(hold(o)), np.asarray(oracle(o)))
-        return np.where(r >= FAR, a - shift * np.sign(a), a).astype(np.float32)
-
-    return teacher
+    inside_out = banded(DeadbeatHold(params), oracle, params.r0, math.inf, params.radius)
+    return banded(inside_out, oracle, FAR, math.inf, params.radius, -shift)
 
 
 def dash_errors(params: GameParams, oracle, policy, starts, chosen, dog) -> dict:

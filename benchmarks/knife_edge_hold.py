@@ -32,13 +32,12 @@ from __future__ import annotations
 import argparse
 import math
 
-import numpy as np
 import torch
 
-from knife_edge import knife_edge_starts
+from knife_edge import banded, knife_edge_starts
 
 from dogsheep_marl import evaluation
-from dogsheep_marl.policies import HALF_PI, DeflectionSheep, ScriptedDog, TangentSheep, _sign_plus
+from dogsheep_marl.policies import HALF_PI, DeflectionSheep, ScriptedDog, TangentSheep, tangent_deflection
 from dogsheep_marl.rules import Outcome
 
 BANDS = ((44.44, 46.0), (44.44, 50.0), (44.44, 100.0), (50.0, 200.0), (100.0, 200.0))
@@ -51,15 +50,13 @@ class DeadbeatHold(DeflectionSheep):
 
     def deflection(self, rs, dtheta, xp):
         p = self.params
-        away = _sign_plus(dtheta, xp)
+        away = xp.where(dtheta < 0, -1.0, 1.0)  # turned away from the dog (+ at Δθ = 0)
         wanted = (math.pi - xp.abs(dtheta)) + p.dog_speed / p.radius  # φ* = ε + ω
         x = rs * xp.sin(xp.clip(wanted, 0.0, HALF_PI)) / p.sheep_speed
         reachable = (x <= 1.0) & (wanted < HALF_PI)
         x = xp.clip(x, 0.0, 1.0)
         hold = xp.where(reachable, xp.clip(wanted + xp.atan2(x, xp.sqrt(1.0 - x * x)), 0.0, HALF_PI), HALF_PI)
-        ratio = xp.clip(p.r0 / xp.clip(rs, 1e-300, math.inf), 0.0, 1.0)
-        dash = xp.atan2(ratio, xp.sqrt(1.0 - ratio * ratio))
-        return away * xp.where(rs < p.r0, hold, dash)
+        return xp.where(rs < p.r0, away * hold, tangent_deflection(rs, dtheta, p, xp))  # outside: the tangent dash
 
 
 def main(argv=None) -> None:
@@ -83,29 +80,20 @@ def main(argv=None) -> None:
         print(f"| {name} | {escaped.sum() / base:.1%} | {escaped[knife].mean():.3f} | {escaped[robust].mean():.3f} |",
               flush=True)
 
-    def banded(inner, outer, lo: float, hi: float, shift: float = 0.0):
-        """``outer`` on the sheep's radii in ``[lo, hi)`` (its action shifted by ``shift``, + tangential), else ``inner``."""
-        def sheep(obs):
-            r = obs[:, :1] * params.radius
-            a = np.asarray(outer(obs))
-            a = np.clip(a + shift * np.sign(a), -1.0, 1.0)
-            return np.where((r >= lo) & (r < hi), a, np.asarray(inner(obs))).astype(np.float32)
-        return sheep
-
     print(f"η = {args.eta:g}, {args.episodes:,} grade starts (seed 0): knife {knife.mean():.1%}, robust {robust.mean():.1%}; "
           f"r0 = {params.r0:.2f}")
     print("| sheep | of the oracle | knife starts escaped | robust starts escaped |\n|---|---|---|---|")
     row("oracle", oracle)
     row("tangent sheep", tangent)
     row("deadbeat hold, tangent dash", hold)
-    row("deadbeat hold inside r0, oracle outside", banded(hold, oracle, params.r0, math.inf))
-    row("oracle inside r0, tangent dash outside", banded(oracle, tangent, params.r0, math.inf))
+    row("deadbeat hold inside r0, oracle outside", banded(hold, oracle, params.r0, math.inf, params.radius))
+    row("oracle inside r0, tangent dash outside", banded(oracle, tangent, params.r0, math.inf, params.radius))
     for lo, hi in BANDS:
-        row(f"deadbeat hold and dash, the oracle on [{lo:g}, {hi:g})", banded(hold, oracle, lo, hi))
-    composite = banded(hold, oracle, params.r0, math.inf)
+        row(f"deadbeat hold and dash, the oracle on [{lo:g}, {hi:g})", banded(hold, oracle, lo, hi, params.radius))
+    composite = banded(hold, oracle, params.r0, math.inf, params.radius)
     for b in args.shifts:
         row(f"hold inside, oracle outside, shifted {b:+g} on [{args.band_lo:g}, {args.band_hi:g})",
-            banded(composite, oracle, args.band_lo, args.band_hi, b))
+            banded(composite, oracle, args.band_lo, args.band_hi, params.radius, b))
 
 
 if __name__ == "__main__":
