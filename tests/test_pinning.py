@@ -88,3 +88,34 @@ def test_a_preset_without_the_list_is_packed_by_the_cost_model(tmp_path):
     names = [pop["name"] for path in specs for pop in json.loads(path.read_text())["populations"]]
     want = [pop.name for job in sweep.packs(sweep.planned_populations(chosen), 2) for pop in job]
     assert names == want
+
+
+def written_members(specs) -> list:
+    """Each written population's games ``(folder, "eta<η>")``, sorted: who trains with whom."""
+    pops = [pop for path in specs for pop in json.loads(path.read_text())["populations"]]
+    return sorted(sorted({tuple(m["run_dir"].split("/")[-3:-1]) for m in pop["members"]}) for pop in pops)
+
+
+def test_the_selfplay_preset_pins_its_populations_and_a_cost_change_regroups_none(tmp_path, monkeypatch):
+    """The self-play preset pins its games as ``folder@speed_ratio``, every seed of each in one
+    population. With the cost model's constants skewed, the pinned preset writes the same
+    populations, while the same preset without the list is regrouped."""
+    from dogsheep_marl.report import selfplay_preset
+
+    chosen = preset.load("selfplay")
+    pinned = sorted(sorted((folder, f"eta{float(eta)!r}") for folder, eta in group)
+                    for group in pinning.check(chosen["populations"]))
+    assert written_members(sweep.write_specs(chosen, tmp_path / "before")) == pinned
+    for pop in pinning.pinned_populations(chosen, sweep.planned_populations(chosen)):
+        assert len(pop.runs) == 3 * len(games(pop))  # seeds 0-2
+
+    monkeypatch.setattr(selfplay_preset, "FRAMES_PER_EPISODE", {"ddpg": 0.5, "dqn": 90.0})
+    assert written_members(sweep.write_specs(chosen, tmp_path / "skewed")) == pinned
+    unpinned = {k: v for k, v in chosen.items() if k != "populations"}
+    assert written_members(sweep.write_specs(unpinned, tmp_path / "unpinned")) != pinned
+
+
+def test_the_selfplay_preset_refuses_a_pin_that_mixes_pairs():
+    with pytest.raises(ConfigError, match=r"populations\[0\]=.*mixes games of the populations \['ddpg-vs-ddpg_dog', "
+                                          r"'dqn-vs-dqn_dog'\]"):
+        preset.load("selfplay", ["populations=[[ddpg-vs-ddpg_dog@2.0,dqn-vs-dqn_dog@2.0]]"])

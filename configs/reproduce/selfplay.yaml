@@ -53,6 +53,17 @@ training:
   # grade's DP solves are the same (solved once, analysis/oracle_recent.py), and the last sheep is a candidate.
   common: [budget.eval_episodes=10000, budget.periodic_eval_episodes=1000, budget.checkpoint_every=100,
            budget.resolution_error=false, logger=none, logger.progress_bar=false]
+# The populations results/selfplay was trained in (games folder@speed_ratio, every seed of each; a
+# run's draws depend on its population's members: docs/population.md). The cost model only places
+# them on processes, so a change of budget or cost constants redraws no other run.
+populations:
+  - [ddpg-vs-ddpg_dog@1.5, ddpg-vs-ddpg_dog@2.0, ddpg-vs-ddpg_dog@2.5, ddpg-vs-ddpg_dog@3.5, ddpg-vs-ddpg_dog@4.0]
+  - [ddpg-vs-ddpg_dog@3.0]
+  - [dqn-vs-dqn_dog@2.0]
+  - [dqn-vs-dqn_dog@1.5, dqn-vs-dqn_dog@2.5, dqn-vs-dqn_dog@3.0, dqn-vs-dqn_dog@3.5, dqn-vs-dqn_dog@4.0]
+  - [ddpg-vs-ddpg_dog-alternating@3.0]
+  - [ddpg-vs-ddpg_dog-fictitious@3.0]
+  - [dqn_a-vs-ddpg_dog-fixed@4.0]
 ship_checkpoints: true       # every seed-0 run's dog and sheep (policy only)
 n_jobs: 2
 launcher: local

@@ -5,9 +5,11 @@ random draws (``docs/population.md``). :func:`.sweep.packs` groups a preset's ru
 an estimate of their cost, whose constants change as the learners do, and a change
 regroups the runs and gives each a new draw. A preset whose results ship therefore
 pins its populations: ``populations``, a list of populations, each a list of *games*
-``model@speed_ratio`` (every seed of that model at that speed ratio), so that its
-command gives the shipped numbers whatever the cost model says
-(``configs/reproduce/paper.yaml`` pins the populations ``results/paper`` was trained in).
+``model@speed_ratio`` (every seed of that model at that speed ratio; in a self-play preset
+``folder@speed_ratio``, the run folder of a pair, a scheme or the fixed-deflection runs), so
+that its command gives the shipped numbers whatever the cost model says
+(``configs/reproduce/paper.yaml`` pins the populations ``results/paper`` was trained in,
+``configs/reproduce/selfplay.yaml`` those of ``results/selfplay``).
 
 * The games of one pinned population must be able to share one: one algorithm, action
   set and learner config (the plan's populations, :func:`.sweep.planned_populations`).
@@ -27,7 +29,7 @@ from dataclasses import replace
 
 from .preset import refuse
 
-GAME = re.compile(r"(?P<model>[A-Za-z0-9_]+)@(?P<ratio>[0-9]+(\.[0-9]+)?)")
+GAME = re.compile(r"(?P<model>[A-Za-z0-9_-]+)@(?P<ratio>[0-9]+(\.[0-9]+)?)")
 
 
 def check(value) -> list[list[tuple[str, float]]]:

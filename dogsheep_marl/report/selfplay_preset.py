@@ -71,7 +71,9 @@ def _section(preset: dict, name: str) -> dict:
 
 
 def check(preset: dict) -> dict:
-    """Check a self-play preset; returns it with speed ratios as floats."""
+    """Check a self-play preset; returns it with speed ratios as floats. ``populations``
+    (optional) pins which runs train together, as games ``folder@speed_ratio`` (:mod:`.pinning`)."""
+    pins = preset.pop("populations", None)
     presets.check_keys_of(preset, KEYS[""], "")
     table, schemes, cross, fixed, training = (_section(preset, k) for k in KEYS if k)
     if not isinstance(preset["name"], str) or not preset["name"] or "/" in preset["name"]:
@@ -120,7 +122,7 @@ def check(preset: dict) -> dict:
         presets.refuse("fixed_deflection.target", t, "must be an escape probability in (0, 1)")
     check_overrides("training.common", training["common"])
     presets.check_run_keys(preset)
-    return preset
+    return presets.check_pinned(preset, pins)
 
 
 # -- the plan -------------------------------------------------------------------------------------
