@@ -22,7 +22,24 @@ oracle outside takes every knife-edge escape the oracle takes) and the oracle ou
 action on radii ``≥ 100`` moved ``--shift`` towards the radial (into the middle of what the
 escapes tolerate there); ``--far-weight`` adds to the weight of the knife-edge states beyond
 radius 100. After the last fit it also plays the network on one band of radii with the
-teacher elsewhere, to find where it loses the escapes.
+teacher elsewhere, to find where it loses the escapes (``--bands R0 R1 …``: the bands
+``[R0, R1)``, ``[R1, R2)``, … instead of the default ones).
+
+Three more tools, for the dash's end:
+
+* ``--dart SIGMA …`` (DART, Laskey et al. 2017): for each ``SIGMA`` the teacher plays
+  ``--games``/2 more games with Gaussian noise of that ``SIGMA`` on its action, and every
+  state they visit is labelled with its clean action, so that the fit sees how the teacher
+  corrects a small error, not only its own path; added before the first fit;
+* ``--shift-from R``: where the teacher's shift starts (default 100; ``0`` shifts the whole
+  dash from ``r0``);
+* ``--offsets C …``: after the last fit, the network on radii ``≥ 100`` with its own action
+  moved ``C`` (``+``: more tangential) and the teacher elsewhere: is the network's dash off
+  by a steady amount that a constant would correct?
+
+``--features relative`` feeds the network only the relative state ``(rs, Δθ)`` (the teacher's
+action depends on nothing else); ``--load PATH`` grades a network saved by ``--save`` instead
+of fitting one.
 
 It prints, after each fit, the network's grade on the first 3,000 grade starts (seed 0):
 its escapes as a share of the oracle's on the same starts, and the share it escapes of
@@ -31,7 +48,7 @@ the knife-edge starts (margin in ``(0, 0.5]``) and of the robust ones (margin > 
 starts, the network's mean absolute error against the oracle's action by the sheep's radius.
 
 Run: ``python benchmarks/knife_edge_fit.py [--games 20000] [--epochs 30] [--knife-weight 20] [--dagger 3]
-[--teacher hold] [--shift 0.005] [--far-weight 100]``
+[--teacher hold] [--shift 0.005] [--far-weight 100] [--dart 0.001 0.003] [--features relative]``
 (about 8 minutes on one core with these; ``--save PATH`` keeps the network's weights).
 """
 
@@ -68,6 +85,12 @@ def main(argv=None) -> None:
     parser.add_argument("--teacher", choices=("oracle", "hold"), default="oracle")
     parser.add_argument("--shift", type=float, default=0.0)
     parser.add_argument("--far-weight", type=float, default=0.0)
+    parser.add_argument("--shift-from", type=float, default=FAR)
+    parser.add_argument("--dart", type=float, nargs="*", default=[])
+    parser.add_argument("--features", choices=tuple(models.OBSERVATION_FEATURES), default="full")
+    parser.add_argument("--bands", type=float, nargs="+", default=None)
+    parser.add_argument("--offsets", type=float, nargs="*", default=[])
+    parser.add_argument("--load", default=None)
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     params, solution, starts, knife, robust, _ = knife_edge_starts(args.eta, 3000)
@@ -75,8 +98,10 @@ def main(argv=None) -> None:
     dog = ScriptedDog(params)
     oracle_escapes = (evaluation.play(oracle, dog, params, starts)["outcome"] == Outcome.ESCAPED).sum()
     if args.teacher == "hold":  # from here on "oracle" is the teacher: the labels and the band's complement
-        oracle = composite_teacher(params, oracle, args.shift)
+        oracle = composite_teacher(params, oracle, args.shift, args.shift_from)
     arch = imitation.network_architecture(params, hidden=args.hidden)
+    if models.OBSERVATION_FEATURES[args.features] is not None:
+        arch["features"] = list(models.OBSERVATION_FEATURES[args.features])
     torch.manual_seed(0)
     net = models.policy_network(arch)
     generator = torch.Generator().manual_seed(0)
@@ -117,9 +142,17 @@ def main(argv=None) -> None:
           f"actor {args.hidden}, {args.games:,} games, {args.epochs} epochs, knife weight {args.knife_weight:g}")
     print("| fit | states | of the oracle | knife starts escaped | robust starts escaped | elapsed |")
     print("|---|---|---|---|---|---|")
-    obs, labels, _ = imitation.collect(params, oracle, None, args.games, generator)
-    fit(obs, labels)
-    report("behaviour cloning", obs.shape[0])
+    if args.load:
+        net.load_state_dict(torch.load(args.load))
+        args.dagger = 0
+    else:
+        obs, labels, _ = imitation.collect(params, oracle, None, args.games, generator)
+        for sigma in args.dart:
+            more, more_labels, _ = imitation.collect(params, oracle, noisy(oracle, sigma, generator), args.games // 2,
+                                                     generator, beta=0.0)
+            obs, labels = torch.cat([obs, more]), torch.cat([labels, more_labels])
+        fit(obs, labels)
+    report("the loaded network" if args.load else "behaviour cloning", 0 if args.load else obs.shape[0])
     for i in range(args.dagger):
         more, more_labels, _ = imitation.collect(params, oracle, lambda s: torch.as_tensor(policy(s)), args.games // 2,
                                                  generator, beta=0.0)
@@ -133,22 +166,34 @@ def main(argv=None) -> None:
         print(f"| [{lo:g}, {hi:g}) | {n} | {mean:.4f} | {top:.3f} |")
     print("\nThe network on one band of radii, the teacher elsewhere:")
     print("| network on | of the oracle | knife starts escaped | robust starts escaped |\n|---|---|---|---|")
-    for lo, hi in ((0, params.r0), (params.r0, math.inf), (params.r0, 50), (50, FAR), (FAR, math.inf)):
-        escaped = evaluation.play(banded(oracle, policy, lo, hi, params.radius), dog, params, starts)["outcome"] \
-            == Outcome.ESCAPED
-        print(f"| [{lo:.4g}, {hi:.4g}) | {escaped.sum() / oracle_escapes:.1%} | {escaped[knife].mean():.3f} "
+    bands = tuple(zip(args.bands[:-1], args.bands[1:])) if args.bands else \
+        ((0, params.r0), (params.r0, math.inf), (params.r0, 50), (50, FAR), (FAR, math.inf))
+    rows = [(f"[{lo:.4g}, {hi:.4g})", banded(oracle, policy, lo, hi, params.radius)) for lo, hi in bands]
+    rows += [(f"[{FAR:g}, inf), moved {c:+g}", banded(oracle, policy, FAR, math.inf, params.radius, c))
+             for c in args.offsets]
+    for name, sheep in rows:
+        escaped = evaluation.play(sheep, dog, params, starts)["outcome"] == Outcome.ESCAPED
+        print(f"| {name} | {escaped.sum() / oracle_escapes:.1%} | {escaped[knife].mean():.3f} "
               f"| {escaped[robust].mean():.3f} |", flush=True)
     if args.save:
         torch.save(net.state_dict(), args.save)
 
 
-def composite_teacher(params: GameParams, oracle, shift: float):
+def composite_teacher(params: GameParams, oracle, shift: float, shift_from: float = FAR):
     """The deadbeat hold inside ``r0`` (``benchmarks/knife_edge_hold.py``), the oracle outside, its
-    action beyond radius :data:`FAR` moved ``shift`` towards the radial."""
+    action from radius ``shift_from`` on (``r0`` at the least) moved ``shift`` towards the radial."""
     from knife_edge_hold import DeadbeatHold
 
     inside_out = banded(DeadbeatHold(params), oracle, params.r0, math.inf, params.radius)
-    return banded(inside_out, oracle, FAR, math.inf, params.radius, -shift)
+    return banded(inside_out, oracle, max(shift_from, params.r0), math.inf, params.radius, -shift)
+
+
+def noisy(teacher, sigma: float, generator: torch.Generator):
+    """The teacher with N(0, ``sigma``) on its action (clipped to ``[−1, 1]``): DART's behaviour policy."""
+    def act(seen):
+        a = torch.as_tensor(teacher(seen))
+        return (a + sigma * torch.randn(a.shape, generator=generator)).clamp(-1.0, 1.0)
+    return act
 
 
 def dash_errors(params: GameParams, oracle, policy, starts, chosen, dog) -> dict:
