@@ -119,3 +119,16 @@ def test_the_selfplay_preset_refuses_a_pin_that_mixes_pairs():
     with pytest.raises(ConfigError, match=r"populations\[0\]=.*mixes games of the populations \['ddpg-vs-ddpg_dog', "
                                           r"'dqn-vs-dqn_dog'\]"):
         preset.load("selfplay", ["populations=[[ddpg-vs-ddpg_dog@2.0,dqn-vs-dqn_dog@2.0]]"])
+
+
+def test_the_selfplay_pins_are_the_populations_results_selfplay_trained_in():
+    """The pinned populations carry the names and sizes of those the shipped self-play run
+    printed (``results/selfplay/progress.txt``: ``population <name>: <n> member(s)``)."""
+    import re
+    from pathlib import Path
+
+    shipped = Path(__file__).resolve().parents[1] / "results" / "selfplay" / "progress.txt"
+    printed = dict(re.findall(r"^population (\S+): (\d+) member\(s\)$", shipped.read_text(), re.M))
+    chosen = preset.load("selfplay")
+    pops = pinning.pinned_populations(chosen, sweep.planned_populations(chosen))
+    assert {pop.name: str(len(pop.runs)) for pop in pops} == printed
