@@ -132,3 +132,9 @@ def test_the_selfplay_pins_are_the_populations_results_selfplay_trained_in():
     chosen = preset.load("selfplay")
     pops = pinning.pinned_populations(chosen, sweep.planned_populations(chosen))
     assert {pop.name: str(len(pop.runs)) for pop in pops} == printed
+
+
+def test_a_bad_selfplay_game_is_refused_saying_what_a_selfplay_game_is():
+    with pytest.raises(ConfigError, match=r"populations\[0\]='dqn-vs-dqn_dog@two': must be a game .*in a self-play "
+                                          r"preset 'folder@speed_ratio', e\.g\. dqn-vs-dqn_dog@2\.0"):
+        preset.load("selfplay", ["populations=[[dqn-vs-dqn_dog@two]]"])

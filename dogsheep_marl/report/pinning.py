@@ -29,6 +29,7 @@ from dataclasses import replace
 
 from .preset import refuse
 
+EXAMPLES = "(e.g. dqn@2.0; in a self-play preset 'folder@speed_ratio', e.g. dqn-vs-dqn_dog@2.0)"
 GAME = re.compile(r"(?P<model>[A-Za-z0-9_-]+)@(?P<ratio>[0-9]+(\.[0-9]+)?)")
 
 
@@ -36,16 +37,17 @@ def check(value) -> list[list[tuple[str, float]]]:
     """The ``populations`` of a preset, as lists of ``(model, speed ratio)``; bad input is a
     :class:`~dogsheep_marl.errors.ConfigError` naming the entry and what is allowed."""
     if not isinstance(value, list) or not value:
-        refuse("populations", value, "must be a non-empty list of populations, each a list of games 'model@speed_ratio'")
+        refuse("populations", value, "must be a non-empty list of populations, each a list of games 'model@speed_ratio'"
+               f" {EXAMPLES}")
     groups, seen = [], {}
     for i, group in enumerate(value):
         if not isinstance(group, list) or not group:
-            refuse(f"populations[{i}]", group, "must be a non-empty list of games 'model@speed_ratio' (e.g. dqn@2.0)")
+            refuse(f"populations[{i}]", group, f"must be a non-empty list of games 'model@speed_ratio' {EXAMPLES}")
         games = []
         for text in group:
             match = GAME.fullmatch(text) if isinstance(text, str) else None
             if match is None:
-                refuse(f"populations[{i}]", text, "must be a game 'model@speed_ratio' (e.g. dqn@2.0)")
+                refuse(f"populations[{i}]", text, f"must be a game 'model@speed_ratio' {EXAMPLES}")
             game = (match["model"], float(match["ratio"]))
             if game in seen:
                 refuse(f"populations[{i}]", text, f"is in populations[{seen[game]}] too: a game trains in one population")
