@@ -38,8 +38,10 @@ Three more tools, for the dash's end:
   by a steady amount that a constant would correct?
 
 ``--features relative`` feeds the network only the relative state ``(rs, Δθ)`` (the teacher's
-action depends on nothing else); ``--load PATH`` grades a network saved by ``--save`` instead
-of fitting one.
+action depends on nothing else); ``--fourier K SIGMA`` feeds it Fourier features of that state
+(:class:`FourierFeatures`) instead of the raw observation; ``--load PATH …`` grades a network
+saved by ``--save`` instead of fitting one, and with several paths the mean of their actions (an
+ensemble); ``--seed`` seeds the initial weights and the games (default 0).
 
 It prints, after each fit, the network's grade on the first 3,000 grade starts (seed 0):
 its escapes as a share of the oracle's on the same starts, and the share it escapes of
@@ -48,7 +50,8 @@ the knife-edge starts (margin in ``(0, 0.5]``) and of the robust ones (margin > 
 starts, the network's mean absolute error against the oracle's action by the sheep's radius.
 
 Run: ``python benchmarks/knife_edge_fit.py [--games 20000] [--epochs 30] [--knife-weight 20] [--dagger 3]
-[--teacher hold] [--shift 0.005] [--far-weight 100] [--dart 0.001 0.003] [--features relative]``
+[--teacher hold] [--shift 0.005] [--far-weight 100] [--dart 0.001 0.003] [--features relative]
+[--fourier 256 8] [--seed 0]``
 (about 8 minutes on one core with these; ``--save PATH`` keeps the network's weights).
 """
 
@@ -90,7 +93,9 @@ def main(argv=None) -> None:
     parser.add_argument("--features", choices=tuple(models.OBSERVATION_FEATURES), default="full")
     parser.add_argument("--bands", type=float, nargs="+", default=None)
     parser.add_argument("--offsets", type=float, nargs="*", default=[])
-    parser.add_argument("--load", default=None)
+    parser.add_argument("--load", nargs="+", default=None)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--fourier", type=float, nargs=2, default=None, metavar=("K", "SIGMA"))
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     params, solution, starts, knife, robust, _ = knife_edge_starts(args.eta, 3000)
@@ -102,14 +107,24 @@ def main(argv=None) -> None:
     arch = imitation.network_architecture(params, hidden=args.hidden)
     if models.OBSERVATION_FEATURES[args.features] is not None:
         arch["features"] = list(models.OBSERVATION_FEATURES[args.features])
-    torch.manual_seed(0)
-    net = models.policy_network(arch)
-    generator = torch.Generator().manual_seed(0)
+    def make_net() -> torch.nn.Module:
+        if args.fourier is None:
+            return models.policy_network(arch)
+        k, sigma = int(args.fourier[0]), args.fourier[1]
+        return torch.nn.Sequential(FourierFeatures(RELATIVE, k, sigma),
+                                   models.actor_network(len(RELATIVE) + 2 * k, 1, args.hidden, arch["activation"]))
+
+    torch.manual_seed(args.seed)
+    net = make_net()
+    generator = torch.Generator().manual_seed(args.seed)
     t0 = time.perf_counter()
+
+    members = [net]  # --load with several files: the mean of their actions (an ensemble)
 
     def policy(obs):
         with torch.no_grad():
-            return net(torch.as_tensor(obs, dtype=torch.float32)).numpy()
+            seen = torch.as_tensor(obs, dtype=torch.float32)
+            return torch.stack([m(seen) for m in members]).mean(0).numpy()
 
     def weights(obs: torch.Tensor) -> torch.Tensor:
         o = obs.double().numpy()
@@ -143,7 +158,9 @@ def main(argv=None) -> None:
     print("| fit | states | of the oracle | knife starts escaped | robust starts escaped | elapsed |")
     print("|---|---|---|---|---|---|")
     if args.load:
-        net.load_state_dict(torch.load(args.load))
+        members[:] = [make_net() for _ in args.load]
+        for member, path in zip(members, args.load):
+            member.load_state_dict(torch.load(path))
         args.dagger = 0
     else:
         obs, labels, _ = imitation.collect(params, oracle, None, args.games, generator)
@@ -152,7 +169,7 @@ def main(argv=None) -> None:
                                                      generator, beta=0.0)
             obs, labels = torch.cat([obs, more]), torch.cat([labels, more_labels])
         fit(obs, labels)
-    report("the loaded network" if args.load else "behaviour cloning", 0 if args.load else obs.shape[0])
+    report(f"the mean of {len(members)} loaded networks" if args.load else "behaviour cloning", 0 if args.load else obs.shape[0])
     for i in range(args.dagger):
         more, more_labels, _ = imitation.collect(params, oracle, lambda s: torch.as_tensor(policy(s)), args.games // 2,
                                                  generator, beta=0.0)
@@ -177,6 +194,25 @@ def main(argv=None) -> None:
               f"| {escaped[robust].mean():.3f} |", flush=True)
     if args.save:
         torch.save(net.state_dict(), args.save)
+
+
+RELATIVE = (0, 1, 2, 3)  # rs/R, sin Δθ, cos Δθ, Δθ/π: all the teacher's action depends on
+
+
+class FourierFeatures(torch.nn.Module):
+    """``--fourier K SIGMA`` (Tancik et al. 2020): the relative state's columns ``z`` and
+    ``sin``, ``cos`` of ``2π z B``, ``B`` a fixed ``N(0, SIGMA²)`` matrix of ``K`` columns: an
+    input that lets an MLP fit finer detail than the raw features (its spectral bias)."""
+
+    def __init__(self, cols, k: int, sigma: float):
+        super().__init__()
+        self.cols = list(cols)
+        self.register_buffer("b", sigma * torch.randn(len(self.cols), k))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        z = x[..., self.cols]
+        phase = 2 * math.pi * z @ self.b
+        return torch.cat([z, phase.sin(), phase.cos()], -1)
 
 
 def composite_teacher(params: GameParams, oracle, shift: float, shift_from: float = FAR):
