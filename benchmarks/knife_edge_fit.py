@@ -41,7 +41,9 @@ Three more tools, for the dash's end:
 action depends on nothing else); ``--fourier K SIGMA`` feeds it Fourier features of that state
 (:class:`FourierFeatures`) instead of the raw observation; ``--load PATH …`` grades a network
 saved by ``--save`` instead of fitting one, and with several paths the mean of their actions (an
-ensemble); ``--seed`` seeds the initial weights and the games (default 0).
+ensemble); ``--seed`` seeds the initial weights and the games (default 0); ``--grade N`` grades
+the final network with the project's grade (:func:`dogsheep_marl.grading.grade`) on the first
+``N`` grade starts, paired with the oracle.
 
 It prints, after each fit, the network's grade on the first 3,000 grade starts (seed 0):
 its escapes as a share of the oracle's on the same starts, and the share it escapes of
@@ -66,7 +68,7 @@ import torch
 
 from knife_edge import KNIFE, banded, knife_edge_starts
 
-from dogsheep_marl import dogsheep_v0, evaluation
+from dogsheep_marl import dogsheep_v0, evaluation, grading
 from dogsheep_marl.params import GameParams
 from dogsheep_marl.policies import ScriptedDog
 from dogsheep_marl.rules import Outcome
@@ -96,6 +98,7 @@ def main(argv=None) -> None:
     parser.add_argument("--load", nargs="+", default=None)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--fourier", type=float, nargs=2, default=None, metavar=("K", "SIGMA"))
+    parser.add_argument("--grade", type=int, default=0, metavar="N")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     params, solution, starts, knife, robust, _ = knife_edge_starts(args.eta, 3000)
@@ -194,6 +197,11 @@ def main(argv=None) -> None:
               f"| {escaped[robust].mean():.3f} |", flush=True)
     if args.save:
         torch.save(net.state_dict(), args.save)
+    if args.grade:
+        g = grading.grade(policy, params, None, args.grade, 0, resolution_error=False, baselines=False)
+        print(f"\nThe project's grade on {args.grade:,} grade starts (seed 0): escapes {g['escape_rate']:.4f}, the oracle "
+              f"{g['oracle_escape_rate']:.4f} on the same starts; regret {g['regret_points']:.2f} points "
+              f"[{g['regret_points_low']:.2f}, {g['regret_points_high']:.2f}]; {g['fraction_of_oracle']:.1%} of the oracle")
 
 
 RELATIVE = (0, 1, 2, 3)  # rs/R, sin Δθ, cos Δθ, Δθ/π: all the teacher's action depends on
