@@ -110,6 +110,7 @@ def main(argv=None) -> None:
     arch = imitation.network_architecture(params, hidden=args.hidden)
     if models.OBSERVATION_FEATURES[args.features] is not None:
         arch["features"] = list(models.OBSERVATION_FEATURES[args.features])
+
     def make_net() -> torch.nn.Module:
         if args.fourier is None:
             return models.policy_network(arch)
@@ -172,7 +173,8 @@ def main(argv=None) -> None:
                                                      generator, beta=0.0)
             obs, labels = torch.cat([obs, more]), torch.cat([labels, more_labels])
         fit(obs, labels)
-    report(f"the mean of {len(members)} loaded networks" if args.load else "behaviour cloning", 0 if args.load else obs.shape[0])
+    loaded = "the loaded network" if len(members) == 1 else f"the mean of {len(members)} loaded networks"
+    report(loaded if args.load else "behaviour cloning", 0 if args.load else obs.shape[0])
     for i in range(args.dagger):
         more, more_labels, _ = imitation.collect(params, oracle, lambda s: torch.as_tensor(policy(s)), args.games // 2,
                                                  generator, beta=0.0)
