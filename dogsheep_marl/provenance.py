@@ -51,7 +51,8 @@ CODE_GROUPS = {
 # labels the states, and the module itself. A group of its own, so that adding it does not
 # mark the learners' runs as trained by other code.
 CODE_GROUPS["imitation"] = tuple(dict.fromkeys(CODE_GROUPS["training"] + CODE_GROUPS["grade"]
-                                               + ("training/imitation.py",)))
+                                               + ("training/imitation.py", "training/imitation_config.py",
+                                                  "training/imitation_teacher.py")))
 # What decides a self-play run (training/selfplay*.py): the training code, and the modules of
 # self-play's seats, pools, selections and gradings. A group of its own, for the same reason.
 CODE_GROUPS["selfplay"] = CODE_GROUPS["training"] + (

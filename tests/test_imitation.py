@@ -46,7 +46,7 @@ def test_labels_are_the_oracles_decisions(sheep_action):
     oracle's actions are the ones played (break: playing another policy fails it)."""
     params = GAME.replace(sheep_action=sheep_action)
     solution = imitation.oracle_module.solve(params)
-    obs, labels, by_oracle = imitation.collect(params, imitation.oracle_labeller(params), untrained(params), 60,
+    obs, labels, by_oracle = imitation.collect(params, imitation.oracle_module.solve(params).policy(), untrained(params), 60,
                                                torch.Generator().manual_seed(1))
     assert by_oracle.all() and obs.shape[0] > 60
     rs, dtheta, _ = decode(obs.numpy(), params)
@@ -86,9 +86,9 @@ def test_dagger_aggregates_learner_visited_states(tmp_path):
     params = GAME
     net = load_policy(str(tmp_path / "dagger" / "checkpoint.pt"))
     gen = torch.Generator().manual_seed(5)
-    obs, labels, by_oracle = imitation.collect(params, imitation.oracle_labeller(params), net, 50, gen, beta=0.0)
+    obs, labels, by_oracle = imitation.collect(params, imitation.oracle_module.solve(params).policy(), net, 50, gen, beta=0.0)
     assert not by_oracle.any()
-    np.testing.assert_array_equal(labels.numpy(), imitation.oracle_labeller(params)(obs.numpy()))
+    np.testing.assert_array_equal(labels.numpy(), imitation.oracle_module.solve(params).policy()(obs.numpy()))
 
 
 def test_checkpoint_loads_and_grades_as_the_in_process_policy(tmp_path):
@@ -121,6 +121,15 @@ def test_checkpoint_loads_and_grades_as_the_in_process_policy(tmp_path):
     ("env.speed_ratio=-2", "env"),
     ("num_threads=0", "num_threads"),
     ("+imitation.epoch=3", "imitation.epoch"),
+    ("imitation.teacher=hold", "imitation.teacher"),      # the attenuated set: the hold needs any deflection
+    ("imitation.teacher=sage", "imitation.teacher"),
+    ("imitation.schedule=cosine", "imitation.schedule"),
+    ("imitation.features=polar", "imitation.features"),
+    ("imitation.fourier=[0,8]", "imitation.fourier"),
+    ("imitation.fourier=[16,-1]", "imitation.fourier"),
+    ("imitation.fourier=[16]", "imitation.fourier"),
+    ("imitation.knife_weight=-1", "imitation.knife_weight"),
+    ("imitation.hold_shift=.inf", "imitation.hold_shift"),
 ])
 def test_bad_config_refused_by_key(tmp_path, override, key):
     """A bad value is refused before anything runs, naming its key (break: dropping a

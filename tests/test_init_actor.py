@@ -34,10 +34,11 @@ def member(run_dir, *extra):
         return compose(config_name="ddpg", overrides=[f"run_dir={run_dir}", *TINY, *extra])
 
 
-def saved_sheep(path: Path, hidden=(16, 16), speed_ratio=3.0, seed=7) -> dict:
-    """A continuous sheep checkpoint in imitation's format (its own seed's weights)."""
+def saved_sheep(path: Path, hidden=(16, 16), speed_ratio=3.0, seed=7, **network) -> dict:
+    """A continuous sheep checkpoint in imitation's format (its own seed's weights; ``network``:
+    :func:`imitation.network_architecture`'s ``features`` and ``fourier``)."""
     params = GameParams(sheep_action="continuous", speed_ratio=speed_ratio)
-    arch = imitation.network_architecture(params, list(hidden))
+    arch = imitation.network_architecture(params, list(hidden), **network)
     torch.manual_seed(seed)
     net = models.policy_network(arch)
     save_checkpoint(str(path), {"group": "sheep", "model": "imitation_bc", "params": params.as_dict(), "config": {},
@@ -66,6 +67,25 @@ def test_the_actor_starts_from_the_checkpoint_and_nothing_else_changes(tmp_path)
     for k, v in plain.nets["critic"].state_dict().items():
         assert torch.equal(warm.nets["critic"].state_dict()[k], v), k
     assert not torch.equal(plain.export(0).state_dict()["0.0.weight"], exported.state_dict()["0.0.weight"])
+
+
+def test_a_fourier_actor_starts_from_an_imitation_of_the_same_shape(tmp_path):
+    """A Fourier-fed imitation network (``features=relative``, ``fourier``) starts a learner whose
+    actor has the same shape (``model.observation=relative``, ``model.actor_fourier``): its
+    Fourier matrix comes with it, and the stacked actor acts as the saved network does (break:
+    a ``B`` left at the seed's draw, or the stacked features computed otherwise, fails it); a
+    plain learner refuses it by the key."""
+    weights = saved_sheep(tmp_path / "fourier.pt", features="relative", fourier=[8, 2.0])
+    value = f"model.init_actor=checkpoint:{tmp_path / 'fourier.pt'}"
+    warm = learner(member(tmp_path / "f", "model.observation=relative", "model.actor_fourier=[8,2.0]", value))
+    exported = warm.export(0)
+    for k, v in weights.items():
+        assert torch.equal(exported.state_dict()[k], v), k
+    obs = torch.rand(32, 7)
+    stacked = warm.nets["actor"](warm.policy_input(obs[None]))[0]
+    torch.testing.assert_close(stacked, exported(obs))
+    with pytest.raises(ConfigError, match=r"model\.init_actor.*the learner's actor is"):
+        learner(member(tmp_path / "p", value))
 
 
 def test_a_warm_started_population_trains_from_the_checkpoints_network(tmp_path):

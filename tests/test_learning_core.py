@@ -79,6 +79,7 @@ OPTIONS = [
     ("ddpg", {}), ("ddpg", {"preactivation_threshold": 0.0}), ("ddpg", {"preactivation_penalty": 0.0}),
     ("ddpg", {"n_step": 3}), ("ddpg", {"activation": "tanh"}), ("dqn", {"activation": "elu"}),
     ("td3", {}), ("td3", {"n_step": 2, "policy_delay": 3}),
+    ("ddpg", {"observation": "relative", "actor_fourier": [8, 2.0]}), ("td3", {"actor_fourier": [8, 2.0]}),
 ]
 
 

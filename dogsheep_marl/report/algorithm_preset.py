@@ -79,7 +79,7 @@ def check(preset: dict) -> dict:
         if row["model"] not in presets.models():
             presets.refuse(f"learners.{name}.model", row["model"],
                           f"must name a model config of configs/model/, from {presets.models()}")
-    from ..training.imitation import METHODS
+    from ..training.imitation_config import METHODS
 
     for name, row in preset["imitation"].items():
         if row["method"] not in METHODS:

@@ -99,6 +99,10 @@ def policy_from_checkpoint(ckpt: dict, path: str = "<checkpoint>") -> LearnedPol
                                  or not all(isinstance(f, int) and 0 <= f < rules.N_OBS for f in features)):
         raise CheckpointError(f"checkpoint {path!r} has invalid features {features!r}: a list of observation columns "
                               f"in [0, {rules.N_OBS - 1}]")
+    fourier = arch.get("fourier")
+    if fourier is not None and not models.valid_fourier(fourier):
+        raise CheckpointError(f"checkpoint {path!r} has invalid fourier {fourier!r}: [k, sigma], an integer k >= 1 "
+                              "and a finite sigma > 0")
     family, n_actions = _expected_actions(group, params)
     if arch["algorithm"] not in ALGORITHMS or (models.is_discrete(arch["algorithm"]), arch["n_actions"]) != (
             family == "dqn", n_actions):

@@ -90,7 +90,8 @@ class DDPG:
         self.c = c
         critic = lambda: StackedMLP(members, N_OBS + 1, 1, c.hidden, c.activation, device=device)  # noqa: E731
         self.nets = {"actor": StackedMLP(members, n_features, 1, c.actor_hidden, c.activation, squash=True,
-                                         device=device), "critic": critic()}
+                                         device=device, fourier=getattr(c, "actor_fourier", None)),
+                     "critic": critic()}
         if c.twin_critics:  # TD3's second critic
             self.nets["critic2"] = critic()
         self.lrs = {"actor": c.actor_lr, "critic": c.critic_lr, "critic2": c.critic_lr}

@@ -60,13 +60,11 @@ import json
 import math
 import os
 import time
-from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
 import torch
 import torch.nn.functional as F
-from hydra.core.config_store import ConfigStore
 
 from .. import grading, rules
 from ..actions import sheep_action_space
@@ -79,139 +77,44 @@ from ..params import GameParams
 from ..policies import scripted_dog_discrete, scripted_dog_fraction
 from . import models
 from .checkpoint import save_checkpoint
+from .imitation_config import check_config
+from .imitation_teacher import knife_weights, teacher
 from .learned import LearnedSheep
-from .schema import EnvSchema, defaults
 
-METHODS = ("bc", "dagger")
 DEFAULT_HIDDEN = {"dqn": [64, 64], "ddpg": [128, 128]}  # DQNModelSchema.hidden, DDPGModelSchema.actor_hidden
 CHECKPOINT, RESULTS = "checkpoint.pt", "results.json"
 
 
-@dataclass
-class ImitationSchema:
-    """``imitation``: the dataset, the fits and the network (module docstring)."""
-
-    method: str = "bc"              # bc: behaviour cloning; dagger: BC, then DAgger iterations
-    hidden: Optional[list[int]] = None  # the network's hidden widths (null: DQN's [64, 64] / DDPG's actor [128, 128])
-    activation: str = "relu"
-    episodes: int = 2000            # games the oracle plays for the behaviour-cloning dataset
-    dagger_iterations: int = 4      # dagger: plays of the current network, each labelled, aggregated and refitted
-    dagger_episodes: int = 1000     # dagger: games per iteration
-    beta: float = 0.0               # dagger: probability that the oracle takes a step instead of the network
-    epochs: int = 30                # passes over the dataset per fit
-    batch_size: int = 512
-    lr: float = 1.0e-3
-    eval_episodes: int = 10000      # the grade's starts
-    resolution_error: bool = True   # the grade also solves the oracle at the fine resolution
-
-
-@dataclass
-class ImitationRunSchema:
-    seed: int = 0                   # torch's init, the starts of the plays, the minibatches, the beta draws
-    eval_seed: int = 0              # the grade's start states
-    num_threads: int = 1
-    run_dir: str = "runs/imitation/${env.sheep_action}/eta${env.speed_ratio}/seed${seed}"
-    overwrite: bool = False
-    env: EnvSchema = field(default_factory=EnvSchema)
-    imitation: ImitationSchema = field(default_factory=ImitationSchema)
-
-
-def register() -> None:
-    """Store the schemas' defaults in Hydra's ConfigStore (``schema/imitation``, ``schema/imitation_run``)."""
-    store = ConfigStore.instance()
-    store.store(group="schema/imitation", name="default", node=defaults(ImitationSchema))
-    top = {k: v for k, v in defaults(ImitationRunSchema).items() if not isinstance(v, dict)}
-    store.store(group="schema/imitation_run", name="default", node=top)
-
-
-register()
-
-
-# -- the config ---------------------------------------------------------------------------------
-def _fail(key: str, value, why: str):
-    raise ConfigError(f"invalid config {key}={value!r}: {why}")
-
-
-def _int(cfg, key, low):
-    v = cfg[key.split(".")[-1]]
-    if isinstance(v, bool) or not isinstance(v, int) or v < low:
-        _fail(key, v, f"must be an integer >= {low}")
-    return v
-
-
-def check_config(cfg) -> tuple[dict, GameParams]:
-    """The run's config as plain containers, checked (a :class:`ConfigError` naming the
-    first bad key), and its game."""
-    from omegaconf import DictConfig, OmegaConf
-
-    plain = OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else dict(cfg)
-    for section, schema in (("imitation", ImitationSchema), ("env", EnvSchema)):
-        if not isinstance(plain.get(section), dict):
-            _fail(section, plain.get(section), "must be a mapping")
-        unknown = sorted(set(plain[section]) - {f for f in defaults(schema)})
-        if unknown:
-            _fail(f"{section}.{unknown[0]}", plain[section][unknown[0]], f"unknown key; known: {sorted(defaults(schema))}")
-        plain[section] = {**defaults(schema), **plain[section]}
-    im = plain["imitation"]
-    if im["method"] not in METHODS:
-        _fail("imitation.method", im["method"], f"must be one of {list(METHODS)}")
-    hidden = im["hidden"]
-    if hidden is not None and (not isinstance(hidden, list) or not hidden or not all(
-            isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in hidden)):
-        _fail("imitation.hidden", hidden, "must be null or a non-empty list of integers >= 1")
-    if im["activation"] not in models.ACTIVATIONS:
-        _fail("imitation.activation", im["activation"], f"must be one of {sorted(models.ACTIVATIONS)}")
-    for key, low in (("episodes", 1), ("dagger_iterations", 0), ("dagger_episodes", 1), ("epochs", 1),
-                     ("batch_size", 1), ("eval_episodes", 1)):
-        _int(im, f"imitation.{key}", low)
-    beta = im["beta"]
-    if isinstance(beta, bool) or not isinstance(beta, (int, float)) or not 0.0 <= beta <= 1.0:
-        _fail("imitation.beta", beta, "must be a number in [0, 1]")
-    lr = im["lr"]
-    if isinstance(lr, bool) or not isinstance(lr, (int, float)) or not 0.0 < lr < math.inf:
-        _fail("imitation.lr", lr, "must be a finite number > 0")
-    if not isinstance(im["resolution_error"], bool):
-        _fail("imitation.resolution_error", im["resolution_error"], "must be true or false")
-    for key in ("seed", "eval_seed"):
-        if isinstance(plain.get(key), bool) or not isinstance(plain.get(key), int):
-            _fail(key, plain.get(key), "must be an integer")
-    if isinstance(plain.get("num_threads"), bool) or not isinstance(plain.get("num_threads"), int) \
-            or plain["num_threads"] < 1:
-        _fail("num_threads", plain.get("num_threads"), "must be an integer >= 1")
-    if not isinstance(plain.get("overwrite"), bool):
-        _fail("overwrite", plain.get("overwrite"), "must be true or false")
-    if not isinstance(plain.get("run_dir"), str) or not plain["run_dir"]:
-        _fail("run_dir", plain.get("run_dir"), "must be a non-empty path")
-    if plain["env"]["dog"] != "scripted":
-        _fail("env.dog", plain["env"]["dog"], "imitation is of the oracle against the scripted dog: must be 'scripted'")
-    game = {k: v for k, v in plain["env"].items() if k not in ("backend", "num_envs", "dog")}
-    try:
-        params = GameParams(**game)
-    except (TypeError, ValueError) as err:
-        raise ConfigError(f"invalid config env: {err}") from None
-    return plain, params
-
-
 # -- the network --------------------------------------------------------------------------------
-def network_architecture(params: GameParams, hidden=None, activation: str = "relu") -> dict:
+def network_architecture(params: GameParams, hidden=None, activation: str = "relu", features: str = "full",
+                         fourier=None) -> dict:
     """The RL policy network's architecture for the game's sheep action set: DQN's
-    Q-network for a discrete set, DDPG's actor for the continuous one."""
+    Q-network for a discrete set, DDPG's actor for the continuous one; reading the
+    observation columns ``features`` and, with ``fourier`` ``[k, σ]``, their Fourier features."""
     space = sheep_action_space(params)
     discrete = params.sheep_action != "continuous"
     algorithm = "dqn" if discrete else "ddpg"
-    return {"algorithm": algorithm, "n_obs": rules.N_OBS,
+    arch = {"algorithm": algorithm, "n_obs": rules.N_OBS,
             "n_actions": int(space.n) if discrete else int(space.shape[-1]),
             "hidden": [int(h) for h in (DEFAULT_HIDDEN[algorithm] if hidden is None else hidden)],
             "activation": activation}
+    if models.OBSERVATION_FEATURES[features] is not None:
+        arch["features"] = list(models.OBSERVATION_FEATURES[features])
+    if fourier is not None:
+        arch["fourier"] = [int(fourier[0]), float(fourier[1])]
+    return arch
 
 
-def loss_of(arch: dict, net: torch.nn.Module, obs: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+def loss_of(arch: dict, net: torch.nn.Module, obs: torch.Tensor, labels: torch.Tensor,
+            weights: Optional[torch.Tensor] = None) -> torch.Tensor:
     """Cross-entropy on the oracle's index (discrete), squared error on its action in
-    ``[−1, 1]`` units (continuous)."""
+    ``[−1, 1]`` units (continuous); the ``weights``' weighted mean over the states (the plain mean without)."""
     out = net(obs)
     if models.is_discrete(arch["algorithm"]):
-        return F.cross_entropy(out, labels)
-    return F.mse_loss(out.reshape(-1), labels.reshape(-1))
+        each = F.cross_entropy(out, labels, reduction="none")
+    else:
+        each = (out.reshape(-1) - labels.reshape(-1)).square()
+    return each.mean() if weights is None else (weights * each).sum() / weights.sum()
 
 
 def agreement(arch: dict, net: torch.nn.Module, obs: torch.Tensor, labels: torch.Tensor) -> float:
@@ -224,20 +127,28 @@ def agreement(arch: dict, net: torch.nn.Module, obs: torch.Tensor, labels: torch
     return float(1.0 - (action.reshape(-1) - labels.reshape(-1)).abs().mean() / 2)
 
 
-def fit(arch: dict, net: torch.nn.Module, obs: torch.Tensor, labels: torch.Tensor, epochs: int, batch_size: int,
+def fit(arch: dict, net: torch.nn.Module, obs: torch.Tensor, labels: torch.Tensor, weights: torch.Tensor, im: dict,
         optimiser: torch.optim.Optimizer, generator: torch.Generator) -> float:
-    """``epochs`` passes of minibatch Adam over the dataset; the last epoch's mean loss."""
+    """``im["epochs"]`` passes of minibatch Adam over the dataset, each state's loss weighted
+    by ``weights``: with ``optimiser`` at a constant rate, or (``schedule=one_cycle``) a fresh
+    Adam whose rate follows one cycle up to ``lr`` and down to ``lr``/25,000; the last epoch's mean loss."""
     net.train()
-    n, mean = obs.shape[0], math.nan
-    for _ in range(epochs):
+    n, mean, batch_size, schedule = obs.shape[0], math.nan, im["batch_size"], None
+    if im["schedule"] == "one_cycle":
+        optimiser = torch.optim.Adam(net.parameters(), lr=im["lr"])
+        schedule = torch.optim.lr_scheduler.OneCycleLR(optimiser, max_lr=im["lr"], pct_start=0.1, final_div_factor=1e3,
+                                                       total_steps=im["epochs"] * math.ceil(n / batch_size))
+    for _ in range(im["epochs"]):
         order = torch.randperm(n, generator=generator)
         total = 0.0
         for start in range(0, n, batch_size):
             idx = order[start:start + batch_size]
-            loss = loss_of(arch, net, obs[idx], labels[idx])
+            loss = loss_of(arch, net, obs[idx], labels[idx], weights[idx])
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
+            if schedule is not None:
+                schedule.step()
             total += float(loss.detach()) * idx.numel()
         mean = total / n
     net.eval()
@@ -286,10 +197,6 @@ def collect(params: GameParams, oracle, actor, episodes: int, generator: torch.G
     return torch.cat(kept_obs), torch.cat(kept_labels), torch.cat(kept_oracle)
 
 
-def oracle_labeller(params: GameParams):
-    """The oracle sheep of the game's action set against the scripted dog
-    (:func:`~dogsheep_marl.analysis.oracle.solve`, cached as the grade's)."""
-    return oracle_module.solve(params).policy()
 
 
 # -- the run ------------------------------------------------------------------------------------
@@ -309,24 +216,30 @@ def imitate(cfg) -> dict:
     start = time.perf_counter()
     torch.manual_seed(plain["seed"])
     generator = torch.Generator().manual_seed(plain["seed"])
-    arch = network_architecture(params, im["hidden"], im["activation"])
+    arch = network_architecture(params, im["hidden"], im["activation"], im["features"], im["fourier"])
     net = models.policy_network(arch).eval()
     sheep = LearnedSheep(net, arch, params)
-    oracle = oracle_labeller(params)
+    solution = oracle_module.solve(params)  # against the scripted dog, cached as the grade's
+    labeller = teacher(im["teacher"], params, solution, im["hold_shift"])
     optimiser = torch.optim.Adam(net.parameters(), lr=im["lr"])
 
-    obs, labels, _ = collect(params, oracle, sheep, im["episodes"], generator, beta=1.0)
+    def weighted(states):
+        return knife_weights(solution, params, states, im["knife_weight"])
+
+    obs, labels, _ = collect(params, labeller, sheep, im["episodes"], generator, beta=1.0)
+    weights = weighted(obs)
     fits = [{"kind": "bc", "dataset": int(obs.shape[0]), "added": int(obs.shape[0]), "added_by_network": 0,
-             "loss": fit(arch, net, obs, labels, im["epochs"], im["batch_size"], optimiser, generator)}]
+             "loss": fit(arch, net, obs, labels, weights, im, optimiser, generator)}]
     fits[-1]["agreement"] = agreement(arch, net, obs, labels)
     if im["method"] == "dagger":
         for i in range(im["dagger_iterations"]):
-            new_obs, new_labels, by_oracle = collect(params, oracle, sheep, im["dagger_episodes"], generator,
+            new_obs, new_labels, by_oracle = collect(params, labeller, sheep, im["dagger_episodes"], generator,
                                                      beta=float(im["beta"]))
             obs, labels = torch.cat([obs, new_obs]), torch.cat([labels, new_labels])
+            weights = torch.cat([weights, weighted(new_obs)])
             fits.append({"kind": f"dagger{i + 1}", "dataset": int(obs.shape[0]), "added": int(new_obs.shape[0]),
                          "added_by_network": int((~by_oracle).sum()),
-                         "loss": fit(arch, net, obs, labels, im["epochs"], im["batch_size"], optimiser, generator)})
+                         "loss": fit(arch, net, obs, labels, weights, im, optimiser, generator)})
             fits[-1]["agreement"] = agreement(arch, net, obs, labels)
     train_seconds = time.perf_counter() - start
     save_checkpoint(os.path.join(run_dir, CHECKPOINT), {
@@ -336,6 +249,10 @@ def imitate(cfg) -> dict:
     start = time.perf_counter()
     graded = grading.grade(sheep, params, n_episodes=im["eval_episodes"], seed=plain["eval_seed"],
                            resolution_error=im["resolution_error"])
+    if im["teacher"] != "oracle":  # what the network was shown, graded on the same starts
+        shown = grading.grade(labeller, params, n_episodes=im["eval_episodes"], seed=plain["eval_seed"],
+                              resolution_error=False, baselines=False)
+        graded["teacher_grade"] = {k: shown[k] for k in ("escape_rate", "fraction_of_oracle", "regret_points")}
     from ..provenance import provenance
 
     results = {"method": im["method"], "architecture": arch, "fits": fits, **graded,

@@ -13,13 +13,17 @@ policy does, and its architecture records the columns under ``features``.
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
 from torchrl.modules import MLP
 
+from .schema_rules import Fourier
+
 ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU}
 ARCHITECTURE_KEYS = ("algorithm", "n_obs", "n_actions", "hidden", "activation")
-OPTIONAL_ARCHITECTURE_KEYS = ("features", "dueling")
+OPTIONAL_ARCHITECTURE_KEYS = ("features", "dueling", "fourier")
 # The observation columns a policy network reads (spec, *Observations*:
 # ``[rs/R, sin Δθ, cos Δθ, Δθ/π, t/max_cycles, r_birth/R, 1/η]``). "relative":
 # only the relative state (rs, Δθ), so the policy is a function dog(rs, Δθ) and
@@ -57,6 +61,40 @@ def reading(features, build, n_obs: int, *args) -> nn.Module:
     if features is None:
         return build(n_obs, *args)
     return nn.Sequential(ObservationFeatures(features), build(len(features), *args))
+
+
+class FourierFeatures(nn.Module):
+    """Fourier features of the input (Tancik et al. 2020; not in the paper): ``x`` and
+    ``sin``, ``cos`` of ``2π x B``, ``B`` a fixed ``N(0, σ²)`` matrix of ``k`` columns, drawn
+    once when the network is built and kept in its state dict (a buffer, never trained).
+    An MLP learns fine detail of its input slowly (its spectral bias); fed these it fits the
+    η = 4.5 knife-edge dash to a third of the plain actor's error (docs/training.md, *η = 4.5*).
+    An architecture's ``fourier: [k, σ]`` puts it in front of the network."""
+
+    def __init__(self, n_in: int, k: int, sigma: float):
+        super().__init__()
+        self.register_buffer("b", sigma * torch.randn(n_in, k))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        phase = 2 * math.pi * x @ self.b
+        return torch.cat([x, phase.sin(), phase.cos()], -1)
+
+    def extra_repr(self) -> str:
+        return f"n_in={self.b.shape[0]}, k={self.b.shape[1]}"
+
+
+def valid_fourier(fourier) -> bool:
+    """Whether ``fourier`` is ``[k, σ]``: an integer ``k >= 1`` and a finite ``σ > 0``."""
+    return Fourier().problem(fourier, {}) is None
+
+
+def fourier_fed(fourier, build):
+    """``build`` (a network of ``n_inputs, *args``) fed :class:`FourierFeatures` of its inputs
+    for ``fourier = [k, σ]``; ``build`` itself for ``None``."""
+    if fourier is None:
+        return build
+    k, sigma = int(fourier[0]), float(fourier[1])
+    return lambda n_in, *args: nn.Sequential(FourierFeatures(n_in, k, sigma), build(n_in + 2 * k, *args))
 
 
 def features_of(model_cfg):
@@ -100,7 +138,7 @@ def actor_network(n_obs: int, n_actions: int, hidden, activation: str) -> nn.Mod
 def actor_preactivation(actor: nn.Module, obs: torch.Tensor) -> torch.Tensor:
     """The output of an actor (:func:`actor_network`, possibly reading only some
     features, :func:`reading`) before its final tanh."""
-    if isinstance(actor[0], ObservationFeatures):
+    if isinstance(actor[0], (ObservationFeatures, FourierFeatures)):
         return actor_preactivation(actor[1], actor[0](obs))
     return actor[0](obs)
 
@@ -148,16 +186,20 @@ def architecture(model_cfg, n_obs: int, n_actions: int) -> dict:
         arch["features"] = list(features)
     if algorithm == "dqn" and model_cfg["dueling"]:
         arch["dueling"] = True
+    if model_cfg.get("actor_fourier") is not None:  # DDPG's (and TD3's) actor
+        arch["fourier"] = [int(model_cfg["actor_fourier"][0]), float(model_cfg["actor_fourier"][1])]
     return arch
 
 
 def policy_network(arch: dict) -> nn.Module:
-    """The untrained policy network of an :func:`architecture` record."""
+    """The untrained policy network of an :func:`architecture` record (or of an imitation's,
+    which may add ``fourier``)."""
+    fourier = arch.get("fourier")
     if is_discrete(arch["algorithm"]):
-        return reading(arch.get("features"), q_network, arch["n_obs"], arch["n_actions"], arch["hidden"],
-                       arch["activation"], bool(arch.get("dueling", False)))
-    return reading(arch.get("features"), actor_network, arch["n_obs"], arch["n_actions"], arch["hidden"],
-                   arch["activation"])
+        return reading(arch.get("features"), fourier_fed(fourier, q_network), arch["n_obs"], arch["n_actions"],
+                       arch["hidden"], arch["activation"], bool(arch.get("dueling", False)))
+    return reading(arch.get("features"), fourier_fed(fourier, actor_network), arch["n_obs"], arch["n_actions"],
+                   arch["hidden"], arch["activation"])
 
 
 def greedy_action(arch: dict, net: nn.Module, obs: torch.Tensor) -> torch.Tensor:

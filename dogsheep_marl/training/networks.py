@@ -17,9 +17,16 @@ of three against three one-member runs). Each member is initialised as
 default, from the member's own seed); :meth:`StackedMLP.load_member` and
 :meth:`StackedMLP.export_member` move one member's weights in and out of that plain
 network, the format of every checkpoint.
+
+A network may read Fourier features of its input first (``fourier = [k, σ]``,
+:class:`dogsheep_marl.training.models.FourierFeatures`): each member's fixed matrix
+``B`` ``[n_in, k]`` is a *buffer* (:attr:`StackedMLP.buffers`), stacked as the weights
+are, carried by :attr:`StackedMLP.flat` (so a snapshot row holds it) and never trained.
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 import torch.nn.functional as F
@@ -39,17 +46,31 @@ class StackedMLP:
     and bias in turn."""
 
     def __init__(self, members: int, n_in: int, n_out: int, hidden, activation: str, squash: bool = False,
-                 device="cpu"):
+                 device="cpu", fourier=None):
         if activation not in ACTIVATIONS:
             raise ConfigError(f"invalid config activation={activation!r}: must be one of {sorted(ACTIVATIONS)}")
-        widths = [n_in, *hidden, n_out]
+        self.buffer_shapes = [] if fourier is None else [(n_in, int(fourier[0]))]  # B of the Fourier features
+        widths = [n_in + 2 * sum(k for _, k in self.buffer_shapes), *hidden, n_out]
         self.shapes = list(zip(widths, widths[1:]))
         self.activation, self.squash = activation, squash
         self.params = [torch.zeros((members, *shape), device=device) for shape in self.param_shapes()]
+        self.buffers = [torch.zeros((members, *shape), device=device) for shape in self.buffer_shapes]
 
     def param_shapes(self) -> list[tuple[int, int]]:
         """Each parameter tensor's shape but its member dimension: ``(a, b)`` and ``(1, b)`` per layer."""
         return [shape for a, b in self.shapes for shape in ((a, b), (1, b))]
+
+    def stored_shapes(self) -> list[tuple[int, int]]:
+        """:meth:`param_shapes`, then the buffers': the layout of :attr:`flat`."""
+        return self.param_shapes() + self.buffer_shapes
+
+    def inputs(self, x: torch.Tensor) -> torch.Tensor:
+        """``x`` ``[M, B, n_in]``, with its Fourier features ``sin``, ``cos`` of ``2π x B`` after it if the
+        network has them (as :class:`~dogsheep_marl.training.models.FourierFeatures` computes them)."""
+        if not self.buffers:
+            return x
+        phase = torch.bmm(2 * math.pi * x, self.buffers[0])
+        return torch.cat([x, phase.sin(), phase.cos()], -1)
 
     @property
     def members(self) -> int:
@@ -57,12 +78,13 @@ class StackedMLP:
 
     @property
     def flat(self) -> torch.Tensor:
-        """Every member's parameters as one row, ``[M, P]`` (a copy)."""
-        return flatten(self.params)
+        """Every member's parameters (and buffers) as one row, ``[M, P]`` (a copy)."""
+        return flatten(self.params + self.buffers)
 
     @flat.setter
     def flat(self, value: torch.Tensor) -> None:
-        self.params = unflatten(value, self.param_shapes())
+        tensors = unflatten(value, self.stored_shapes())
+        self.params, self.buffers = tensors[:len(self.params)], tensors[len(self.params):]
 
     def layers(self, params: list | None = None) -> list[tuple[torch.Tensor, torch.Tensor]]:
         """The layers' ``(weight [M, a, b], bias [M, 1, b])`` of ``params`` (default :attr:`params`)."""
@@ -74,6 +96,7 @@ class StackedMLP:
         network's output where it has none); ``params``: the weights to read (default
         :attr:`params`; a :meth:`leaf` for a gradient)."""
         act, layers = ACTIVATIONS[self.activation], self.layers(params)
+        x = self.inputs(x)
         for i, (w, b) in enumerate(layers):
             x = torch.baddbmm(b, x, w)
             if i < len(layers) - 1:
@@ -94,43 +117,54 @@ class StackedMLP:
         """An independent copy (a target network)."""
         other = object.__new__(StackedMLP)
         other.shapes, other.activation, other.squash = self.shapes, self.activation, self.squash
+        other.buffer_shapes = self.buffer_shapes
         other.params = [p.clone() for p in self.params]
+        other.buffers = [b.clone() for b in self.buffers]
         return other
 
     def with_rows(self, flat: torch.Tensor) -> "StackedMLP":
         """A network of this shape holding the rows ``flat`` ``[M', P]`` (past snapshots, one exported row)."""
         other = self.copy()
-        other.flat = flat.reshape(-1, sum(a * b for a, b in self.param_shapes()))
+        other.flat = flat.reshape(-1, sum(a * b for a, b in self.stored_shapes()))
         return other
 
     def keep(self, idx: torch.Tensor) -> None:
         """Keep only the members ``idx``."""
         self.params = [p[idx].contiguous() for p in self.params]
+        self.buffers = [b[idx].contiguous() for b in self.buffers]
 
     def state_dict(self) -> dict:
         return {"flat": self.flat}
 
     def load_state_dict(self, state: dict) -> None:
-        for p, saved in zip(self.params, unflatten(state["flat"], self.param_shapes()), strict=True):
+        for p, saved in zip(self.params + self.buffers, unflatten(state["flat"], self.stored_shapes()), strict=True):
             p.copy_(saved)
 
     @staticmethod
     def _linears(net: nn.Module) -> list[nn.Linear]:
         return [m for m in net.modules() if isinstance(m, nn.Linear)]
 
+    @staticmethod
+    def _buffers(net: nn.Module) -> list[torch.Tensor]:
+        return [b for _, b in net.named_buffers()]
+
     @torch.no_grad()
     def load_member(self, m: int, net: nn.Module) -> None:
-        """Member ``m`` takes the weights of a plain network of the same shape."""
+        """Member ``m`` takes the weights (and Fourier matrix) of a plain network of the same shape."""
         for (w, b), linear in zip(self.layers(), self._linears(net), strict=True):
             w[m].copy_(linear.weight.T)
             b[m, 0].copy_(linear.bias)
+        for mine, theirs in zip(self.buffers, self._buffers(net), strict=True):
+            mine[m].copy_(theirs)
 
     @torch.no_grad()
     def export_member(self, m: int, net: nn.Module) -> nn.Module:
-        """``net`` (a plain network of the same shape) with member ``m``'s weights."""
+        """``net`` (a plain network of the same shape) with member ``m``'s weights (and Fourier matrix)."""
         for (w, b), linear in zip(self.layers(), self._linears(net), strict=True):
             linear.weight.copy_(w[m].T)
             linear.bias.copy_(b[m, 0])
+        for mine, theirs in zip(self.buffers, self._buffers(net), strict=True):
+            theirs.copy_(mine[m])
         return net
 
 

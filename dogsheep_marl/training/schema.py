@@ -25,7 +25,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
 from ..params import GameParams
-from .schema_rules import POSITIVE, AtLeast, Interval, NotEmpty, Null, OneOf, Prefixed, RunName, Widths
+from .schema_rules import POSITIVE, AtLeast, Fourier, Interval, NotEmpty, Null, OneOf, Prefixed, RunName, Widths
 
 
 # -- the sections -------------------------------------------------------------------------------
@@ -147,13 +147,16 @@ class DDPGModelSchema(ModelSchema):
     target_noise_clip: float = later(0.5)
     policy_delay: int = later(1)
     init_actor: Optional[str] = later(None)  # checkpoint:PATH: the actor starts from that sheep's network (init_actor.py)
+    observation: str = later("full")          # the actor's columns: full, all 7; relative, (rs, dtheta) only
+    actor_fourier: Optional[list] = later(None)  # [k, sigma]: Fourier features of those feed the actor (models.py)
     SHEEP_ACTIONS: ClassVar[tuple] = ("continuous",)
     RULES: ClassVar[dict] = {
         "actor_lr": POSITIVE, "critic_lr": POSITIVE, "actor_hidden": Widths(), "sigma_init": Interval("[0, inf)"),
         "sigma_end": Interval("[0, sigma_init]"), "preactivation_penalty": Interval("[0, inf)"),
         "preactivation_threshold": Interval("[0, inf)"), "target_noise": Interval("[0, inf)"),
         "target_noise_clip": Interval("[0, inf)"), "policy_delay": AtLeast(1), "noise_annealing_episodes": AtLeast(1),
-        "init_actor": Prefixed("checkpoint:", "a sheep checkpoint whose actor starts the learner's")}
+        "init_actor": Prefixed("checkpoint:", "a sheep checkpoint whose actor starts the learner's"),
+        "observation": OneOf(("full", "relative")), "actor_fourier": Fourier()}
 
 
 @dataclass

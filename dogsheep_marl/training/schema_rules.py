@@ -99,6 +99,16 @@ class Null:
         return f"must be null: {self.why}"
 
 
+class Fourier:
+    """``[k, σ]``: an integer ``k >= 1`` and a finite ``σ > 0`` (Fourier features,
+    :class:`~dogsheep_marl.training.models.FourierFeatures`)."""
+
+    def problem(self, v, section: Mapping) -> str | None:
+        ok = isinstance(v, (list, tuple)) and len(v) == 2 and isinstance(v[0], int) and not isinstance(v[0], bool) \
+            and v[0] >= 1 and isinstance(v[1], (int, float)) and not isinstance(v[1], bool) and 0 < v[1] < math.inf
+        return None if ok else "must be null or [k, sigma]: an integer k >= 1 and a finite sigma > 0"
+
+
 POSITIVE = Interval("(0, inf)")  # a rate, a scale, a clip: any positive number
 
 
