@@ -30,8 +30,9 @@ from dogsheep_marl.params import GameParams
 from dogsheep_marl.policies import ScriptedDog
 from dogsheep_marl.rules import Outcome
 from dogsheep_marl.training.checkpoint import load_policy
+from dogsheep_marl.training.imitation_teacher import KNIFE, banded  # noqa: F401 (the benchmarks' shared names)
 
-KNIFE, ROBUST = 0.5, 2.0  # distance units: the knife starts' margin at most, the robust ones' above
+ROBUST = 2.0  # distance units: the robust starts' margin above (KNIFE: the knife starts' at most)
 
 
 def knife_edge_starts(eta: float, episodes: int):
@@ -43,19 +44,6 @@ def knife_edge_starts(eta: float, episodes: int):
     starts = evaluation.start_states(episodes, params, 0)
     margin = solution.value(starts[0], rules.relative_angle(starts[1], starts[2], NUMPY))
     return params, solution, starts, (margin > 0) & (margin <= KNIFE), margin > ROBUST, margin
-
-
-def banded(inner, outer, lo: float, hi: float, radius: float, shift: float = 0.0):
-    """A sheep (observation batches, NumPy or torch) that plays ``outer`` where the sheep's radius
-    is in ``[lo, hi)``, its action moved ``shift`` (``+``: more tangential; clipped to ``[−1, 1]``),
-    and ``inner`` elsewhere: how the knife-edge benchmarks take a sheep's phases apart."""
-    def sheep(obs):
-        o = np.asarray(obs, dtype=np.float32)
-        r = o[:, :1] * radius
-        a = np.asarray(outer(o))
-        a = np.clip(a + shift * np.sign(a), -1.0, 1.0)
-        return np.where((r >= lo) & (r < hi), a, np.asarray(inner(o))).astype(np.float32)
-    return sheep
 
 
 def main(argv=None) -> None:

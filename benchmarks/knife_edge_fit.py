@@ -17,8 +17,9 @@ closes that gap, with the tools a supervised fit has:
   it visits is labelled by the oracle and added, and the fit runs again.
 
 ``--teacher hold`` labels the states with a composite teacher instead of the oracle: the
-closed-form deadbeat hold inside ``r0 = R/η`` (``benchmarks/knife_edge_hold.py``, which with the
-oracle outside takes every knife-edge escape the oracle takes) and the oracle outside, its
+closed-form deadbeat hold inside ``r0 = R/η`` (imitation's ``teacher=hold``,
+:mod:`dogsheep_marl.training.imitation_teacher`; ``benchmarks/knife_edge_hold.py`` found that with
+the oracle outside it takes every knife-edge escape the oracle takes) and the oracle outside, its
 action on radii ``≥ 100`` moved ``--shift`` towards the radial (into the middle of what the
 escapes tolerate there); ``--far-weight`` adds to the weight of the knife-edge states beyond
 radius 100. After the last fit it also plays the network on one band of radii with the
@@ -39,8 +40,8 @@ Three more tools, for the dash's end:
 
 ``--features relative`` feeds the network only the relative state ``(rs, Δθ)`` (the teacher's
 action depends on nothing else); ``--fourier K SIGMA`` feeds it Fourier features of that state
-(:class:`FourierFeatures`) instead of the raw observation; ``--load PATH …`` grades a network
-saved by ``--save`` instead of fitting one, and with several paths the mean of their actions (an
+(:class:`dogsheep_marl.training.models.FourierFeatures`) instead of the raw observation; ``--load
+PATH …`` grades a network saved by ``--save`` (a project checkpoint) instead of fitting one, and with several paths the mean of their actions (an
 ensemble); ``--seed`` seeds the initial weights and the games (default 0); ``--grade N`` grades
 the final network with the project's grade (:func:`dogsheep_marl.grading.grade`) on the first
 ``N`` grade starts, paired with the oracle.
@@ -66,15 +67,16 @@ import time
 import numpy as np
 import torch
 
-from knife_edge import KNIFE, banded, knife_edge_starts
+from knife_edge import knife_edge_starts
 
 from dogsheep_marl import dogsheep_v0, evaluation, grading
 from dogsheep_marl.params import GameParams
 from dogsheep_marl.policies import ScriptedDog
 from dogsheep_marl.rules import Outcome
-from dogsheep_marl.training import imitation, models
+from dogsheep_marl.training import imitation, load_policy, models
+from dogsheep_marl.training.checkpoint import save_checkpoint
+from dogsheep_marl.training.imitation_teacher import FAR, KNIFE, banded, hold_teacher
 
-FAR = 100.0  # the radius beyond which the dash's end begins (benchmarks/knife_edge_hold.py)
 RADII = ((0, 30), (30, 40), (40, 44.4), (44.4, 46), (46, 60), (60, 100), (100, 200))  # the error's bins
 
 
@@ -106,20 +108,13 @@ def main(argv=None) -> None:
     dog = ScriptedDog(params)
     oracle_escapes = (evaluation.play(oracle, dog, params, starts)["outcome"] == Outcome.ESCAPED).sum()
     if args.teacher == "hold":  # from here on "oracle" is the teacher: the labels and the band's complement
-        oracle = composite_teacher(params, oracle, args.shift, args.shift_from)
-    arch = imitation.network_architecture(params, hidden=args.hidden)
-    if models.OBSERVATION_FEATURES[args.features] is not None:
-        arch["features"] = list(models.OBSERVATION_FEATURES[args.features])
-
-    def make_net() -> torch.nn.Module:
-        if args.fourier is None:
-            return models.policy_network(arch)
-        k, sigma = int(args.fourier[0]), args.fourier[1]
-        return torch.nn.Sequential(FourierFeatures(RELATIVE, k, sigma),
-                                   models.actor_network(len(RELATIVE) + 2 * k, 1, args.hidden, arch["activation"]))
+        oracle = hold_teacher(params, oracle, args.shift, args.shift_from)
+    fourier = None if args.fourier is None else [int(args.fourier[0]), args.fourier[1]]
+    arch = imitation.network_architecture(params, hidden=args.hidden, features="relative" if fourier else args.features,
+                                          fourier=fourier)  # Fourier features of the relative state
 
     torch.manual_seed(args.seed)
-    net = make_net()
+    net = models.policy_network(arch)
     generator = torch.Generator().manual_seed(args.seed)
     t0 = time.perf_counter()
 
@@ -162,9 +157,7 @@ def main(argv=None) -> None:
     print("| fit | states | of the oracle | knife starts escaped | robust starts escaped | elapsed |")
     print("|---|---|---|---|---|---|")
     if args.load:
-        members[:] = [make_net() for _ in args.load]
-        for member, path in zip(members, args.load):
-            member.load_state_dict(torch.load(path))
+        members[:] = [load_policy(path).network for path in args.load]
         args.dagger = 0
     else:
         obs, labels, _ = imitation.collect(params, oracle, None, args.games, generator)
@@ -198,40 +191,13 @@ def main(argv=None) -> None:
         print(f"| {name} | {escaped.sum() / oracle_escapes:.1%} | {escaped[knife].mean():.3f} "
               f"| {escaped[robust].mean():.3f} |", flush=True)
     if args.save:
-        torch.save(net.state_dict(), args.save)
+        save_checkpoint(args.save, {"group": "sheep", "model": "knife_edge_fit", "params": params.as_dict(),
+                                    "config": vars(args), "policy": {"architecture": arch, "state_dict": net.state_dict()}})
     if args.grade:
         g = grading.grade(policy, params, None, args.grade, 0, resolution_error=False, baselines=False)
         print(f"\nThe project's grade on {args.grade:,} grade starts (seed 0): escapes {g['escape_rate']:.4f}, the oracle "
               f"{g['oracle_escape_rate']:.4f} on the same starts; regret {g['regret_points']:.2f} points "
               f"[{g['regret_points_low']:.2f}, {g['regret_points_high']:.2f}]; {g['fraction_of_oracle']:.1%} of the oracle")
-
-
-RELATIVE = (0, 1, 2, 3)  # rs/R, sin Δθ, cos Δθ, Δθ/π: all the teacher's action depends on
-
-
-class FourierFeatures(torch.nn.Module):
-    """``--fourier K SIGMA`` (Tancik et al. 2020): the relative state's columns ``z`` and
-    ``sin``, ``cos`` of ``2π z B``, ``B`` a fixed ``N(0, SIGMA²)`` matrix of ``K`` columns: an
-    input that lets an MLP fit finer detail than the raw features (its spectral bias)."""
-
-    def __init__(self, cols, k: int, sigma: float):
-        super().__init__()
-        self.cols = list(cols)
-        self.register_buffer("b", sigma * torch.randn(len(self.cols), k))
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        z = x[..., self.cols]
-        phase = 2 * math.pi * z @ self.b
-        return torch.cat([z, phase.sin(), phase.cos()], -1)
-
-
-def composite_teacher(params: GameParams, oracle, shift: float, shift_from: float = FAR):
-    """The deadbeat hold inside ``r0`` (``benchmarks/knife_edge_hold.py``), the oracle outside, its
-    action from radius ``shift_from`` on (``r0`` at the least) moved ``shift`` towards the radial."""
-    from knife_edge_hold import DeadbeatHold
-
-    inside_out = banded(DeadbeatHold(params), oracle, params.r0, math.inf, params.radius)
-    return banded(inside_out, oracle, max(shift_from, params.r0), math.inf, params.radius, -shift)
 
 
 def noisy(teacher, sigma: float, generator: torch.Generator):

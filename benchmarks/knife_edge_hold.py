@@ -5,7 +5,8 @@ distance units (``benchmarks/knife_edge.py``): it circles inside ``r0 = R/η`` u
 is exactly at its antipode, leaves ``r0`` there and dashes. This benchmark takes the two
 phases apart with a closed-form controller for the first:
 
-**The deadbeat hold** (:class:`DeadbeatHold`). Inside ``r0``, with ``ε = π − |Δθ|`` the
+**The deadbeat hold** (:class:`dogsheep_marl.training.imitation_teacher.DeadbeatHold`, imitation's
+``teacher=hold`` inside ``r0``). Inside ``r0``, with ``ε = π − |Δθ|`` the
 sheep's distance from the dog's antipode, eq. 11's dog runs at full speed towards the sheep,
 moving ``ω = Vd/R`` a step. The sheep chooses the deflection whose angular move
 ``φ = atan2(vs·sin δ, rs + vs·cos δ)`` (the spec's step) is ``φ* = ε + ω``, which puts the dog
@@ -37,26 +38,11 @@ import torch
 from knife_edge import banded, knife_edge_starts
 
 from dogsheep_marl import evaluation
-from dogsheep_marl.policies import HALF_PI, DeflectionSheep, ScriptedDog, TangentSheep, tangent_deflection
+from dogsheep_marl.policies import ScriptedDog, TangentSheep
+from dogsheep_marl.training.imitation_teacher import DeadbeatHold
 from dogsheep_marl.rules import Outcome
 
 BANDS = ((44.44, 46.0), (44.44, 50.0), (44.44, 100.0), (50.0, 200.0), (100.0, 200.0))
-
-
-class DeadbeatHold(DeflectionSheep):
-    """The deadbeat hold inside ``r0``, the tangent dash outside (module docstring)."""
-
-    needs_straight = False
-
-    def deflection(self, rs, dtheta, xp):
-        p = self.params
-        away = xp.where(dtheta < 0, -1.0, 1.0)  # turned away from the dog (+ at Δθ = 0)
-        wanted = (math.pi - xp.abs(dtheta)) + p.dog_speed / p.radius  # φ* = ε + ω
-        x = rs * xp.sin(xp.clip(wanted, 0.0, HALF_PI)) / p.sheep_speed
-        reachable = (x <= 1.0) & (wanted < HALF_PI)
-        x = xp.clip(x, 0.0, 1.0)
-        hold = xp.where(reachable, xp.clip(wanted + xp.atan2(x, xp.sqrt(1.0 - x * x)), 0.0, HALF_PI), HALF_PI)
-        return xp.where(rs < p.r0, away * hold, tangent_deflection(rs, dtheta, p, xp))  # outside: the tangent dash
 
 
 def main(argv=None) -> None:

@@ -119,6 +119,8 @@ def test_the_report_reads_rows_from_the_runs_even_one_the_code_never_lists(tiny,
         (["imitation.bc_dqn.sheep_action=sideways"], r"imitation\.bc_dqn\.sheep_action='sideways'"),
         (["learners.dqn.colour=blue"], r"unknown \['learners\.dqn\.colour'\]"),
         (["table=1"], r"unknown \['table'\]"),
+        (["imitation.bc_dqn.config=ddpg"], r"imitation\.bc_dqn\.config='ddpg'.*imitation config of configs/"),
+        (["imitation.bc_dqn.config=imitation_nowhere"], r"imitation\.bc_dqn\.config='imitation_nowhere'"),
     ],
 )
 def test_bad_algorithm_presets_are_refused_naming_the_key_and_what_is_allowed(overrides, message):
@@ -135,6 +137,25 @@ def test_the_full_preset_plans_every_row_at_every_eta_and_seed():
     packed = sorted(run for job in jobs for pop in job for run in pop.runs)
     assert packed == sorted(runs) and len(jobs) == 2
     assert {pop.kind for pop in pops} == {"population", "imitation"}
+
+
+def test_a_recipe_row_composes_its_own_config_and_trains_one_run_per_process(tmp_path):
+    """``knife_edge``: its ``dagger_fourier`` row composes ``configs/imitation_knife_edge.yaml`` (the
+    recipe's keys, then the preset's grade settings) and each of its runs is a population of its
+    own, so that the two processes share them; the other rows keep one population per row."""
+    chosen = preset.load("knife_edge")
+    pops = sweep.planned_populations(chosen)
+    recipe = [pop for pop in pops if pop.recipe == "imitation_knife_edge"]
+    assert [len(pop.runs) for pop in recipe] == [1] * 5 and {pop.runs[0][2] for pop in recipe} == set(range(5))
+    assert [len(pop.runs) for pop in pops if pop.kind == "imitation" and pop.recipe == "imitation"] == [5]
+    member = algorithm_preset.imitation_config(chosen, tmp_path, *recipe[0].runs[0])
+    im = member["imitation"]
+    assert (im["teacher"], im["fourier"], im["features"], im["episodes"]) == ("hold", [256, 8], "relative", 5000)
+    assert im["eval_episodes"] == 10000 and member["env"]["speed_ratio"] == 4.5
+    plain = algorithm_preset.imitation_config(chosen, tmp_path, "dagger_ddpg", 4.5, 0)["imitation"]
+    assert (plain["teacher"], plain["fourier"], plain["episodes"]) == ("oracle", None, 500)
+    jobs = sweep.packs(pops, chosen["n_jobs"])
+    assert len(jobs) == 2 and all(any(p.recipe != "imitation" for p in job) for job in jobs)
 
 
 REPO_RESULTS = Path(__file__).resolve().parents[1] / "results" / "algorithms"

@@ -5,7 +5,9 @@ Where the paper's presets name Table 2's and Fig. 8's models, this one names the
 ``model.name``, the folder its runs go to) with a model config of ``configs/model/``
 and the Hydra overrides that put it in its action set and give it its budget; every
 imitation row is a run name with a method (``bc``, ``dagger``) and the action set
-whose RL policy network it imitates with (``dogsheep_marl.training.imitation``).
+whose RL policy network it imitates with (``dogsheep_marl.training.imitation``), and
+optionally the imitation config it composes (``config``, default ``imitation``:
+``configs/imitation_knife_edge.yaml`` is a recipe of its own, its runs trained one per process).
 Every row is trained at every speed ratio of ``speed_ratios`` and every seed of
 ``seeds``. A bad key or value is refused naming it and what is allowed.
 """
@@ -27,6 +29,7 @@ KEYS = {
 ROW_NAME = re.compile(r"[A-Za-z][\w\-]*")  # a run folder's name, and a Hydra override's value unquoted
 LEARNER_KEYS = ("model", "overrides")
 IMITATION_KEYS = ("method", "sheep_action", "overrides")
+OPTIONAL_KEYS = {"imitation": ("config",)}  # config: the imitation config a row composes (configs/<config>.yaml)
 
 
 def is_algorithms(preset: dict) -> bool:
@@ -44,7 +47,7 @@ def _check_row(section: str, name, row, keys):
         presets.refuse(f"{section}", name, "row names must be run names: a letter, then letters, digits, _ or -")
     if not isinstance(row, dict):
         presets.refuse(f"{section}.{name}", row, f"must be a mapping with keys {list(keys)}")
-    unknown = sorted(set(row) - set(keys))
+    unknown = sorted(set(row) - set(keys) - set(OPTIONAL_KEYS.get(section, ())))
     missing = [k for k in keys if k not in row]
     if unknown or missing:
         raise ConfigError(f"preset keys: unknown {[f'{section}.{name}.{k}' for k in unknown]}, missing "
@@ -87,6 +90,11 @@ def check(preset: dict) -> dict:
         if row["sheep_action"] not in SHEEP_ACTION_SETS:
             presets.refuse(f"imitation.{name}.sheep_action", row["sheep_action"],
                           f"must be one of {list(SHEEP_ACTION_SETS)}")
+        config = row.get("config", "imitation")
+        if not isinstance(config, str) or not config.startswith("imitation") or \
+                not (presets.config_dir() / f"{config}.yaml").is_file():
+            presets.refuse(f"imitation.{name}.config", config,
+                          "must name an imitation config of configs/ (imitation, or one built on it: imitation_*.yaml)")
     for key in KEYS["training"]:
         check_overrides(f"training.{key}", preset["training"][key])
     presets.check_run_keys(preset)
@@ -118,5 +126,5 @@ def imitation_config(preset: dict, runs, name: str, speed_ratio: float, seed: in
     row = preset["imitation"][name]
     overrides = [*row["overrides"], *preset["training"]["imitation"], f"imitation.method={row['method']}",
                  f"env.sheep_action={row['sheep_action']}"]
-    return run_config("imitation", overrides, {"env.speed_ratio": speed_ratio, "seed": seed,
+    return run_config(row.get("config", "imitation"), overrides, {"env.speed_ratio": speed_ratio, "seed": seed,
                                                "run_dir": str(run_dir(runs, name, speed_ratio, seed))})

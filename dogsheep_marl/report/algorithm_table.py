@@ -61,6 +61,7 @@ class Run:
     run_dir: str = ""
     hidden: tuple = ()  # the policy network's hidden widths (a checkpoint's network)
     provenance: dict = field(default_factory=dict)  # collect.PROVENANCE_COLUMNS: the commit and code that made it
+    inputs: str = ""  # what the policy network reads, where not the plain observation (inputs_of)
 
     def reached(self, level: float) -> int | None:
         """The frames at the first validation at or above ``level`` of the oracle, or ``None``."""
@@ -85,6 +86,16 @@ def validation_oracle(params: GameParams, episodes: int, seed: int, cache_dir) -
     return cached_json(Path(cache_dir) / name, key, compute)["escape_rate"]
 
 
+def inputs_of(features, fourier) -> str:
+    """What a policy network reads where it is not the plain observation: ``""``, or e.g.
+    ``Fourier [256, 8] of the relative state`` (``training.models``' ``features``, ``fourier``)."""
+    relative = features is not None and list(features) == [0, 1, 2, 3]
+    read = "the relative state" if relative else ("the observation" if features is None else f"columns {list(features)}")
+    if fourier is not None:
+        return f"Fourier [{int(fourier[0])}, {float(fourier[1]):g}] of {read}"
+    return "" if features is None else read
+
+
 def read_run(path: Path, runs: Path, cache_dir) -> Run:
     """The run whose ``results.json`` is ``path`` (RL or imitation)."""
     results = collect.load_results(path)
@@ -94,7 +105,8 @@ def read_run(path: Path, runs: Path, cache_dir) -> Run:
         return Run(Path(rel).parts[0], "imitation", results["method"], results["architecture"]["algorithm"],
                    env["sheep_action"], float(env["speed_ratio"]), int(results["config"]["seed"]), None, None,
                    float(results["train_wall_seconds"]), results, [], rel, tuple(results["architecture"]["hidden"]),
-                   collect.run_provenance(results, "imitation"))
+                   collect.run_provenance(results, "imitation"),
+                   inputs_of(results["architecture"].get("features"), results["architecture"].get("fourier")))
     params = GameParams(**results["params"])
     cfg = results["config"]
     curve = []
@@ -106,7 +118,8 @@ def read_run(path: Path, runs: Path, cache_dir) -> Run:
                float(results["speed_ratio"]), int(results["seed"]), int(results["train_episodes"]),
                int(results["train_frames"]), float(results["train_wall_seconds"]), results["grade"], curve, rel,
                tuple(cfg["model"].get("actor_hidden", cfg["model"]["hidden"])),  # the actor's, where it has one
-               collect.run_provenance(results, "training"))
+               collect.run_provenance(results, "training"),
+               inputs_of({"relative": [0, 1, 2, 3]}.get(cfg["model"].get("observation")), cfg["model"].get("actor_fourier")))
 
 
 def read_runs(runs, cache_dir) -> list[Run]:
@@ -153,6 +166,7 @@ class Row:
     action_set: str
     cells: dict  # speed ratio -> Cell
     hidden: tuple = ()
+    inputs: str = ""
 
     @property
     def runs(self) -> list[Run]:
@@ -179,7 +193,7 @@ def rows(runs: list[Run], order=()) -> list[Row]:
     grouped: dict[str, Row] = {}
     place = {name: i for i, name in enumerate(order)}
     for r in sorted(runs, key=lambda r: (r.kind != "rl", place.get(r.row, len(place)), r.row, r.speed_ratio, r.seed)):
-        row = grouped.setdefault(r.row, Row(r.row, r.kind, r.algorithm, r.network, r.action_set, {}, r.hidden))
+        row = grouped.setdefault(r.row, Row(r.row, r.kind, r.algorithm, r.network, r.action_set, {}, r.hidden, r.inputs))
         row.cells.setdefault(r.speed_ratio, Cell([])).runs.append(r)
     return list(grouped.values())
 

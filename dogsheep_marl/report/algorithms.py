@@ -83,15 +83,19 @@ def _budget_lines(table: list[Row]) -> list[str]:
              "| mean training seconds per run |", "|---|---|---|---|---|---|---|---|"]
     for row in table:
         if row.kind == "imitation":
-            fits = row.runs[0].grade["fits"]
-            budget = f"the oracle's labels on {fits[-1]['dataset']:,} states, {len(fits)} fit(s) (not RL)"
+            fits, teacher = row.runs[0].grade["fits"], row.runs[0].grade["config"]["imitation"].get("teacher", "oracle")
+            budget = f"the {teacher}'s labels on {fits[-1]['dataset']:,} states, {len(fits)} fit(s) (not RL)"
+            if "teacher_grade" in row.runs[0].grade:
+                shown = [r.grade["teacher_grade"]["fraction_of_oracle"] for r in row.runs]
+                budget += f"; the {teacher} itself: {100 * min(shown):.1f}–{100 * max(shown):.1f}% of the oracle"
         else:
             episodes = ", ".join(f"{e:,}" for e in row.episodes)
             cut = [e for e in row.episodes if e < COST_EPISODES]
             budget = episodes + (f" (**cut** from the paper's {COST_EPISODES:,} to fit the 30-minute budget; "
                                  "docs/algorithms.md)" if cut else "")
         frames = "—" if row.mean_frames is None else f"{row.mean_frames:,.0f}"
-        lines.append(f"| {row_label(row)} | {row.kind} | {row.algorithm} | {row.network} | {row.action_set} | {budget} "
+        network = row.network + (f" on {row.inputs}" if row.inputs else "")
+        lines.append(f"| {row_label(row)} | {row.kind} | {row.algorithm} | {network} | {row.action_set} | {budget} "
                      f"| {frames} | {row.mean_seconds:.0f} |")
     return lines
 
@@ -121,8 +125,9 @@ def _why(row: Row, eta: float, table: list[Row]) -> str:
         g = twin.cells[eta].fraction
         if not g["n"]:
             continue
-        shape = f"{' × '.join(map(str, twin.hidden))} {twin.network.upper()} network"
-        if twin.hidden != row.hidden:  # another shape than the row's policy network: no conclusion
+        shape = f"{' × '.join(map(str, twin.hidden))} {twin.network.upper()} network" + (
+            f" on {twin.inputs}" if twin.inputs else "")
+        if (twin.hidden, twin.inputs) != (row.hidden, row.inputs):  # another shape than the row's: no conclusion
             reasons.append(f"{row_label(twin)} (a {shape}) reaches {_pct(g)}")
             continue
         holds = g["mean"] >= TARGET
@@ -165,6 +170,14 @@ def verdicts(table: list[Row], etas) -> list[dict]:
                              f"escapes: {KNIFE_EDGE_TARGET:.0%} of the oracle by every seed",
                     "metric": "fraction of the oracle", "verdict": claims.reaches(continuous[best], KNIFE_EDGE_TARGET),
                     "evidence": [_pct(continuous[best])], "speed_ratio": KNIFE_EDGE_ETA})
+    told = {row_label(r): r.cells[KNIFE_EDGE_ETA].fraction for r in table if r.kind == "imitation"
+            and r.action_set == "continuous" and KNIFE_EDGE_ETA in r.cells and r.cells[KNIFE_EDGE_ETA].fraction["n"]}
+    if told:  # can a network hold them when it is told the answer (not RL)
+        best = max(told, key=lambda k: told[k]["mean"])
+        out.append({"claim": f"at η = {KNIFE_EDGE_ETA:g} a network told the answer ({best}, the best imitation row) "
+                             f"holds the knife-edge escapes: {KNIFE_EDGE_TARGET:.0%} of the oracle by every seed",
+                    "metric": "fraction of the oracle", "verdict": claims.reaches(told[best], KNIFE_EDGE_TARGET),
+                    "evidence": [_pct(told[best])], "speed_ratio": KNIFE_EDGE_ETA})
     return out
 
 

@@ -72,7 +72,8 @@ def read_jobs(specs) -> list[Job]:
                 plan = SelfPlayPlan.of(pop["name"], [(m.model, m.speed_ratio, m.seed) for m in members], cfgs)
             elif pop.get("kind") == "imitation":
                 plan = PopulationPlan(pop["name"], cfgs[0]["imitation"]["method"],
-                                      [(m.model, m.speed_ratio, m.seed) for m in members], kind="imitation")
+                                      [(m.model, m.speed_ratio, m.seed) for m in members], kind="imitation",
+                                      recipe=pop.get("recipe", "imitation"))
             else:
                 members = [Member(c["model"]["name"], float(c["env"]["speed_ratio"]), int(c["seed"]),
                                   Path(c["run_dir"])) for c in cfgs]

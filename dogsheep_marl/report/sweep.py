@@ -78,6 +78,8 @@ ROW_COSTS = {"dqn": (10_700, 1.51), "dqn_181": (17_300, 2.41), "ddpg": (17_800, 
              "sac": (14_600, 1.25), "ppo": (10_350, 0.99), "ppo_continuous": (13_600, 0.78)}
 GRADE_SECONDS = 2.5  # CPU seconds per run for its periodic validations and final grade (the algorithm table's)
 IMITATION_COST = {"bc": 3.0, "dagger": 4.5}  # CPU seconds per imitation run (its plays, fits and grade)
+# An imitation row of a recipe of its own (its ``config``): CPU seconds per run, each run a population of its own.
+RECIPE_COST = {"imitation_knife_edge": 480.0}
 # CPU seconds of a cold solve of the oracle of an action set (its first grade at a speed ratio pays it;
 # later ones read the cache), at η = 2 and 4.5, between and beyond them a power of η
 # (analysis.oracle.solve, this machine, docs/algorithms.md). The 181-deflection set's is the largest.
@@ -103,6 +105,7 @@ class PopulationPlan:
     kind: str = "population"
     action_set: str = ""  # with solves: its games pay the oracle's cold solves of this set
     solves: bool = False  # the first population of its action set in the plan
+    recipe: str = "imitation"  # an imitation row's config (RECIPE_COST: one of its own)
 
     @property
     def cost(self) -> float:
@@ -119,7 +122,7 @@ class PopulationPlan:
             return replace(self, solves=False).cost + sum(solve_seconds(self.action_set, eta)
                                                           for eta in {eta for _, eta, _ in self.runs})
         if self.kind == "imitation":
-            return len(self.runs) * IMITATION_COST[self.algorithm]
+            return len(self.runs) * RECIPE_COST.get(self.recipe, IMITATION_COST[self.algorithm])
         frames, step, per_member = COST_MODEL[self.algorithm]
         frames, factor = ROW_COSTS.get(self.runs[0][0], (frames, 1.0))  # one row's runs, of one config
         scale = frames * self.episodes / COST_EPISODES  # a member's frames per unit of η
@@ -252,7 +255,12 @@ def planned_populations(preset: dict) -> list[PopulationPlan]:
     if algorithm_preset.is_algorithms(preset):  # each imitation row's runs, one after another
         for name, row in preset["imitation"].items():
             runs = [run for run in algorithm_preset.planned_imitation(preset) if run[0] == name]
-            plans.append(PopulationPlan(f"imitation-{name}", row["method"], runs, kind="imitation"))
+            recipe = row.get("config", "imitation")
+            if recipe == "imitation":
+                plans.append(PopulationPlan(f"imitation-{name}", row["method"], runs, kind="imitation"))
+            else:  # minutes a run: one population each, so that the processes share them
+                plans += [PopulationPlan(f"imitation-{name}-eta{eta!r}-seed{seed}", row["method"], [run],
+                                         kind="imitation", recipe=recipe) for run in runs for _, eta, seed in [run]]
     return plans
 
 
@@ -319,7 +327,7 @@ def _spec_entry(preset: dict, runs: Path, folder: Path, pop: PopulationPlan) -> 
         return {"name": pop.name, "state_dir": str(folder / pop.name), "kind": "selfplay",
                 "members": [selfplay_member(preset, runs, *run) for run in pop.runs]}
     if pop.kind == "imitation":
-        return {"name": pop.name, "state_dir": str(folder / pop.name), "kind": "imitation",
+        return {"name": pop.name, "state_dir": str(folder / pop.name), "kind": "imitation", "recipe": pop.recipe,
                 "members": [algorithm_preset.imitation_config(preset, runs, *run) for run in pop.runs]}
     return {"name": pop.name, "state_dir": str(folder / pop.name),
             "members": [member_config(preset, runs, *run) for run in pop.runs]}

@@ -278,11 +278,11 @@ def read_spec(path: str) -> list[dict]:
     if not isinstance(pops, list) or not pops:
         raise ConfigError(f"invalid config spec={path!r}: must hold a non-empty list 'populations'")
     for i, pop in enumerate(pops):
-        if not isinstance(pop, dict) or set(pop) - {"kind"} != {"name", "state_dir", "members"} or not pop["members"] \
-                or pop.get("kind", "population") not in ("population", "imitation", "selfplay"):
+        if not isinstance(pop, dict) or set(pop) - {"kind", "recipe"} != {"name", "state_dir", "members"} \
+                or not pop["members"] or pop.get("kind", "population") not in ("population", "imitation", "selfplay"):
             raise ConfigError(f"invalid config spec={path!r}: population {i} must have exactly 'name', "
                               "'state_dir' and a non-empty list 'members' (and optionally 'kind': population, "
-                              "imitation or selfplay)")
+                              "imitation or selfplay, and an imitation row's 'recipe', its config's name)")
     return pops
 
 

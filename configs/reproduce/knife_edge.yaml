@@ -1,0 +1,27 @@
+# The η = 4.5 knife-edge escapes (issue #28; docs/training.md, *η = 4.5*): can a network of the
+# DDPG actor's width hold them, and does the learner find them? Beside the algorithm table's DDPG
+# row and plain DAgger row at η = 4.5 (their budgets there), the imitation recipe that holds them:
+# DAgger of the hold teacher by the [128, 128] actor fed Fourier features of the relative state
+# (configs/imitation_knife_edge.yaml), 5 seeds, graded on 10,000 starts paired with the oracle.
+#   python train/reproduce.py knife_edge                 # about 25 min on this 2-core machine (docs/training.md)
+name: knife_edge
+kind: algorithms
+speed_ratios: [4.5]
+seeds: [0, 1, 2, 3, 4]
+learners:
+  ddpg:                      # the algorithm table's DDPG row
+    model: ddpg
+    overrides: [budget.train_episodes=160, budget.eval_every=16, model.noise_annealing_episodes=110]
+imitation:
+  dagger_ddpg: {method: dagger, sheep_action: continuous,   # the algorithm table's DAgger row (its budget there)
+                overrides: [imitation.episodes=500, imitation.epochs=10, imitation.dagger_iterations=2,
+                            imitation.dagger_episodes=250]}
+  dagger_fourier: {method: dagger, sheep_action: continuous, config: imitation_knife_edge, overrides: []}
+training:
+  common: [budget=paper, budget.eval_episodes=10000, budget.periodic_eval_episodes=500, budget.checkpoint_every=0,
+           budget.resolution_error=false, logger=none, logger.progress_bar=false]
+  imitation: [imitation.eval_episodes=10000, imitation.resolution_error=false]
+populations: null
+ship_checkpoints: true       # every row's seed-0 runs (policy only) into checkpoints/
+n_jobs: 2
+launcher: local
