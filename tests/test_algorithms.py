@@ -186,3 +186,21 @@ def test_the_shipped_checkpoints_hold_no_path_of_the_machine(tiny):
         config = torch.load(path, weights_only=True)["config"]
         assert not Path(config["run_dir"]).is_absolute(), path.name
         assert str(runs) not in json.dumps(config, default=str), path.name
+
+
+KNIFE_RESULTS = Path(__file__).resolve().parents[1] / "results" / "knife_edge"
+KNIFE_ROWS = collect.read_csv(KNIFE_RESULTS / "runs.csv") if (KNIFE_RESULTS / "runs.csv").is_file() else []
+
+
+@pytest.mark.skipif(not KNIFE_ROWS, reason="no results/knife_edge (train/reproduce.py knife_edge writes it)")
+def test_the_shipped_fourier_imitation_grades_as_its_report_says():
+    """``results/knife_edge``: the Fourier recipe's seed-0 checkpoint loads with its Fourier matrix,
+    and ``grade`` on the report's 10,000 starts gives the escape rate and fraction of the oracle
+    its ``runs.csv`` records (break: a ``B`` lost in shipping, or a network rebuilt without
+    ``fourier``, fails it)."""
+    row = next(r for r in KNIFE_ROWS if r["row"] == "dagger_fourier" and r["seed"] == "0")
+    policy = load_policy(str(KNIFE_RESULTS / "checkpoints" / "dagger_fourier_eta4.5_seed0.pt"))
+    assert policy.architecture["fourier"] == [256, 8.0] and policy.architecture["features"] == [0, 1, 2, 3]
+    g = grade(policy, episodes=int(row["episodes"]), seed=0, resolution_error=False, **policy.params.as_dict())
+    assert g["escape_rate"] == pytest.approx(float(row["escape_rate"]), abs=1e-12)
+    assert g["fraction_of_oracle"] == pytest.approx(float(row["fraction_of_oracle"]), abs=1e-12)

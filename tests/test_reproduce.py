@@ -310,7 +310,7 @@ def test_the_shipped_checkpoints_load_and_evaluate_as_reported(path):
 @pytest.mark.parametrize(
     ("name", "overrides", "message"),
     [
-        ("nope", [], r"unknown preset 'nope'; available: \['algorithms', 'paper', 'quick', 'selfplay', 'selfplay_smoke', 'smoke'\]"),
+        ("nope", [], r"unknown preset 'nope'; available: \['algorithms', 'knife_edge', 'paper', 'quick', 'selfplay', 'selfplay_smoke', 'smoke'\]"),
         ("smoke", ["n_jobs=0"], r"n_jobs=0"),
         ("smoke", ["table.models=[dqn,cat]"], r"table\.models"),
         ("smoke", ["improvement.speed_ratios=[0.5]"], r"improvement\.speed_ratios"),

@@ -79,7 +79,7 @@ ROW_COSTS = {"dqn": (10_700, 1.51), "dqn_181": (17_300, 2.41), "ddpg": (17_800, 
 GRADE_SECONDS = 2.5  # CPU seconds per run for its periodic validations and final grade (the algorithm table's)
 IMITATION_COST = {"bc": 3.0, "dagger": 4.5}  # CPU seconds per imitation run (its plays, fits and grade)
 # An imitation row of a recipe of its own (its ``config``): CPU seconds per run, each run a population of its own.
-RECIPE_COST = {"imitation_knife_edge": 480.0}
+RECIPE_COST = {"imitation_knife_edge": 360.0}
 # CPU seconds of a cold solve of the oracle of an action set (its first grade at a speed ratio pays it;
 # later ones read the cache), at η = 2 and 4.5, between and beyond them a power of η
 # (analysis.oracle.solve, this machine, docs/algorithms.md). The 181-deflection set's is the largest.
