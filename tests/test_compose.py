@@ -28,7 +28,7 @@ def composed_in_one_list(config_name: str, shared: list[str], own: dict) -> dict
 REDUCED = {
     "paper": ["improvement.speed_ratios=[2.0,4.5]", "table.seeds=[0,3]", "improvement.seeds=[0,3]", "populations=null"],
     "algorithms": ["speed_ratios=[1.5,4.0]", "seeds=[0,2]", "populations=null"],
-    "knife_edge": ["seeds=[0,1]"],  # a recipe row's own config (configs/imitation_knife_edge.yaml)
+    "knife_edge": ["seeds=[0,1,2]"],  # a recipe row's own config (configs/imitation_knife_edge.yaml)
     "selfplay": ["table.speed_ratios=[2.0,3.0]", "table.seeds=[0,1]"],
 }
 

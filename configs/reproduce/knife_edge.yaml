@@ -3,7 +3,7 @@
 # row and plain DAgger row at η = 4.5 (their budgets there), the imitation recipe that holds them:
 # DAgger of the hold teacher by the [128, 128] actor fed Fourier features of the relative state
 # (configs/imitation_knife_edge.yaml), 5 seeds, graded on 10,000 starts paired with the oracle.
-#   python train/reproduce.py knife_edge                 # about 25 min on this 2-core machine (docs/training.md)
+#   python train/reproduce.py knife_edge                 # 17 min 23 s on this 2-core machine, cold cache (docs/algorithms.md)
 name: knife_edge
 kind: algorithms
 speed_ratios: [4.5]

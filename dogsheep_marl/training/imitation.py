@@ -17,7 +17,14 @@ Q-network (:func:`.models.q_network`, its outputs read as logits, acting by
 (:func:`.models.actor_network`, tanh output in ``[−1, 1]``). ``imitation.hidden``
 ``null`` takes each algorithm's default widths (DQN's ``[64, 64]``, DDPG's actor
 ``[128, 128]``). One network is trained per run (no stacking of members: a width
-sweep is several runs, one per ``imitation.hidden``).
+sweep is several runs, one per ``imitation.hidden``). ``imitation.features`` and
+``imitation.fourier`` change what it reads (the relative state only; Fourier features
+of it, :class:`.models.FourierFeatures`), η = 4.5's recipe
+(``configs/imitation_knife_edge.yaml``).
+
+**The teacher** (``imitation.teacher``): the oracle, or the hold
+(:mod:`.imitation_teacher`), which labels the states instead of the oracle; what follows
+says "the oracle" for whichever teaches.
 
 **The dataset.** Observations ``(N, 7)`` (float32, as the env gives them) and the
 oracle's action at each (:class:`~dogsheep_marl.analysis.oracle.OracleSheep`
@@ -42,7 +49,9 @@ start states, :func:`dogsheep_marl.evaluation.start_states`). Each play is
 outputs and the oracle's action index. Continuous set: the squared error between
 the actor's output (tanh, the action in ``[−1, 1]`` units, ``δ = a·π/2``) and the
 oracle's action there. Minibatches of ``batch_size`` from the shuffled dataset,
-``epochs`` passes per fit, ``torch.optim.Adam`` at ``lr``, gradients by autograd.
+``epochs`` passes per fit, ``torch.optim.Adam`` at ``lr``, gradients by autograd; each
+state's loss weighted by :func:`.imitation_teacher.knife_weights` (all 1 by default), and
+with ``schedule=one_cycle`` a fresh Adam per fit on a one-cycle rate peaking at ``lr``.
 
 **Output.** ``checkpoint.pt`` in the project's standard format
 (:func:`.checkpoint.save_checkpoint`: ``group``, ``model``, ``params``,
