@@ -30,7 +30,7 @@ from dogsheep_marl.params import GameParams
 from dogsheep_marl.policies import ScriptedDog
 from dogsheep_marl.rules import Outcome
 from dogsheep_marl.training.checkpoint import load_policy
-from dogsheep_marl.training.imitation_teacher import KNIFE, banded  # noqa: F401 (the benchmarks' shared names)
+from dogsheep_marl.training.imitation_teacher import KNIFE, banded
 
 ROBUST = 2.0  # distance units: the robust starts' margin above (KNIFE: the knife starts' at most)
 

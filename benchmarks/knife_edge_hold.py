@@ -35,11 +35,11 @@ import math
 
 import torch
 
-from knife_edge import banded, knife_edge_starts
+from knife_edge import knife_edge_starts
 
 from dogsheep_marl import evaluation
 from dogsheep_marl.policies import ScriptedDog, TangentSheep
-from dogsheep_marl.training.imitation_teacher import DeadbeatHold
+from dogsheep_marl.training.imitation_teacher import DeadbeatHold, banded
 from dogsheep_marl.rules import Outcome
 
 BANDS = ((44.44, 46.0), (44.44, 50.0), (44.44, 100.0), (50.0, 200.0), (100.0, 200.0))

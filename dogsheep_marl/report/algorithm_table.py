@@ -35,6 +35,7 @@ from pathlib import Path
 from .. import evaluation
 from ..params import GameParams
 from ..policies import ScriptedDog
+from ..training.models import OBSERVATION_FEATURES, features_of
 from ..training.run_base import validation_seed
 from . import collect
 from .evaluations import cached_json, cache_key
@@ -89,7 +90,7 @@ def validation_oracle(params: GameParams, episodes: int, seed: int, cache_dir) -
 def inputs_of(features, fourier) -> str:
     """What a policy network reads where it is not the plain observation: ``""``, or e.g.
     ``Fourier [256, 8] of the relative state`` (``training.models``' ``features``, ``fourier``)."""
-    relative = features is not None and list(features) == [0, 1, 2, 3]
+    relative = features is not None and tuple(features) == OBSERVATION_FEATURES["relative"]
     read = "the relative state" if relative else ("the observation" if features is None else f"columns {list(features)}")
     if fourier is not None:
         return f"Fourier [{int(fourier[0])}, {float(fourier[1]):g}] of {read}"
@@ -119,7 +120,7 @@ def read_run(path: Path, runs: Path, cache_dir) -> Run:
                int(results["train_frames"]), float(results["train_wall_seconds"]), results["grade"], curve, rel,
                tuple(cfg["model"].get("actor_hidden", cfg["model"]["hidden"])),  # the actor's, where it has one
                collect.run_provenance(results, "training"),
-               inputs_of({"relative": [0, 1, 2, 3]}.get(cfg["model"].get("observation")), cfg["model"].get("actor_fourier")))
+               inputs_of(features_of(cfg["model"]), cfg["model"].get("actor_fourier")))
 
 
 def read_runs(runs, cache_dir) -> list[Run]:

@@ -259,8 +259,8 @@ def planned_populations(preset: dict) -> list[PopulationPlan]:
             if recipe == "imitation":
                 plans.append(PopulationPlan(f"imitation-{name}", row["method"], runs, kind="imitation"))
             else:  # minutes a run: one population each, so that the processes share them
-                plans += [PopulationPlan(f"imitation-{name}-eta{eta!r}-seed{seed}", row["method"], [run],
-                                         kind="imitation", recipe=recipe) for run in runs for _, eta, seed in [run]]
+                plans += [PopulationPlan(f"imitation-{name}-eta{eta!r}-seed{seed}", row["method"], [(name, eta, seed)],
+                                         kind="imitation", recipe=recipe) for _, eta, seed in runs]
     return plans
 
 

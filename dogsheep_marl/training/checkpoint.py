@@ -101,8 +101,7 @@ def policy_from_checkpoint(ckpt: dict, path: str = "<checkpoint>") -> LearnedPol
                               f"in [0, {rules.N_OBS - 1}]")
     fourier = arch.get("fourier")
     if fourier is not None and not models.valid_fourier(fourier):
-        raise CheckpointError(f"checkpoint {path!r} has invalid fourier {fourier!r}: [k, sigma], an integer k >= 1 "
-                              "and a finite sigma > 0")
+        raise CheckpointError(f"checkpoint {path!r} has invalid fourier {fourier!r}: {models.FOURIER_RULE.problem(fourier, {})}")
     family, n_actions = _expected_actions(group, params)
     if arch["algorithm"] not in ALGORITHMS or (models.is_discrete(arch["algorithm"]), arch["n_actions"]) != (
             family == "dqn", n_actions):

@@ -206,8 +206,6 @@ def collect(params: GameParams, oracle, actor, episodes: int, generator: torch.G
     return torch.cat(kept_obs), torch.cat(kept_labels), torch.cat(kept_oracle)
 
 
-
-
 # -- the run ------------------------------------------------------------------------------------
 def imitate(cfg) -> dict:
     """Train (BC, then DAgger's iterations if asked), save the checkpoint, grade it and

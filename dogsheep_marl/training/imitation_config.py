@@ -126,7 +126,7 @@ def check_config(cfg) -> tuple[dict, GameParams]:
         if isinstance(fourier, list) and len(fourier) == 2 and isinstance(fourier[0], float) and fourier[0].is_integer():
             fourier[0] = int(fourier[0])  # [256.0, 8] from a typed list
         if not models.valid_fourier(fourier):
-            _fail("imitation.fourier", im["fourier"], "must be null or [k, sigma]: an integer k >= 1 and a finite sigma > 0")
+            _fail("imitation.fourier", im["fourier"], models.FOURIER_RULE.problem(fourier, {}))
         im["fourier"] = [fourier[0], float(fourier[1])]
     for key in ("seed", "eval_seed"):
         if isinstance(plain.get(key), bool) or not isinstance(plain.get(key), int):

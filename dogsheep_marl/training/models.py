@@ -21,6 +21,8 @@ from torchrl.modules import MLP
 
 from .schema_rules import Fourier
 
+FOURIER_RULE = Fourier()  # an architecture's fourier: [k, σ] (the config's rule, schema_rules.Fourier)
+
 ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU}
 ARCHITECTURE_KEYS = ("algorithm", "n_obs", "n_actions", "hidden", "activation")
 OPTIONAL_ARCHITECTURE_KEYS = ("features", "dueling", "fourier")
@@ -85,7 +87,7 @@ class FourierFeatures(nn.Module):
 
 def valid_fourier(fourier) -> bool:
     """Whether ``fourier`` is ``[k, σ]``: an integer ``k >= 1`` and a finite ``σ > 0``."""
-    return Fourier().problem(fourier, {}) is None
+    return FOURIER_RULE.problem(fourier, {}) is None
 
 
 def fourier_fed(fourier, build):

@@ -315,8 +315,7 @@ class DDPGDogModelSchema(DDPGModelSchema):
     updates_per_frame: float = 1.0
     actor_hidden: list[int] = widths(64, 64)
     observation: str = "relative"   # relative: the actor reads only (rs, dtheta); full: all 7 features
-    RULES: ClassVar[dict] = {"observation": OneOf(("full", "relative")),
-                             "init_actor": Null("a dog's learner starts from selfplay.dog_init, not a sheep's actor")}
+    RULES: ClassVar[dict] = {"init_actor": Null("a dog's learner starts from selfplay.dog_init, not a sheep's actor")}
 
 
 @dataclass
