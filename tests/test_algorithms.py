@@ -158,6 +158,52 @@ def test_a_recipe_row_composes_its_own_config_and_trains_one_run_per_process(tmp
     assert len(jobs) == 2 and all(any(p.recipe != "imitation" for p in job) for job in jobs)
 
 
+def test_a_row_started_from_an_imitation_row_trains_after_it_from_its_seeds_network(tmp_path):
+    """``knife_edge``'s ``ppo_recipe`` (``start_from: dagger_fourier``): each run is a population
+    of its own in the second stage, its ``model.init_actor`` the recipe's run of its η and seed
+    (break: a shared population, whose members share one ``init_actor``, or a first-stage run
+    reading a checkpoint not yet written, fails it)."""
+    chosen = preset.load("knife_edge")
+    pops = sweep.planned_populations(chosen)
+    started = [pop for pop in pops if pop.stage == 1]
+    assert sweep.stages(pops) == [0, 1] and [pop.runs for pop in started] == [[("ppo_recipe", 4.5, s)] for s in range(5)]
+    assert all(pop.stage == 0 for pop in pops if pop.runs[0][0] != "ppo_recipe")
+    for seed in (0, 3):
+        model = sweep.member_config(chosen, tmp_path, "ppo_recipe", 4.5, seed)["model"]
+        want = sweep.run_dir(tmp_path.resolve(), "dagger_fourier", 4.5, seed) / "checkpoint.pt"
+        assert model["init_actor"] == f"checkpoint:{want}" and model["algorithm"] == "ppo_continuous"
+    assert sweep.member_config(chosen, tmp_path, "ddpg", 4.5, 0)["model"]["init_actor"] is None
+    names = [p.name for p in sweep.write_specs(chosen, tmp_path, 1)]
+    assert names == ["stage1-job0.json", "stage1-job1.json"]
+
+
+@pytest.mark.parametrize("start, message", [
+    ("ddpg", r"learners\.ppo_recipe\.start_from.*an imitation row of this preset"),
+    ("nope", r"learners\.ppo_recipe\.start_from.*\['dagger_ddpg', 'dagger_fourier'\]"),
+])
+def test_a_start_from_that_names_no_imitation_row_is_refused(start, message):
+    with pytest.raises(ValueError, match=message):
+        preset.load("knife_edge", [f"learners.ppo_recipe.start_from={start}"])
+
+
+def test_a_shipped_config_names_its_start_relative_to_the_runs_folder(tmp_path):
+    """``ship.portable_config``: an ``init_actor`` under the runs folder is named relative to it,
+    one elsewhere by its file name; the run's own folder replaces its ``run_dir``."""
+    from dogsheep_marl.report import ship
+
+    runs = tmp_path / "runs"
+    folder = runs / "ppo_recipe" / "eta4.5" / "seed0"
+    start = f"checkpoint:{runs / 'dagger_fourier' / 'eta4.5' / 'seed0' / 'checkpoint.pt'}"
+    config = {"run_dir": str(folder), "model": {"init_actor": start}}
+    out = ship.portable_config(config, "ppo_recipe/eta4.5/seed0", folder)
+    assert out == {"run_dir": "ppo_recipe/eta4.5/seed0",
+                   "model": {"init_actor": "checkpoint:dagger_fourier/eta4.5/seed0/checkpoint.pt"}}
+    elsewhere = ship.portable_config({"model": {"init_actor": "checkpoint:/else/where/sheep.pt"}}, "a/eta2.0/seed0",
+                                     folder)
+    assert elsewhere["model"]["init_actor"] == "checkpoint:sheep.pt"
+    assert ship.portable_config({"model": {"init_actor": None}}, "a", folder)["model"]["init_actor"] is None
+
+
 REPO_RESULTS = Path(__file__).resolve().parents[1] / "results" / "algorithms"
 SHIPPED_ROWS = collect.read_csv(REPO_RESULTS / "runs.csv") if (REPO_RESULTS / "runs.csv").is_file() else []
 
@@ -204,3 +250,35 @@ def test_the_shipped_fourier_imitation_grades_as_its_report_says():
     g = grade(policy, episodes=int(row["episodes"]), seed=0, resolution_error=False, **policy.params.as_dict())
     assert g["escape_rate"] == pytest.approx(float(row["escape_rate"]), abs=1e-12)
     assert g["fraction_of_oracle"] == pytest.approx(float(row["fraction_of_oracle"]), abs=1e-12)
+
+
+def _runs(row: str, fractions, started_from: str = "", kind: str = "rl") -> list:
+    from dogsheep_marl.report.algorithm_table import Run
+
+    return [Run(row, kind, "ppo_continuous", "ppo_continuous", "continuous", 4.5, s, 1000, 30000, 60.0,
+                {"fraction_of_oracle": f, "truncation_rate": 0.0, "saturation_rate": 0.1}, [], f"{row}/eta4.5/seed{s}",
+                (128, 128), {}, "", started_from) for s, f in enumerate(fractions)]
+
+
+def test_a_learner_started_from_an_imitation_row_is_judged_apart_and_says_so():
+    """The knife-edge verdict is given twice, for the learners from their own draws and for those
+    started from an imitation network (``start_from``), and the start is named by its row: a
+    started learner's fraction is never read as a plain learner's (break: one verdict over both
+    fails it)."""
+    from dogsheep_marl.report.algorithm_table import rows, start_of
+
+    assert start_of("checkpoint:/x/runs/dagger_fourier/eta4.5/seed3/checkpoint.pt") == "dagger_fourier"
+    assert start_of("checkpoint:results/eta4.5/fourier/net.pt") == "net.pt" and start_of(None) == ""
+    table = rows(_runs("ddpg", [0.64, 0.65, 0.66, 0.67, 0.65])
+                 + _runs("ppo_recipe", [0.95, 0.96, 0.97, 0.96, 0.93], "dagger_fourier")
+                 + _runs("dagger_fourier", [0.97] * 5, kind="imitation"))
+    claims = {c["claim"]: c["verdict"] for c in algorithms.verdicts(table, [4.5]) if "knife-edge" in c["claim"]}
+    assert claims == {
+        "at η = 4.5 a continuous learner (DDPG, the best) takes the knife-edge escapes: 90% of the oracle by every seed":
+            "does not hold",
+        "at η = 4.5 a continuous learner (PPO-RECIPE, the best, its actor started from an imitation network) takes "
+        "the knife-edge escapes: 90% of the oracle by every seed": "holds",
+        "at η = 4.5 a network told the answer (DAGGER-FOURIER (imitation), the best imitation row) holds the "
+        "knife-edge escapes: 90% of the oracle by every seed": "holds"}
+    started = next(r for r in table if r.name == "ppo_recipe")
+    assert algorithms.started_label(started, table) == "DAGGER-FOURIER (imitation)'s network of its seed"

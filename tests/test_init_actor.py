@@ -141,3 +141,57 @@ def test_a_self_play_dog_refuses_a_sheeps_actor(tmp_path):
                                                          f"+dog_model.init_actor=checkpoint:{tmp_path / 'sheep.pt'}"])
     with pytest.raises(ConfigError, match=r"dog_model\.init_actor"):
         resolve_selfplay_config(cfg)
+
+
+def ppo_member(run_dir, *extra):
+    with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
+        return compose(config_name="ddpg", overrides=[f"run_dir={run_dir}", "model=ppo_continuous", *TINY,
+                                                      "model.rollout_steps=32", "model.batch_size=16", *extra])
+
+
+def test_ppos_mean_starts_from_the_checkpoint_and_its_log_std_is_the_configs(tmp_path):
+    """PPO (continuous) with ``init_actor``: its greedy action, ``tanh`` of the mean, is the saved
+    network's in every state, its Fourier matrix included, and its log-std is
+    ``model.init_log_std`` everywhere; its checkpoint's network is the saved one (break: the
+    mean's row left at the seed's draw, the log-std row's weights kept, or the Fourier matrix not
+    exported, fails it). A network of another shape is refused by the key."""
+    weights = saved_sheep(tmp_path / "fourier.pt", features="relative", fourier=[8, 2.0])
+    value = f"model.init_actor=checkpoint:{tmp_path / 'fourier.pt'}"
+    warm = learner(ppo_member(tmp_path / "p", "model.observation=relative", "model.actor_fourier=[8,2.0]",
+                              "model.init_log_std=-7", "model.log_std_min=-7", value))
+    obs = torch.rand(64, 7, generator=torch.Generator().manual_seed(3))
+    net = models.policy_network(warm.architecture)
+    net.load_state_dict(weights)
+    torch.testing.assert_close(warm.greedy(obs[None])[0], net(obs))
+    out = warm.nets["actor"](warm.policy_input(obs[None]))[0]
+    assert torch.equal(out[:, 1], torch.full((64,), -7.0))
+    for k, v in weights.items():
+        assert torch.equal(warm.export(0).state_dict()[k], v), k
+    with pytest.raises(ConfigError, match=r"model\.init_actor.*the learner's actor is"):
+        learner(ppo_member(tmp_path / "q", value))
+
+
+def test_a_ppo_update_from_a_saturated_start_stays_finite(tmp_path):
+    """A started mean far beyond the tanh's edge (μ = 40: the stored action is the edge, its
+    ``u`` lost, thousands of σ from the mean) at a log-std of −9: the update's losses and
+    weights stay finite (break: reading the ratio unbounded, ``LOG_RATIO_MAX``, overflows it at
+    the second step: NaN), and the greedy action stays at the edge."""
+    net_path = tmp_path / "sheep.pt"
+    saved_sheep(net_path)
+    cfg = ppo_member(tmp_path / "s", f"model.init_actor=checkpoint:{net_path}", "model.init_log_std=-9",
+                     "model.log_std_min=-9")
+    warm = learner(cfg)
+    w, b = warm.nets["actor"].layers()[-1]
+    with torch.no_grad():
+        w[0][:, 0].zero_()
+        b[0, 0, 0] = 40.0  # every state's mean: tanh(40) is 1 in float32
+    g = torch.Generator().manual_seed(0)
+    for _ in range(32):
+        obs = torch.rand(1, 7, generator=g)
+        action = warm.act(obs, warm.level(torch.zeros(1)), g)
+        warm.store(obs, torch.rand(1, 7, generator=g), action, torch.randn(1, generator=g), torch.zeros(1),
+                   ended=torch.zeros(1, dtype=torch.bool))
+    out = warm.update(g)
+    assert all(bool(torch.isfinite(v).all()) for v in out.values())
+    assert bool(torch.isfinite(warm.nets["actor"].flat).all())
+    assert float((warm.greedy(torch.rand(1, 8, 7)) - 1).abs().max()) <= 1e-6

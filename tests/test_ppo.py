@@ -308,6 +308,17 @@ def test_a_bad_ppo_value_is_refused_naming_its_key(tmp_path, key, value, message
         resolve_config(run_cfg(tmp_path, "ppo", f"model.{key}={value}"))
 
 
+@pytest.mark.parametrize("key,value,message", [
+    ("target_kl", 0.0, "model.target_kl=0.0"), ("log_std_min", -30, "model.log_std_min=-30"),
+    ("init_log_std", -8, r"model.init_log_std=-8.*\[-5.0, 2.0\]"), ("observation", "polar", "model.observation='polar'"),
+])
+def test_a_bad_continuous_ppo_value_is_refused_naming_its_key(tmp_path, key, value, message):
+    """The continuous PPO's keys of its start (``init_log_std`` at least ``log_std_min``), its
+    inputs and its KL stop."""
+    with pytest.raises(ConfigError, match=message.replace("model.", r"model\.")):
+        resolve_config(run_cfg(tmp_path, "ppo_continuous", f"model.{key}={value}"))
+
+
 def test_each_ppo_acts_only_in_its_set(tmp_path):
     resolve_config(run_cfg(tmp_path / "a", "ppo"))
     resolve_config(run_cfg(tmp_path / "b", "ppo_continuous"))
@@ -341,3 +352,44 @@ def test_a_tiny_ppo_run_beats_the_straight_sheep_and_its_untrained_self(tmp_path
     assert sheep.architecture["algorithm"] == name
     again = evaluation.evaluate(sheep, ScriptedDog(sheep.params), sheep.params, 500, 0)
     assert again["escape_rate"] == grade["escape_rate"]
+
+
+def test_a_member_past_target_kl_takes_no_more_steps_in_its_iteration(monkeypatch):
+    """``model.target_kl``: without it every minibatch of every epoch steps; at a target every
+    member passes after a step, the iteration ends (break: the stop ignored fails it)."""
+    steps = {}
+    for kl in (None, 1e-9):
+        cfg = _cfg("ppo_continuous", target_kl=kl)
+        pop, _ = population(cfg)
+        play([(pop, slice(None))])
+        seen = []
+        update = pop._update
+        monkeypatch.setattr(pop, "_update", lambda g, rows, batch: seen.append(rows) or update(g, rows, batch))
+        pop.update(torch.Generator().manual_seed(0))
+        steps[kl] = seen
+    assert len(steps[None]) == cfg.epochs * T // cfg.batch_size and all(r is None for r in steps[None])
+    assert len(steps[1e-9]) <= 2  # every member's KL is past 1e-9 after its first step: none is left
+
+
+def test_target_kl_stops_each_member_by_its_own_kl(monkeypatch):
+    """Member 1's approximate KL is made 1 on every minibatch, the others' 0: at
+    ``target_kl=0.5`` member 1 steps on the first minibatch only, the others on every one."""
+    cfg = _cfg("ppo_continuous", target_kl=0.5)
+    pop, _ = population(cfg)
+    play([(pop, slice(None))])
+    loss = pop.algo.loss
+
+    def made_up(*args):
+        out = loss(*args)
+        out["kl_approx"] = torch.tensor([0.0, 1.0, 0.0])
+        return out
+
+    seen = []
+    update = pop._update
+    monkeypatch.setattr(pop.algo, "loss", made_up)
+    monkeypatch.setattr(pop, "_update", lambda g, rows, batch: seen.append(rows) or update(g, rows, batch))
+    before = pop.nets["actor"].flat.clone()
+    pop.update(torch.Generator().manual_seed(0))
+    assert len(seen) == cfg.epochs * T // cfg.batch_size and seen[0] is None
+    assert all(r.tolist() == [True, False, True] for r in seen[1:])
+    assert not torch.equal(pop.nets["actor"].flat[1], before[1])  # its one step

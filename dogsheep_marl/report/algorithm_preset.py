@@ -8,6 +8,10 @@ imitation row is a run name with a method (``bc``, ``dagger``) and the action se
 whose RL policy network it imitates with (``dogsheep_marl.training.imitation``), and
 optionally the imitation config it composes (``config``, default ``imitation``:
 ``configs/imitation_knife_edge.yaml`` is a recipe of its own, its runs trained one per process).
+A learner row may start its actor from an imitation row's networks (``start_from: <row>``:
+each run from that row's run of the same speed ratio and seed, ``model.init_actor``,
+imitation pre-training then RL); such a row trains after the imitation rows, one run per
+population (:func:`.sweep.planned_populations`).
 Every row is trained at every speed ratio of ``speed_ratios`` and every seed of
 ``seeds``. A bad key or value is refused naming it and what is allowed.
 """
@@ -29,7 +33,8 @@ KEYS = {
 ROW_NAME = re.compile(r"[A-Za-z][\w\-]*")  # a run folder's name, and a Hydra override's value unquoted
 LEARNER_KEYS = ("model", "overrides")
 IMITATION_KEYS = ("method", "sheep_action", "overrides")
-OPTIONAL_KEYS = {"imitation": ("config",)}  # config: the imitation config a row composes (configs/<config>.yaml)
+OPTIONAL_KEYS = {"imitation": ("config",),  # config: the imitation config a row composes (configs/<config>.yaml)
+                 "learners": ("start_from",)}  # start_from: the imitation row whose networks start its actors
 
 
 def is_algorithms(preset: dict) -> bool:
@@ -82,6 +87,9 @@ def check(preset: dict) -> dict:
         if row["model"] not in presets.models():
             presets.refuse(f"learners.{name}.model", row["model"],
                           f"must name a model config of configs/model/, from {presets.models()}")
+        if "start_from" in row and row["start_from"] not in preset["imitation"]:
+            presets.refuse(f"learners.{name}.start_from", row["start_from"],
+                          f"must name an imitation row of this preset, from {list(preset['imitation'])}")
     from ..training.imitation_config import METHODS
 
     for name, row in preset["imitation"].items():
@@ -106,6 +114,11 @@ def learner(preset: dict, name: str) -> tuple[str, list[str]]:
     the row's name is its runs' ``model.name``."""
     row = preset["learners"][name]
     return row["model"], [f"model.name={name}", *row["overrides"]]
+
+
+def start_from(preset: dict, name: str) -> str | None:
+    """The imitation row whose networks start learner row ``name``'s actors (``None``: its own draws)."""
+    return preset["learners"][name].get("start_from")
 
 
 def planned_runs(preset: dict) -> list[tuple[str, float, int]]:

@@ -63,6 +63,7 @@ class Run:
     hidden: tuple = ()  # the policy network's hidden widths (a checkpoint's network)
     provenance: dict = field(default_factory=dict)  # collect.PROVENANCE_COLUMNS: the commit and code that made it
     inputs: str = ""  # what the policy network reads, where not the plain observation (inputs_of)
+    started_from: str = ""  # the row whose network started its actor (model.init_actor; start_of)
 
     def reached(self, level: float) -> int | None:
         """The frames at the first validation at or above ``level`` of the oracle, or ``None``."""
@@ -97,6 +98,16 @@ def inputs_of(features, fourier) -> str:
     return "" if features is None else read
 
 
+def start_of(init_actor) -> str:
+    """The row whose run's network started an RL run's actor (``model.init_actor``: a preset's
+    ``<row>/eta<η>/seed<s>/checkpoint.pt``, :mod:`.sweep`), or the checkpoint's file name for
+    another one; ``""`` for none."""
+    if not init_actor:
+        return ""
+    path = Path(str(init_actor).split(":", 1)[-1])
+    return path.parts[-4] if len(path.parts) >= 4 and path.parent.name.startswith("seed") else path.name
+
+
 def read_run(path: Path, runs: Path, cache_dir) -> Run:
     """The run whose ``results.json`` is ``path`` (RL or imitation)."""
     results = collect.load_results(path)
@@ -120,7 +131,8 @@ def read_run(path: Path, runs: Path, cache_dir) -> Run:
                int(results["train_frames"]), float(results["train_wall_seconds"]), results["grade"], curve, rel,
                tuple(cfg["model"].get("actor_hidden", cfg["model"]["hidden"])),  # the actor's, where it has one
                collect.run_provenance(results, "training"),
-               inputs_of(features_of(cfg["model"]), cfg["model"].get("actor_fourier")))
+               inputs_of(features_of(cfg["model"]), cfg["model"].get("actor_fourier")),
+               start_of(cfg["model"].get("init_actor")))
 
 
 def read_runs(runs, cache_dir) -> list[Run]:
@@ -168,6 +180,7 @@ class Row:
     cells: dict  # speed ratio -> Cell
     hidden: tuple = ()
     inputs: str = ""
+    started_from: str = ""
 
     @property
     def runs(self) -> list[Run]:
@@ -194,7 +207,8 @@ def rows(runs: list[Run], order=()) -> list[Row]:
     grouped: dict[str, Row] = {}
     place = {name: i for i, name in enumerate(order)}
     for r in sorted(runs, key=lambda r: (r.kind != "rl", place.get(r.row, len(place)), r.row, r.speed_ratio, r.seed)):
-        row = grouped.setdefault(r.row, Row(r.row, r.kind, r.algorithm, r.network, r.action_set, {}, r.hidden, r.inputs))
+        row = grouped.setdefault(r.row, Row(r.row, r.kind, r.algorithm, r.network, r.action_set, {}, r.hidden, r.inputs,
+                                                 r.started_from))
         row.cells.setdefault(r.speed_ratio, Cell([])).runs.append(r)
     return list(grouped.values())
 

@@ -91,13 +91,20 @@ def _budget_lines(table: list[Row]) -> list[str]:
         else:
             episodes = ", ".join(f"{e:,}" for e in row.episodes)
             cut = [e for e in row.episodes if e < COST_EPISODES]
-            budget = episodes + (f" (**cut** from the paper's {COST_EPISODES:,} to fit the 30-minute budget; "
-                                 "docs/algorithms.md)" if cut else "")
+            budget = episodes + (f" (**cut** from the paper's {COST_EPISODES:,}; docs/algorithms.md)" if cut else "")
+            if row.started_from:
+                budget += f"; its actor started from {started_label(row, table)}"
         frames = "—" if row.mean_frames is None else f"{row.mean_frames:,.0f}"
         network = row.network + (f" on {row.inputs}" if row.inputs else "")
         lines.append(f"| {row_label(row)} | {row.kind} | {row.algorithm} | {network} | {row.action_set} | {budget} "
                      f"| {frames} | {row.mean_seconds:.0f} |")
     return lines
+
+
+def started_label(row: Row, table: list[Row]) -> str:
+    """Whose network started ``row``'s actors: a row of ``table`` (its run of the same seed), or a checkpoint."""
+    start = next((r for r in table if r.name == row.started_from), None)
+    return f"{row_label(start)}'s network of its seed" if start is not None else f"the network of {row.started_from}"
 
 
 def _why(row: Row, eta: float, table: list[Row]) -> str:
@@ -162,12 +169,15 @@ def verdicts(table: list[Row], etas) -> list[dict]:
             out.append({"claim": f"the best learner at η = {eta:g} ({best}) reaches {BEST_TARGET:.0%} by every seed",
                         "metric": "fraction of the oracle", "verdict": claims.reaches(here[best], BEST_TARGET),
                         "evidence": [_pct(here[best])], "speed_ratio": eta})
-    continuous = {row_label(r): r.cells[KNIFE_EDGE_ETA].fraction for r in rl
-                  if r.action_set == "continuous" and KNIFE_EDGE_ETA in r.cells}
-    if continuous:
+    for started in (False, True):  # from its own draws; from an imitation row's network (pre-training, then RL)
+        continuous = {row_label(r): r.cells[KNIFE_EDGE_ETA].fraction for r in rl if bool(r.started_from) == started
+                      and r.action_set == "continuous" and KNIFE_EDGE_ETA in r.cells}
+        if not continuous:
+            continue
         best = max(continuous, key=lambda k: continuous[k]["mean"])
-        out.append({"claim": f"at η = {KNIFE_EDGE_ETA:g} a continuous learner ({best}, the best) takes the knife-edge "
-                             f"escapes: {KNIFE_EDGE_TARGET:.0%} of the oracle by every seed",
+        how = ", its actor started from an imitation network" if started else ""
+        out.append({"claim": f"at η = {KNIFE_EDGE_ETA:g} a continuous learner ({best}, the best{how}) takes the "
+                             f"knife-edge escapes: {KNIFE_EDGE_TARGET:.0%} of the oracle by every seed",
                     "metric": "fraction of the oracle", "verdict": claims.reaches(continuous[best], KNIFE_EDGE_TARGET),
                     "evidence": [_pct(continuous[best])], "speed_ratio": KNIFE_EDGE_ETA})
     told = {row_label(r): r.cells[KNIFE_EDGE_ETA].fraction for r in table if r.kind == "imitation"

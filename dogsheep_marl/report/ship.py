@@ -10,8 +10,11 @@ read a shipped file like the original; it cannot be resumed.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from ..runfiles import DOG_CHECKPOINT, RESULTS, SHEEP_CHECKPOINT
 from ..training.checkpoint import REQUIRED_KEYS, read_checkpoint, save_checkpoint
+from ..training.init_actor import RULE as START_RULE
 from .collect import PROVENANCE_COLUMNS, run_provenance
 
 
@@ -29,13 +32,30 @@ def strip_checkpoint(source, target, results: dict, run_dir: str) -> None:
     holds no path of the machine that trained it."""
     ckpt = read_checkpoint(str(source))
     kept = {k: ckpt[k] for k in REQUIRED_KEYS if k not in ("format", "version")}
-    kept["config"] = dict(kept["config"], run_dir=run_dir)
+    kept["config"] = portable_config(kept["config"], run_dir, Path(source).parent)
     kept["policy"] = {"architecture": ckpt["policy"]["architecture"],
                       "state_dict": {k: v.clone() for k, v in ckpt["policy"]["state_dict"].items()}}
     g = results["grade"]
     kept["trained"] = {"episodes": results["train_episodes"], "frames": results["train_frames"],
                        "eval_episodes": g["episodes"], "eval_seed": g["seed"], "eval_escape_rate": g["escape_rate"]}
     save_checkpoint(str(target), kept)
+
+
+START_PREFIX = START_RULE.prefix  # model.init_actor's "checkpoint:"
+
+
+def portable_config(config: dict, run_dir: str, folder: Path) -> dict:
+    """A run's config with ``run_dir`` (relative to its runs folder) in place of its own, and a
+    ``model.init_actor`` checkpoint under that runs folder (a preset's imitation row's run:
+    ``start_from``) named relative to it: no path of the machine that trained it."""
+    out = dict(config, run_dir=run_dir)
+    start = (out.get("model") or {}).get("init_actor")
+    if isinstance(start, str) and start.startswith(START_PREFIX) and Path(start[len(START_PREFIX):]).is_absolute():
+        root = Path(folder).resolve().parents[len(Path(run_dir).parts) - 1]
+        path = Path(start[len(START_PREFIX):])
+        relative = path.relative_to(root).as_posix() if path.is_relative_to(root) else path.name
+        out["model"] = dict(out["model"], init_actor=START_PREFIX + relative)
+    return out
 
 
 def relocate_checkpoint(source, target, run_dir: str) -> None:
@@ -83,7 +103,7 @@ def strip_dog(source, target, results: dict, run_dir: str) -> None:
     shipped weights against those numbers. ``run_dir`` replaces the config's."""
     ckpt = read_checkpoint(str(source))
     kept = {k: ckpt[k] for k in REQUIRED_KEYS if k not in ("format", "version")}
-    kept["config"] = dict(kept["config"], run_dir=run_dir)
+    kept["config"] = portable_config(kept["config"], run_dir, Path(source).parent)
     kept["policy"] = {"architecture": ckpt["policy"]["architecture"],
                       "state_dict": {k: v.clone() for k, v in ckpt["policy"]["state_dict"].items()}}
     dog, config = results["dog"], results["config"]

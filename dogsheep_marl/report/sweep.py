@@ -106,6 +106,7 @@ class PopulationPlan:
     action_set: str = ""  # with solves: its games pay the oracle's cold solves of this set
     solves: bool = False  # the first population of its action set in the plan
     recipe: str = "imitation"  # an imitation row's config (RECIPE_COST: one of its own)
+    stage: int = 0  # 1: a learner row started from an imitation row's networks, trained after them
 
     @property
     def cost(self) -> float:
@@ -207,6 +208,9 @@ def member_config(preset: dict, runs: Path, model: str, speed_ratio: float, seed
     from .compose import run_config
 
     config, own = model_config(preset, model)
+    start = algorithm_preset.start_from(preset, model) if algorithm_preset.is_algorithms(preset) else None
+    if start is not None:  # the imitation row's run of this game and seed starts the actor
+        own = [*own, f"model.init_actor=checkpoint:{run_dir(Path(runs).resolve(), start, speed_ratio, seed)}/checkpoint.pt"]
     algorithm = model_algorithm(config)
     # A row's own overrides come first: the preset's (a reduced preset's budget) win over them.
     overrides = [f"model={config}", *own, *run_overrides(preset, algorithm, runs)]
@@ -238,7 +242,11 @@ def planned_populations(preset: dict) -> list[PopulationPlan]:
         return selfplay_preset.planned_populations(preset)
     pops: dict[tuple[str, str, str], PopulationPlan] = {}
     keys: dict[str, tuple[tuple[str, str, str], int]] = {}
+    started = []  # learner rows started from an imitation row's networks: a population per run, after
     for model, eta, seed in planned_runs(preset):
+        if algorithm_preset.is_algorithms(preset) and algorithm_preset.start_from(preset, model) is not None:
+            started.append((model, eta, seed))
+            continue
         if model not in keys:
             keys[model] = _population_key(preset, model)
         key, episodes = keys[model]
@@ -261,7 +269,16 @@ def planned_populations(preset: dict) -> list[PopulationPlan]:
             else:  # minutes a run: one population each, so that the processes share them
                 plans += [PopulationPlan(f"imitation-{name}-eta{eta!r}-seed{seed}", row["method"], [(name, eta, seed)],
                                          kind="imitation", recipe=recipe) for _, eta, seed in runs]
+    for model, eta, seed in started:  # each run's init_actor is its own: members of one population share one
+        (algorithm, action_set, _), episodes = _population_key(preset, model)
+        plans.append(PopulationPlan(f"{algorithm}-{action_set}-{model}-eta{eta!r}-seed{seed}", algorithm,
+                                    [(model, eta, seed)], episodes, action_set=action_set, stage=1))
     return plans
+
+
+def stages(plans: list[PopulationPlan]) -> list[int]:
+    """The stages of a plan, in order: a stage's populations train once the earlier stages' are done."""
+    return sorted({pop.stage for pop in plans})
 
 
 def packs(populations: list[PopulationPlan], n_jobs: int) -> list[list[PopulationPlan]]:
@@ -299,22 +316,23 @@ def packs(populations: list[PopulationPlan], n_jobs: int) -> list[list[Populatio
     return [plans(job, j) for j, job in enumerate(jobs) if job]
 
 
-def write_specs(preset: dict, runs: Path) -> list[Path]:
-    """One spec file per process (``train/population.py``) in ``<runs>/populations/``."""
+def write_specs(preset: dict, runs: Path, stage: int = 0) -> list[Path]:
+    """One spec file per process (``train/population.py``) in ``<runs>/populations/``, for the
+    populations of ``stage`` (:func:`stages`; a later stage's files are ``stage<k>-job<j>.json``)."""
     from ..atomic import write_json
 
     from . import pinning
 
     folder = Path(runs).resolve() / "populations"
     paths = []
-    plans = planned_populations(preset)
+    plans = [pop for pop in planned_populations(preset) if pop.stage == stage]
     if preset.get("populations"):  # pinned: the members of each population as the preset lists them
         jobs = pinning.spread(pinning.pinned_populations(preset, plans), preset["n_jobs"])
     else:
         jobs = packs(plans, preset["n_jobs"])
     for j, job in enumerate(jobs):
         spec = {"populations": [_spec_entry(preset, runs, folder, pop) for pop in job]}
-        paths.append(folder / f"job{j}.json")
+        paths.append(folder / (f"job{j}.json" if stage == 0 else f"stage{stage}-job{j}.json"))
         write_json(paths[-1], spec)
     return paths
 
@@ -349,14 +367,20 @@ def command(specs: list[Path], preset: dict, runs: Path) -> list[str]:
 
 
 def run_sweeps(preset: dict, runs: Path, bar: bool | None = None) -> list[dict]:
-    """Train every run of a preset (one multirun of populations); returns its command and wall time.
+    """Train every run of a preset (one multirun of populations per stage, :func:`stages`);
+    returns each multirun's command and wall time.
     A line is printed per run as it finishes, with the runs done and the time left, and on a
     terminal (or with ``bar``) a progress bar across populations (:mod:`.progress`). A failed
     multirun raises ``RuntimeError`` naming its command; a SIGTERM or SIGINT ends it, workers
     included, and raises :class:`.launch.Stopped` (:mod:`.launch`)."""
+    return [_run_stage(preset, runs, stage, bar) for stage in stages(planned_populations(preset))]
+
+
+def _run_stage(preset: dict, runs: Path, stage: int, bar: bool | None) -> dict:
+    """One stage's multirun (:func:`run_sweeps`)."""
     from . import launch, progress
 
-    specs = write_specs(preset, runs)
+    specs = write_specs(preset, runs, stage)
     cmd = command(specs, preset, runs)
     print("+ " + " ".join(cmd[1:]), flush=True)
     start = time.perf_counter()
@@ -376,4 +400,4 @@ def run_sweeps(preset: dict, runs: Path, bar: bool | None = None) -> list[dict]:
               "populations": [pop["name"] for spec in specs for pop in json.loads(spec.read_text())["populations"]],
               "wall_seconds": time.perf_counter() - start}
     print(f"{timing['runs']} run(s) in {len(specs)} process(es) took {timing['wall_seconds']:.0f} s", flush=True)
-    return [timing]
+    return timing

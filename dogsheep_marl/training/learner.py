@@ -300,7 +300,7 @@ class StackedLearner:
         fields = {"features": self.policy_input(d["observation"]), "observation": d["observation"],
                   "action": d["action"], "log_prob": d["log_prob"], "advantage": advantage,
                   "value_target": value_target}
-        sums, n = {}, 0
+        sums, n, stepping = {}, 0, rows
         for epoch in range(c.epochs):
             for start in range(0, T - B + 1, B):
                 idx = order[epoch, :, start : start + B]
@@ -309,11 +309,18 @@ class StackedLearner:
                 if c.normalize_advantage:
                     a = batch["advantage"]
                     batch["advantage"] = (a - a.mean(-1, keepdim=True)) / (a.std(-1, keepdim=True) + 1e-8)
-                out = self._update(generator, rows, batch)
+                out = self._update(generator, stepping, batch)
                 for k, v in out.items():
                     if v.dim() == 1:
                         sums[k] = v.detach() if k not in sums else sums[k] + v.detach()
                 n += 1
+                if c.target_kl is not None:  # a member past it (before this step) takes no more steps
+                    stepping = (full if stepping is None else stepping) & (out["kl_approx"] <= c.target_kl)
+                    if not bool(stepping.any()):
+                        break
+            else:
+                continue
+            break
         r.clear(rows)
         return {k: v / n for k, v in sums.items()}
 

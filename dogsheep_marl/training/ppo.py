@@ -38,6 +38,11 @@ Gaussian draw it came from, a tanh one does not (``u = atanh(a)``); (2) the gree
 ``tanh(μ)`` is then exactly the checkpoint's plain actor network (a tanh output), as SAC's.
 Its log-density has the tanh's change of variables, as SAC's:
 ``log π(a|s) = log N(u; μ, σ) − log(1 − tanh(u)²)``, ``u = atanh(clamp(a, ±(1 − 1e-6)))``.
+A saturated action (``tanh(μ)`` within 1e-6 of ±1) is stored as that edge, so its ``u`` is lost
+and may lie many σ from the mean: the ratio ``ρ`` of two such densities can pass ``e^88``, where
+``exp`` overflows and the step's gradient is NaN (a network started from an imitation whose dash
+saturates, ``model.init_actor``, at a small ``model.log_std_min``). So the unclipped term reads
+``ρ`` as at most ``e^20`` (``LOG_RATIO_MAX``); below that the loss is TorchRL's.
 Its entropy has no closed form; the bonus uses the Gaussian's, ``½ + ½·log 2π + log σ``
 (the entropy of ``u``, not of ``a``; TorchRL's ``ClipPPOLoss`` would take a one-sample
 Monte-Carlo estimate of the squashed one: the test gives TorchRL's ``TanhNormal`` this
@@ -61,13 +66,16 @@ import torch.nn.functional as F
 
 from ..rules import N_OBS
 from . import models
+from .init_actor import initial_actor
 from .networks import StackedMLP
-from .sac import SAC, mean_log_std
+from .sac import LOG_STD_MIN, SAC, mean_log_std
 
 SQUASH_EDGE = 1.0 - 1e-6  # a stored tanh action is read back through atanh within ±this
+LOG_RATIO_MAX = 20.0  # ρ is read as at most e^20: beyond, exp overflows and the step's gradient is NaN
 
 
-def log_prob_entropy(out: torch.Tensor, action: torch.Tensor, discrete: bool) -> tuple[torch.Tensor, torch.Tensor]:
+def log_prob_entropy(out: torch.Tensor, action: torch.Tensor, discrete: bool,
+                     log_std_min: float = LOG_STD_MIN) -> tuple[torch.Tensor, torch.Tensor]:
     """The log-probability of ``action`` ``[..., 1]`` (an index for a discrete set, else a
     number in (−1, 1)) under the policy whose actor's last layer is ``out``, and the policy's
     entropy (the module docstring's), ``[...]`` each."""
@@ -75,7 +83,7 @@ def log_prob_entropy(out: torch.Tensor, action: torch.Tensor, discrete: bool) ->
         logp = F.log_softmax(out, -1)
         taken = logp.gather(-1, action.long()).squeeze(-1)
         return taken, -(logp.exp() * logp).sum(-1)
-    mean, log_std = mean_log_std(out)
+    mean, log_std = mean_log_std(out, log_std_min)
     u = torch.atanh(action.clamp(-SQUASH_EDGE, SQUASH_EDGE))
     z = (u - mean) / log_std.exp()
     log_normal = -0.5 * z.square() - log_std - 0.5 * math.log(2 * math.pi)
@@ -92,12 +100,12 @@ def ppo_loss(nets: dict, weights: dict[str, list[torch.Tensor]], batch: dict, cf
     network's), ``action``, ``log_prob`` (``log π_old``), ``advantage`` (as the loss uses it:
     standardised already where it is) and ``value_target``."""
     out = nets["actor"](batch["features"], weights["actor"])
-    log_prob, entropy = log_prob_entropy(out, batch["action"], discrete)
+    log_prob, entropy = log_prob_entropy(out, batch["action"], discrete, getattr(cfg, "log_std_min", LOG_STD_MIN))
     log_weight = log_prob - batch["log_prob"]
     adv = batch["advantage"]
     eps = torch.tensor(float(cfg.clip_epsilon))
     clipped = log_weight.clamp(float(torch.log1p(-eps)), float(torch.log1p(eps)))
-    gain = torch.minimum(log_weight.exp() * adv, clipped.exp() * adv)
+    gain = torch.minimum(log_weight.clamp(max=LOG_RATIO_MAX).exp() * adv, clipped.exp() * adv)
     value = nets["value"](batch["observation"], weights["value"]).squeeze(-1)
     return {"loss_objective": -gain.mean(-1),
             "loss_critic": cfg.value_coef * (value - batch["value_target"]).square().mean(-1),
@@ -120,7 +128,8 @@ class PPO:
     def __init__(self, c, n_features: int, n_actions: int, members: int, device):
         self.c, self.n_features = c, n_features
         self.n_out = n_actions if self.discrete else 2  # the logits, or the mean and the log-std
-        self.nets = {"actor": StackedMLP(members, n_features, self.n_out, c.actor_hidden, c.activation, device=device),
+        self.nets = {"actor": StackedMLP(members, n_features, self.n_out, c.actor_hidden, c.activation, device=device,
+                                         fourier=getattr(c, "actor_fourier", None)),
                      "value": StackedMLP(members, N_OBS, 1, c.hidden, c.activation, device=device)}
         self.lrs = {"actor": c.actor_lr, "value": c.critic_lr}
         self.policy = "actor"
@@ -128,7 +137,8 @@ class PPO:
     def init_member(self, m: int, architecture: dict) -> None:
         """Member ``m``'s initial weights, as plain networks the seed gives: the actor, then the value network."""
         c = self.c
-        self.nets["actor"].load_member(m, models.mlp(self.n_features, self.n_out, c.actor_hidden, c.activation))
+        actor = models.fourier_fed(getattr(c, "actor_fourier", None), models.mlp)
+        self.nets["actor"].load_member(m, actor(self.n_features, self.n_out, c.actor_hidden, c.activation))
         self.nets["value"].load_member(m, models.mlp(N_OBS, 1, c.hidden, c.activation))
 
     def level(self, episodes: torch.Tensor) -> torch.Tensor:
@@ -147,7 +157,7 @@ class PPO:
 
     def evaluate(self, out: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """The log-probability of ``action`` under the actor's last layer ``out`` (what a rollout stores)."""
-        return log_prob_entropy(out, action, self.discrete)[0]
+        return log_prob_entropy(out, action, self.discrete, getattr(self.c, "log_std_min", LOG_STD_MIN))[0]
 
     def add_draws(self, batch: dict, generator: torch.Generator) -> None:
         """None: the loss draws nothing."""
@@ -168,6 +178,33 @@ class PPOContinuous(PPO):
     discrete = False  # acts by a number in [-1, 1]
 
     export_member = SAC.export_member
+
+    @property
+    def log_std_min(self) -> float:
+        """The log-std's floor, ``model.log_std_min`` (SAC's −5 by default)."""
+        return self.c.log_std_min
+
+    def init_member(self, m: int, architecture: dict) -> None:
+        """The plain networks the seed gives (:class:`PPO`'s); with ``model.init_actor`` the
+        mean's row of member ``m``'s actor is then a saved sheep's network (:mod:`.init_actor`;
+        its last layer is the pre-tanh output, the mean's) and the log-std's row a constant,
+        ``model.init_log_std``, in every state (its weights 0): imitation pre-training, then PPO."""
+        super().init_member(m, architecture)
+        if self.c.init_actor is None:
+            return
+        start = initial_actor(self.c.init_actor, architecture)
+        actor = self.nets["actor"]
+        layers, linears = actor.layers(), [x for x in start.modules() if isinstance(x, torch.nn.Linear)]
+        with torch.no_grad():
+            for i, ((w, b), linear) in enumerate(zip(layers, linears, strict=True)):
+                last = i == len(layers) - 1
+                w[m][:, : 1 if last else None].copy_(linear.weight.T)
+                b[m, 0, : 1 if last else None].copy_(linear.bias)
+                if last:
+                    w[m][:, 1].zero_()
+                    b[m, 0, 1] = self.c.init_log_std
+            for mine, theirs in zip(actor.buffers, [x for _, x in start.named_buffers()], strict=True):
+                mine[m].copy_(theirs)
 
     def greedy(self, out: torch.Tensor) -> torch.Tensor:
         """``tanh`` of the mean (the actor's first output)."""

@@ -109,9 +109,10 @@ class StackedScalar:
         self.params[0].copy_(state["flat"].reshape(self.params[0].shape))
 
 
-def mean_log_std(out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """The actor's last layer ``[..., 2]`` as the mean and the clamped log-std, ``[..., 1]`` each."""
-    return out[..., :1], out[..., 1:].clamp(LOG_STD_MIN, LOG_STD_MAX)
+def mean_log_std(out: torch.Tensor, log_std_min: float = LOG_STD_MIN) -> tuple[torch.Tensor, torch.Tensor]:
+    """The actor's last layer ``[..., 2]`` as the mean and the log-std clamped to
+    ``[log_std_min, LOG_STD_MAX]``, ``[..., 1]`` each."""
+    return out[..., :1], out[..., 1:].clamp(log_std_min, LOG_STD_MAX)
 
 
 def squashed_sample(out: torch.Tensor, noise: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -161,6 +162,7 @@ class SAC:
     own draws, :func:`sac_loss`. ``c``: the model config; ``n_features``: the actor's inputs
     (the critics read every observation column and the action)."""
 
+    log_std_min = LOG_STD_MIN  # the log-std's floor (PPO's continuous one: model.log_std_min)
     discrete = False  # acts by a number in [-1, 1]
 
     def __init__(self, c, n_features: int, n_actions: int, members: int, device):
@@ -192,6 +194,8 @@ class SAC:
                 rows = slice(None) if i < len(layers) - 1 else slice(0, 1)
                 linear.weight.copy_(w[m][:, rows].T)
                 linear.bias.copy_(b[m, 0, rows])
+            for mine, theirs in zip(actor.buffers, [x for _, x in net.named_buffers()], strict=True):
+                theirs.copy_(mine[m])  # a Fourier matrix (PPO's actor with model.actor_fourier)
         return net
 
     def level(self, episodes: torch.Tensor) -> torch.Tensor:
@@ -204,7 +208,7 @@ class SAC:
 
     def explore(self, policy_out, obs: torch.Tensor, level: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
         """A draw ``tanh(μ + level·σ·ε)`` (level 1: the policy's)."""
-        mean, log_std = mean_log_std(policy_out())
+        mean, log_std = mean_log_std(policy_out(), self.log_std_min)
         noise = torch.randn(mean.shape, generator=generator, device=mean.device)
         scale = level.reshape(level.shape + (1,) * (mean.dim() - level.dim()))
         return torch.tanh(mean + scale * log_std.exp() * noise)

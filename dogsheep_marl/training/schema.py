@@ -124,7 +124,20 @@ class DQNModelSchema(ModelSchema):
 
 
 @dataclass
-class DDPGModelSchema(ModelSchema):
+class ActorOptions:
+    """A continuous sheep's actor options (DDPG's and TD3's, PPO's continuous one), each off by
+    default, added after configs were first saved: what it reads, and what it starts from."""
+
+    init_actor: Optional[str] = later(None)  # checkpoint:PATH: the actor starts from that sheep's network (init_actor.py)
+    observation: str = later("full")          # the actor's columns: full, all 7; relative, (rs, dtheta) only
+    actor_fourier: Optional[list] = later(None)  # [k, sigma]: Fourier features of those feed the actor (models.py)
+    RULES: ClassVar[dict] = {
+        "init_actor": Prefixed("checkpoint:", "a sheep checkpoint whose actor starts the learner's"),
+        "observation": OneOf(("full", "relative")), "actor_fourier": Fourier()}
+
+
+@dataclass
+class DDPGModelSchema(ActorOptions, ModelSchema):
     """DDPG (paper §5.3, Algorithm 2; configs/model/ddpg.yaml: why these values)."""
 
     name: str = "ddpg"
@@ -146,17 +159,12 @@ class DDPGModelSchema(ModelSchema):
     target_noise: float = later(0.0)
     target_noise_clip: float = later(0.5)
     policy_delay: int = later(1)
-    init_actor: Optional[str] = later(None)  # checkpoint:PATH: the actor starts from that sheep's network (init_actor.py)
-    observation: str = later("full")          # the actor's columns: full, all 7; relative, (rs, dtheta) only
-    actor_fourier: Optional[list] = later(None)  # [k, sigma]: Fourier features of those feed the actor (models.py)
     SHEEP_ACTIONS: ClassVar[tuple] = ("continuous",)
     RULES: ClassVar[dict] = {
         "actor_lr": POSITIVE, "critic_lr": POSITIVE, "actor_hidden": Widths(), "sigma_init": Interval("[0, inf)"),
         "sigma_end": Interval("[0, sigma_init]"), "preactivation_penalty": Interval("[0, inf)"),
         "preactivation_threshold": Interval("[0, inf)"), "target_noise": Interval("[0, inf)"),
-        "target_noise_clip": Interval("[0, inf)"), "policy_delay": AtLeast(1), "noise_annealing_episodes": AtLeast(1),
-        "init_actor": Prefixed("checkpoint:", "a sheep checkpoint whose actor starts the learner's"),
-        "observation": OneOf(("full", "relative")), "actor_fourier": Fourier()}
+        "target_noise_clip": Interval("[0, inf)"), "policy_delay": AtLeast(1), "noise_annealing_episodes": AtLeast(1)}
 
 
 @dataclass
@@ -211,11 +219,12 @@ class PPOModelSchema(ModelSchema):
     value_coef: float = 0.5                   # c_V of the value loss (TorchRL's critic_coeff)
     entropy_coef: float = 0.01                # c_H of the entropy bonus (TorchRL's entropy_coeff)
     normalize_advantage: bool = True          # standardise the advantages over each minibatch
+    target_kl: Optional[float] = later(None)  # a member whose approximate KL passes it stops its iteration's steps
     SHEEP_ACTIONS: ClassVar[tuple] = ("attenuated", "fixed", "discrete")
     RULES: ClassVar[dict] = {
         "actor_lr": POSITIVE, "critic_lr": POSITIVE, "actor_hidden": Widths(), "rollout_steps": AtLeast(1),
         "epochs": AtLeast(1), "gae_lambda": Interval("[0, 1]"), "clip_epsilon": Interval("(0, 1)"),
-        "value_coef": Interval("[0, inf)"), "entropy_coef": Interval("[0, inf)")}
+        "value_coef": Interval("[0, inf)"), "entropy_coef": Interval("[0, inf)"), "target_kl": POSITIVE}
 
     @staticmethod
     def relations(m: Mapping, where: str) -> list[tuple[str, str]]:
@@ -232,14 +241,18 @@ class PPOModelSchema(ModelSchema):
 
 
 @dataclass
-class PPOContinuousModelSchema(PPOModelSchema):
+class PPOContinuousModelSchema(ActorOptions, PPOModelSchema):
     """PPO for the continuous set: a tanh-squashed Gaussian (dogsheep_marl/training/ppo.py,
-    configs/model/ppo_continuous.yaml); the values are PPOModelSchema's."""
+    configs/model/ppo_continuous.yaml); the values are PPOModelSchema's. With ``init_actor``
+    the mean starts from that sheep's network and the log-std at ``init_log_std``."""
 
     name: str = "ppo_continuous"
     algorithm: str = "ppo_continuous"
     entropy_coef: float = 0.0                 # the Gaussian's entropy bonus off (CleanRL's continuous default)
+    log_std_min: float = later(-5.0)          # the log-std's floor (SAC's); the log-std's ceiling is 2
+    init_log_std: float = later(-1.0)         # with init_actor: the started policy's log-std, every state's
     SHEEP_ACTIONS: ClassVar[tuple] = ("continuous",)
+    RULES: ClassVar[dict] = {"log_std_min": Interval("[-20, 2)"), "init_log_std": Interval("[log_std_min, 2]")}
 
 
 @dataclass
