@@ -48,6 +48,13 @@ Its entropy has no closed form; the bonus uses the Gaussian's, ``½ + ½·log 2�
 Monte-Carlo estimate of the squashed one: the test gives TorchRL's ``TanhNormal`` this
 entropy to compare).
 
+**Options of the continuous one** (each off by default): ``model.init_actor`` (with
+``model.observation``, ``model.actor_fourier``: :class:`~.schema.ActorOptions`, DDPG's) starts the
+mean's row from a saved sheep's network and the log-std's at ``model.init_log_std`` in every state;
+``model.log_std_min`` lowers the log-std's floor (SAC's −5); ``model.target_kl`` (both kinds) stops
+a member's steps in an iteration once its ``kl_approx`` on a minibatch, before that minibatch's
+step, passes it (the learner's ``_update_rollout``). docs/training.md, *η = 4.5*.
+
 **In the learner.** The run loop calls ``store`` each frame and ``update`` once for each
 update owed when ``ready()``. For PPO ``ready()`` is each member's rollout being full and one
 ``update`` is the whole thing: GAE, every epoch's minibatch steps, the clear; its losses are
