@@ -282,3 +282,22 @@ def test_a_learner_started_from_an_imitation_row_is_judged_apart_and_says_so():
         "knife-edge escapes: 90% of the oracle by every seed": "holds"}
     started = next(r for r in table if r.name == "ppo_recipe")
     assert algorithms.started_label(started, table) == "DAGGER-FOURIER (imitation)'s network of its seed"
+
+
+@pytest.mark.skipif(not any(r["row"] == "ppo_recipe" for r in KNIFE_ROWS), reason="no ppo_recipe in results/knife_edge")
+def test_the_shipped_ppo_from_the_recipe_is_a_fine_tune_of_its_seeds_recipe_network():
+    """``results/knife_edge``'s ``ppo_recipe`` seed 0: its config names its start relative to the
+    runs folder (the recipe's seed-0 run), its network has the recipe's shape and Fourier matrix
+    but other weights (PPO moved it: not the start shipped again), and its recorded grade is its
+    ``runs.csv`` row's."""
+    row = next(r for r in KNIFE_ROWS if r["row"] == "ppo_recipe" and r["seed"] == "0")
+    path = KNIFE_RESULTS / "checkpoints" / "ppo_recipe_eta4.5_seed0.pt"
+    saved = torch.load(path, weights_only=True)
+    assert saved["config"]["model"]["init_actor"] == "checkpoint:dagger_fourier/eta4.5/seed0/checkpoint.pt"
+    assert saved["trained"]["eval_escape_rate"] == pytest.approx(float(row["escape_rate"]), abs=1e-12)
+    tuned = load_policy(str(path)).network.state_dict()
+    start = load_policy(str(KNIFE_RESULTS / "checkpoints" / "dagger_fourier_eta4.5_seed0.pt")).network.state_dict()
+    assert tuned.keys() == start.keys()
+    buffers = [k for k in start if not k.endswith(("weight", "bias"))]
+    assert buffers and all(torch.equal(tuned[k], start[k]) for k in buffers)  # the Fourier matrix
+    assert any(not torch.equal(tuned[k], start[k]) for k in start if k not in buffers)

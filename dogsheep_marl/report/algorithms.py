@@ -127,7 +127,11 @@ def _why(row: Row, eta: float, table: list[Row]) -> str:
                   and r.curve[-1][2] > r.curve[-2][2]]
         reasons.append(f"its validation curve never reaches 95% in {reached['never']} of {reached['seeds']} seeds"
                        + (f", still rising at the end in {len(rising)}" if rising else ""))
-    twins = [r for r in table if r.kind == "imitation" and r.action_set == row.action_set and eta in r.cells]
+    start = next((r for r in table if r.name == row.started_from and eta in r.cells), None)
+    if start is not None:  # what it started from, not what another network holds, is its reference
+        reasons.append(f"its actor started from {started_label(row, table)}, which reaches {_pct(start.cells[eta].fraction)}")
+    twins = [r for r in table if start is None and r.kind == "imitation" and r.action_set == row.action_set
+             and eta in r.cells]
     for twin in twins:
         g = twin.cells[eta].fraction
         if not g["n"]:
