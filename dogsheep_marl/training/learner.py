@@ -34,6 +34,7 @@ member's rollout being full, and one :meth:`StackedLearner.update` is a whole PP
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from types import SimpleNamespace
 
 import torch
@@ -301,26 +302,22 @@ class StackedLearner:
                   "action": d["action"], "log_prob": d["log_prob"], "advantage": advantage,
                   "value_target": value_target}
         sums, n, stepping = {}, 0, rows
-        for epoch in range(c.epochs):
-            for start in range(0, T - B + 1, B):
-                idx = order[epoch, :, start : start + B]
-                batch = {k: v.gather(1, idx) if v.dim() == 2 else v.gather(1, idx[..., None].expand(-1, -1, v.shape[-1]))
-                         for k, v in fields.items()}
-                if c.normalize_advantage:
-                    a = batch["advantage"]
-                    batch["advantage"] = (a - a.mean(-1, keepdim=True)) / (a.std(-1, keepdim=True) + 1e-8)
-                out = self._update(generator, stepping, batch)
-                for k, v in out.items():
-                    if v.dim() == 1:
-                        sums[k] = v.detach() if k not in sums else sums[k] + v.detach()
-                n += 1
-                if c.target_kl is not None:  # a member past it (before this step) takes no more steps
-                    stepping = (full if stepping is None else stepping) & (out["kl_approx"] <= c.target_kl)
-                    if not bool(stepping.any()):
-                        break
-            else:
-                continue
-            break
+        for epoch, start in itertools.product(range(c.epochs), range(0, T - B + 1, B)):
+            idx = order[epoch, :, start : start + B]
+            batch = {k: v.gather(1, idx) if v.dim() == 2 else v.gather(1, idx[..., None].expand(-1, -1, v.shape[-1]))
+                     for k, v in fields.items()}
+            if c.normalize_advantage:
+                a = batch["advantage"]
+                batch["advantage"] = (a - a.mean(-1, keepdim=True)) / (a.std(-1, keepdim=True) + 1e-8)
+            out = self._update(generator, stepping, batch)
+            for k, v in out.items():
+                if v.dim() == 1:
+                    sums[k] = v.detach() if k not in sums else sums[k] + v.detach()
+            n += 1
+            if c.target_kl is not None:  # a member past it (before this step) takes no more steps
+                stepping = (full if stepping is None else stepping) & (out["kl_approx"] <= c.target_kl)
+                if not bool(stepping.any()):
+                    break
         r.clear(rows)
         return {k: v / n for k, v in sums.items()}
 

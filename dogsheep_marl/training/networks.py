@@ -148,21 +148,32 @@ class StackedMLP:
     def _buffers(net: nn.Module) -> list[torch.Tensor]:
         return [b for _, b in net.named_buffers()]
 
+    def _pairs(self, net: nn.Module, outputs: slice):
+        """Each layer's stacked weight and bias beside ``net``'s linear layer, the last one's
+        columns cut to ``outputs`` (the outputs ``net`` holds)."""
+        layers = self.layers()
+        for i, ((w, b), linear) in enumerate(zip(layers, self._linears(net), strict=True)):
+            cols = outputs if i == len(layers) - 1 else slice(None)
+            yield w[:, :, cols], b[:, 0, cols], linear
+
     @torch.no_grad()
-    def load_member(self, m: int, net: nn.Module) -> None:
-        """Member ``m`` takes the weights (and Fourier matrix) of a plain network of the same shape."""
-        for (w, b), linear in zip(self.layers(), self._linears(net), strict=True):
+    def load_member(self, m: int, net: nn.Module, outputs: slice = slice(None)) -> None:
+        """Member ``m`` takes the weights (and Fourier matrix) of a plain network of the same shape,
+        or, with ``outputs``, of one whose last layer holds only those outputs (a SAC or PPO actor's
+        mean row); the other outputs' weights are left as they are."""
+        for w, b, linear in self._pairs(net, outputs):
             w[m].copy_(linear.weight.T)
-            b[m, 0].copy_(linear.bias)
+            b[m].copy_(linear.bias)
         for mine, theirs in zip(self.buffers, self._buffers(net), strict=True):
             mine[m].copy_(theirs)
 
     @torch.no_grad()
-    def export_member(self, m: int, net: nn.Module) -> nn.Module:
-        """``net`` (a plain network of the same shape) with member ``m``'s weights (and Fourier matrix)."""
-        for (w, b), linear in zip(self.layers(), self._linears(net), strict=True):
+    def export_member(self, m: int, net: nn.Module, outputs: slice = slice(None)) -> nn.Module:
+        """``net`` (a plain network of the same shape, or with ``outputs`` only those of the last
+        layer) with member ``m``'s weights (and Fourier matrix)."""
+        for w, b, linear in self._pairs(net, outputs):
             linear.weight.copy_(w[m].T)
-            linear.bias.copy_(b[m, 0])
+            linear.bias.copy_(b[m])
         for mine, theirs in zip(self.buffers, self._buffers(net), strict=True):
             theirs.copy_(mine[m])
         return net

@@ -75,7 +75,7 @@ from ..rules import N_OBS
 from . import models
 from .init_actor import initial_actor
 from .networks import StackedMLP
-from .sac import LOG_STD_MIN, SAC, mean_log_std
+from .sac import LOG_STD_MIN, MEAN, SAC, mean_log_std
 
 SQUASH_EDGE = 1.0 - 1e-6  # a stored tanh action is read back through atanh within ±this
 LOG_RATIO_MAX = 20.0  # ρ is read as at most e^20: beyond, exp overflows and the step's gradient is NaN
@@ -162,9 +162,14 @@ class PPO:
         u = torch.rand(logits.shape, generator=generator, device=logits.device).clamp_(min=1e-12)
         return (logits - torch.log(-torch.log(u))).argmax(-1)
 
+    @property
+    def log_std_min(self) -> float:
+        """The continuous policy's log-std floor, ``model.log_std_min`` (SAC's −5 by default)."""
+        return getattr(self.c, "log_std_min", LOG_STD_MIN)
+
     def evaluate(self, out: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """The log-probability of ``action`` under the actor's last layer ``out`` (what a rollout stores)."""
-        return log_prob_entropy(out, action, self.discrete, getattr(self.c, "log_std_min", LOG_STD_MIN))[0]
+        return log_prob_entropy(out, action, self.discrete, self.log_std_min)[0]
 
     def add_draws(self, batch: dict, generator: torch.Generator) -> None:
         """None: the loss draws nothing."""
@@ -186,11 +191,6 @@ class PPOContinuous(PPO):
 
     export_member = SAC.export_member
 
-    @property
-    def log_std_min(self) -> float:
-        """The log-std's floor, ``model.log_std_min`` (SAC's −5 by default)."""
-        return self.c.log_std_min
-
     def init_member(self, m: int, architecture: dict) -> None:
         """The plain networks the seed gives (:class:`PPO`'s); with ``model.init_actor`` the
         mean's row of member ``m``'s actor is then a saved sheep's network (:mod:`.init_actor`;
@@ -199,19 +199,12 @@ class PPOContinuous(PPO):
         super().init_member(m, architecture)
         if self.c.init_actor is None:
             return
-        start = initial_actor(self.c.init_actor, architecture)
         actor = self.nets["actor"]
-        layers, linears = actor.layers(), [x for x in start.modules() if isinstance(x, torch.nn.Linear)]
+        actor.load_member(m, initial_actor(self.c.init_actor, architecture), outputs=MEAN)
+        w, b = actor.layers()[-1]
         with torch.no_grad():
-            for i, ((w, b), linear) in enumerate(zip(layers, linears, strict=True)):
-                last = i == len(layers) - 1
-                w[m][:, : 1 if last else None].copy_(linear.weight.T)
-                b[m, 0, : 1 if last else None].copy_(linear.bias)
-                if last:
-                    w[m][:, 1].zero_()
-                    b[m, 0, 1] = self.c.init_log_std
-            for mine, theirs in zip(actor.buffers, [x for _, x in start.named_buffers()], strict=True):
-                mine[m].copy_(theirs)
+            w[m][:, 1].zero_()
+            b[m, 0, 1] = self.c.init_log_std
 
     def greedy(self, out: torch.Tensor) -> torch.Tensor:
         """``tanh`` of the mean (the actor's first output)."""

@@ -58,6 +58,7 @@ from .dqn import discount
 from .networks import StackedMLP
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
+MEAN = slice(0, 1)  # the actor's output that is the mean (the log-std's is the other)
 
 
 class StackedScalar:
@@ -186,17 +187,8 @@ class SAC:
     def export_member(self, actor: StackedMLP, m: int, net: nn.Module) -> nn.Module:
         """The plain actor network ``net`` (:func:`.models.policy_network`, a tanh output)
         with member ``m``'s weights, its last layer the mean's row: its output is
-        :meth:`greedy`'s action."""
-        linears = [x for x in net.modules() if isinstance(x, nn.Linear)]
-        layers = actor.layers()
-        with torch.no_grad():
-            for i, ((w, b), linear) in enumerate(zip(layers, linears, strict=True)):
-                rows = slice(None) if i < len(layers) - 1 else slice(0, 1)
-                linear.weight.copy_(w[m][:, rows].T)
-                linear.bias.copy_(b[m, 0, rows])
-            for mine, theirs in zip(actor.buffers, [x for _, x in net.named_buffers()], strict=True):
-                theirs.copy_(mine[m])  # a Fourier matrix (PPO's actor with model.actor_fourier)
-        return net
+        :meth:`greedy`'s action (and a Fourier matrix: PPO's actor with ``model.actor_fourier``)."""
+        return actor.export_member(m, net, outputs=MEAN)
 
     def level(self, episodes: torch.Tensor) -> torch.Tensor:
         """A constant 1 (no schedule): the exploring action is the policy's own draw."""
