@@ -48,10 +48,13 @@ FORKING = r'''
 import os, sys, time
 from dogsheep_marl import runlock
 runlock.acquire(sys.argv[1])
+ready, told = os.pipe()
 child = os.fork()
-if child == 0:
+if child == 0:  # fork has returned here: the at-fork hook has closed the lock's descriptor
+    os.write(told, b"x")
     time.sleep(60)
     os._exit(0)
+os.read(ready, 1)  # the child runs concurrently: wait until it is past fork
 print("held", child, runlock.holds(sys.argv[1]), flush=True)
 sys.stdin.readline()
 '''
