@@ -12,7 +12,8 @@ and critic), clip each member's gradient, step Adam and move the soft targets:
   clip and targets (DQN only: the recipe's one network).
 
 Run: ``python benchmarks/update_speed.py [--members 1 45 1000] [--json out.json]``
-(one thread, as training runs). The figures in ``docs/population.md`` are its output.
+(one thread and freed memory kept, as training runs; ``--allocator glibc`` leaves the C
+library's thresholds as they are, :mod:`dogsheep_marl.training.allocator`). The figures in ``docs/population.md`` are its output.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from torch import nn
 
 from dogsheep_marl.rules import N_OBS
 from dogsheep_marl.training import models
+from dogsheep_marl.training.allocator import keep_freed_memory
 from dogsheep_marl.training.config import learner_config
 from dogsheep_marl.training.learner import StackedLearner
 from dogsheep_marl.training.optim import clip_per_member
@@ -113,9 +115,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--members", type=int, nargs="*", default=[1, 45, 1000])
     parser.add_argument("--json", help="also write the figures here")
+    parser.add_argument("--allocator", choices=["kept", "glibc"], default="kept",
+                        help="kept: freed memory kept for the next tensors, as training runs "
+                             "(dogsheep_marl.training.allocator); glibc: the C library's own thresholds")
     args = parser.parse_args()
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)  # as the training loop runs
+    if args.allocator == "kept":
+        keep_freed_memory()  # as the training loop does
     rows = []
     for members in args.members:
         repeats = max(2, 200 // members)
@@ -127,7 +134,8 @@ def main() -> None:
               f"({row['dqn_vmap_over_core']:.2f}x the core's); DDPG core {row['ddpg_core_ms']:.2f} ms", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps({"machine": platform.processor() or platform.machine(),
-                                               "torch": torch.__version__, "rows": rows}, indent=2))
+                                               "torch": torch.__version__, "allocator": args.allocator,
+                                               "rows": rows}, indent=2))
 
 
 if __name__ == "__main__":

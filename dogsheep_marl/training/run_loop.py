@@ -40,7 +40,8 @@ The random draws come from three streams of the loop's seed (:func:`.run_base.de
 batches). A member's statistics do not depend on its population; its exact trajectory does.
 
 The loop runs in ``torch.inference_mode`` with denormal floats flushed to zero
-(:func:`lean_arithmetic`); the learner leaves it for its loss.
+(:func:`lean_arithmetic`); the learner leaves it for its loss. Its process keeps freed
+memory for the next step's tensors (:func:`.allocator.keep_freed_memory`).
 """
 
 from __future__ import annotations
@@ -59,6 +60,7 @@ from ..ops import torch_ops
 from ..policies import scripted_dog_discrete, scripted_dog_fraction
 from ..rules import Outcome
 from ..runfiles import POPULATION_STATE
+from .allocator import keep_freed_memory
 from .learner import LossMeans, StackedLearner, UpdateCredit
 from .run_base import Progress, crossed, derive_seed, make_logger, progress_bar
 from .run_state import LoopState
@@ -124,6 +126,7 @@ class RunLoop(LoopState):
         first = self.cfgs[0]
         self.device = torch.device(device)
         torch.set_num_threads(first.num_threads)
+        keep_freed_memory()
         self.run_dirs = [os.path.abspath(c.run_dir) for c in self.cfgs]
         self.state_dir = os.path.abspath(state_dir or self.run_dirs[0])
         self.state_path = os.path.join(self.state_dir, POPULATION_STATE)
