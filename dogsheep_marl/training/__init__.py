@@ -23,7 +23,8 @@ Around them: :mod:`.config` (the run's config, checked before anything is built)
 :mod:`.envs` (the TorchRL env), :mod:`.models` (the paper's 3-layer MLPs as plain
 networks, the checkpoints' format), :mod:`.dog`, :mod:`.learned`, :mod:`.checkpoint`
 (trained policies as plain callables, checkpoints), :mod:`.run_base` (what every run
-shares), :mod:`.plot` (the learning curve).
+shares), :mod:`.plot` (the learning curve), :mod:`.allocator` (freed memory kept for the
+next step's tensors).
 """
 
 from .checkpoint import CheckpointError, evaluate_checkpoint, load_policy, read_checkpoint
