@@ -12,8 +12,8 @@ import sys
 
 import pytest
 
-pytestmark = pytest.mark.skipif(platform.system() != "Linux" or platform.libc_ver()[0] != "glibc",
-                                reason="the setting is glibc's (elsewhere keep_freed_memory does nothing)")
+GLIBC = pytest.mark.skipif(platform.system() != "Linux" or platform.libc_ver()[0] != "glibc",
+                           reason="the setting is glibc's (elsewhere keep_freed_memory does nothing)")
 
 # A 45-member DQN learner (the paper's network, batch 64) takes 20 updates after 5 of warm-up;
 # prints the minor page faults per update and what keep_freed_memory returned.
@@ -48,13 +48,25 @@ def faults_per_update(allocator: str) -> tuple[float, str, str]:
     return float(out[0]), out[1], out[2]
 
 
+@GLIBC
 def test_a_large_populations_updates_fault_no_pages_in_once_freed_memory_is_kept():
     faults, kept, again = faults_per_update("kept")
     assert (kept, again) == ("True", "True")  # set, and setting it again is a no-op that says so
     assert faults < 50, faults
 
 
+@GLIBC
 def test_with_glibcs_own_thresholds_the_same_updates_fault_pages_in_at_every_step():
     """Why the setting exists: the same updates under the C library's defaults."""
     faults, _, _ = faults_per_update("glibc")
     assert faults > 200, faults
+
+
+def test_with_another_c_library_nothing_is_set_and_it_says_so(monkeypatch):
+    from dogsheep_marl.training import allocator
+
+    monkeypatch.setattr(allocator, "_set", None)
+    monkeypatch.setattr(allocator.platform, "libc_ver", lambda: ("", ""))
+    monkeypatch.setattr(allocator.ctypes, "CDLL", lambda *a: pytest.fail("the C library was called"))
+    assert allocator.keep_freed_memory() is False
+    assert allocator.keep_freed_memory() is False  # tried once: not again

@@ -26,13 +26,14 @@ M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3  # mallopt's parameters (glibc's mal
 MMAP_THRESHOLD = 32 << 20  # the largest glibc accepts on a 64-bit machine
 TRIM_THRESHOLD = 1 << 30
 
-_set = False
+_set: bool | None = None  # whether they are set (None: not tried yet in this process)
 
 
 def keep_freed_memory() -> bool:
     """Set glibc's thresholds (module docstring), once per process; whether they are set."""
     global _set
-    if not _set and platform.libc_ver()[0] == "glibc":
-        mallopt = ctypes.CDLL(None).mallopt
-        _set = bool(mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and bool(mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD))
+    if _set is None:
+        mallopt = ctypes.CDLL(None).mallopt if platform.libc_ver()[0] == "glibc" else None
+        _set = mallopt is not None and bool(mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and bool(
+            mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD))
     return _set
