@@ -22,6 +22,7 @@ import torch
 
 from dogsheep_marl import evaluation
 from dogsheep_marl.policies import ScriptedDog
+from dogsheep_marl.report.sweep import run_dir
 from dogsheep_marl.training import load_policy
 
 
@@ -64,8 +65,7 @@ def main(argv=None) -> None:
     print(f"| seed | weights moved (relative) | states | mean |Δa| | largest |Δa| | share |Δa| > {args.window:g} |")
     print("|---|---|---|---|---|---|")
     for seed in args.seeds:
-        paths = [Path(args.runs) / row / f"eta{args.eta!r}" / f"seed{seed}" / "checkpoint.pt"
-                 for row in (args.start, args.row)]
+        paths = [run_dir(Path(args.runs), row, args.eta, seed) / "checkpoint.pt" for row in (args.start, args.row)]
         missing = [str(p) for p in paths if not p.is_file()]
         if missing:
             ap.error(f"no checkpoint at {missing}: train the preset first (train/reproduce.py)")

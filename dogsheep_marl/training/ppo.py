@@ -99,15 +99,17 @@ def log_prob_entropy(out: torch.Tensor, action: torch.Tensor, discrete: bool,
     return (log_normal - log_det).sum(-1), entropy.sum(-1)
 
 
-def ppo_loss(nets: dict, weights: dict[str, list[torch.Tensor]], batch: dict, cfg, discrete: bool) -> dict:
+def ppo_loss(nets: dict, weights: dict[str, list[torch.Tensor]], batch: dict, cfg, discrete: bool,
+             log_std_min: float = LOG_STD_MIN) -> dict:
     """Each member's losses ``[M]``: ``loss_objective`` (the clipped surrogate), ``loss_critic``
     (the value loss), ``loss_entropy`` (the entropy bonus), the module docstring's; plus, detached,
     ``entropy``, ``clip_fraction`` and ``kl_approx`` (``mean(log π_old − log π)``) ``[M]``.
     ``batch`` (``[M, B, ·]``): ``features`` (the actor's input), ``observation`` (the value
     network's), ``action``, ``log_prob`` (``log π_old``), ``advantage`` (as the loss uses it:
-    standardised already where it is) and ``value_target``."""
+    standardised already where it is) and ``value_target``. ``log_std_min``: the continuous
+    policy's log-std floor (:attr:`PPO.log_std_min`)."""
     out = nets["actor"](batch["features"], weights["actor"])
-    log_prob, entropy = log_prob_entropy(out, batch["action"], discrete, getattr(cfg, "log_std_min", LOG_STD_MIN))
+    log_prob, entropy = log_prob_entropy(out, batch["action"], discrete, log_std_min)
     log_weight = log_prob - batch["log_prob"]
     adv = batch["advantage"]
     eps = torch.tensor(float(cfg.clip_epsilon))
@@ -179,7 +181,7 @@ class PPO:
         return list(self.nets), False
 
     def loss(self, nets: dict, targets: dict, weights: dict, batch: dict, step: bool) -> dict:
-        return ppo_loss(nets, weights, batch, self.c, self.discrete)
+        return ppo_loss(nets, weights, batch, self.c, self.discrete, self.log_std_min)
 
 
 class PPOContinuous(PPO):
