@@ -13,7 +13,8 @@ and critic), clip each member's gradient, step Adam and move the soft targets:
 
 Run: ``python benchmarks/update_speed.py [--members 1 45 1000] [--json out.json]``
 (one thread and freed memory kept, as training runs; ``--allocator glibc`` leaves the C
-library's thresholds as they are, :mod:`dogsheep_marl.training.allocator`). The figures in ``docs/population.md`` are its output.
+library's thresholds as they are, :mod:`dogsheep_marl.training.allocator`). The figures in
+``docs/population.md`` are its output.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import resource
 import sys
 import time
 from pathlib import Path
@@ -58,19 +60,21 @@ def filled(name: str, members: int) -> StackedLearner:
     return learner
 
 
-def timed(step, repeats: int) -> float:
-    """The best of three means of ``repeats`` calls, in ms."""
-    step()
-    best = float("inf")
+def timed(step, repeats: int) -> tuple[float, float]:
+    """The best of three means of ``repeats`` calls (after three calls of warm-up), in ms, and
+    the page faults (minor: pages the kernel gave the process afresh) per call over all three."""
+    for _ in range(3):
+        step()
+    best, faults = float("inf"), resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     for _ in range(3):
         start = time.perf_counter()
         for _ in range(repeats):
             step()
         best = min(best, (time.perf_counter() - start) / repeats * 1e3)
-    return best
+    return best, (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults) / (3 * repeats)
 
 
-def core(name: str, members: int, repeats: int) -> float:
+def core(name: str, members: int, repeats: int) -> tuple[float, float]:
     learner, g = filled(name, members), torch.Generator().manual_seed(1)
     with torch.no_grad():
         return timed(lambda: learner.update(g), repeats)
@@ -108,7 +112,7 @@ def vmap_dqn(members: int, repeats: int) -> float:
         with torch.no_grad():
             torch._foreach_lerp_(list(targets.values()), list(params.values()), cfg.tau)
 
-    return timed(step, repeats)
+    return timed(step, repeats)[0]
 
 
 def main() -> None:
@@ -126,12 +130,16 @@ def main() -> None:
     rows = []
     for members in args.members:
         repeats = max(2, 200 // members)
-        row = {"members": members, "dqn_core_ms": core("dqn", members, repeats),
-               "dqn_vmap_ms": vmap_dqn(members, repeats), "ddpg_core_ms": core("ddpg", members, max(2, repeats // 4))}
+        dqn_ms, dqn_faults = core("dqn", members, repeats)
+        vmap_ms = vmap_dqn(members, repeats)
+        ddpg_ms, ddpg_faults = core("ddpg", members, max(2, repeats // 4))
+        row = {"members": members, "dqn_core_ms": dqn_ms, "dqn_vmap_ms": vmap_ms, "ddpg_core_ms": ddpg_ms,
+               "dqn_core_faults": dqn_faults, "ddpg_core_faults": ddpg_faults}
         row["dqn_vmap_over_core"] = row["dqn_vmap_ms"] / row["dqn_core_ms"]
         rows.append(row)
-        print(f"{members:>5} members: DQN core {row['dqn_core_ms']:.2f} ms, vmap {row['dqn_vmap_ms']:.2f} ms "
-              f"({row['dqn_vmap_over_core']:.2f}x the core's); DDPG core {row['ddpg_core_ms']:.2f} ms", flush=True)
+        print(f"{members:>5} members: DQN core {dqn_ms:.2f} ms, vmap {row['dqn_vmap_ms']:.2f} ms "
+              f"({row['dqn_vmap_over_core']:.2f}x the core's); DDPG core {ddpg_ms:.2f} ms; "
+              f"page faults per update: DQN {dqn_faults:,.1f}, DDPG {ddpg_faults:,.1f}", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps({"machine": platform.processor() or platform.machine(),
                                                "torch": torch.__version__, "allocator": args.allocator,
